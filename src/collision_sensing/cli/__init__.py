@@ -1,0 +1,1 @@
+"""The `cs` command line: thin Typer commands over the library, with one error edge."""

@@ -1,0 +1,73 @@
+"""The `cs` Typer app: every command hangs off `app`; `main` is the console script and the error edge.
+
+Domain errors (CollisionSensingError) become one clear line on stderr and exit status 1; bad usage is
+exit 2 (Typer/Click); `--debug` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from .. import __version__
+from ..errors import CollisionSensingError
+
+app = typer.Typer(
+    name="cs",
+    help="Collision sensing for robot arms from a base force/torque sensor: find, isolate and "
+    "localise collisions in MCAP files and ROS 1 / ROS 2 bags.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+STATE: dict[str, bool] = {"debug": False}
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"cs (collision-sensing) {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks on errors.")] = False,
+) -> None:
+    STATE["debug"] = debug
+
+
+def _show_warning(message: warnings.WarningMessage | Warning | str, category: type[Warning],
+                  filename: str, lineno: int, file: object = None, line: str | None = None) -> None:
+    err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
+
+
+def _register() -> None:
+    # Command modules register themselves on import; the order here is the order in --help.
+    from . import commands  # noqa: F401
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: run the app, turning domain errors into one line and exit 1."""
+    _register()
+    warnings.showwarning = _show_warning
+    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+    try:
+        app(args=argv, prog_name="cs", standalone_mode=True)
+    except CollisionSensingError as err:
+        if debug:
+            raise
+        err_console.print(f"error: {err}", markup=False)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        err_console.print("interrupted", markup=False)
+        sys.exit(130)

@@ -1,0 +1,3 @@
+"""Imports every command module so that each registers on the app (one line per module)."""
+
+from __future__ import annotations

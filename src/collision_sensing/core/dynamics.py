@@ -1,0 +1,130 @@
+"""Gravity and Newton-Euler compensation: the wrench the arm itself exerts on the base sensor.
+
+    w_gravity  = sum_i (m_i g_S, r_i x m_i g_S)
+    w_dynamics = -sum_i (m_i a_i, r_i x m_i a_i + I_i alpha_i + omega_i x I_i omega_i)
+
+(METHOD.md section 2), in the sensor frame S, torque about S's origin, vectorised over samples and
+computed in chunks that stay in cache. Wrenches are (T, 6): force N then torque N m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
+from .model import Arm
+from .transforms import Array, cross
+
+#: Default gravity in the URDF root frame, m/s².
+GRAVITY_ROOT: Array = np.array([0.0, 0.0, -9.81])
+#: Samples per chunk: small enough for the working set to stay in cache, large enough for numpy.
+CHUNK = 4096
+
+
+def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array) -> Array:
+    n_t = q.shape[0]
+    n_l = len(arm.link_names)
+    dyn = qd is not None and qdd is not None
+    R: list[Array | None] = [None] * n_l
+    p: list[Array | None] = [None] * n_l
+    w: list[Array | None] = [None] * n_l  # angular velocity in S
+    al: list[Array | None] = [None] * n_l  # angular acceleration in S
+    ao: list[Array | None] = [None] * n_l  # acceleration of the link frame's origin in S
+    eye = np.broadcast_to(np.eye(3), (n_t, 3, 3))
+    zero = np.zeros((n_t, 3))
+    R[0], p[0], w[0], al[0], ao[0] = eye, zero, zero, zero, zero
+    out = np.zeros((n_t, 6))
+    body_at = {li: b for b, li in enumerate(arm.body_link)}
+    for i in range(1, n_l):
+        par = arm.parent[i]
+        Rp, pp = R[par], p[par]
+        assert Rp is not None and pp is not None
+        To = arm.T_parent_link[i]
+        A = _compose_const(np.ascontiguousarray(Rp), To[:3, :3])
+        r = _apply_const(np.ascontiguousarray(Rp), To[:3, 3])
+        j = arm.joint_index[i]
+        jt = arm.joint_type[i]
+        Ri = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
+        pi = pp + r
+        if jt == "prismatic":
+            s = _apply_const(A, arm.axis[i])
+            pi = pi + s * q[:, j : j + 1]
+            r = pi - pp
+        R[i], p[i] = Ri, pi
+        if dyn:
+            assert qd is not None and qdd is not None
+            wp, alp, aop = w[par], al[par], ao[par]
+            assert wp is not None and alp is not None and aop is not None
+            aoi = aop + cross(alp, r) + cross(wp, cross(wp, r))
+            if j >= 0 and jt != "prismatic":
+                s = _apply_const(A, arm.axis[i])
+                sqd = s * qd[:, j : j + 1]
+                w[i] = wp + sqd
+                al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
+            else:
+                w[i], al[i] = wp, alp
+                if jt == "prismatic":
+                    aoi = aoi + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
+            ao[i] = aoi
+        b = body_at.get(i)
+        if b is None or arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any():
+            continue
+        m = arm.body_mass[b]
+        rc = _apply_const(Ri, arm.body_com[b])
+        c = pi + rc
+        if dyn:
+            wi, ali, aoi2 = w[i], al[i], ao[i]
+            assert wi is not None and ali is not None and aoi2 is not None
+            ac = aoi2 + cross(ali, rc) + cross(wi, cross(wi, rc))
+            f = m * (g_s - ac)
+            # I_S v = R I R^T v, evaluated in the link frame.
+            Ib = arm.body_inertia[b]
+            wl = np.einsum("tji,tj->ti", Ri, wi)
+            alpha_l = np.einsum("tji,tj->ti", Ri, ali)
+            hl = alpha_l @ Ib.T + cross(wl, wl @ Ib.T)
+            h = np.einsum("tij,tj->ti", Ri, hl)
+            out[:, :3] += f
+            out[:, 3:] += cross(c, f) - h
+        else:
+            f = m * np.broadcast_to(g_s, (n_t, 3))
+            out[:, :3] += f
+            out[:, 3:] += cross(c, f)
+    return out
+
+
+def _run(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, gravity_root: Array | None,
+         chunk: int) -> Array:
+    q = check_q(arm, q)
+    if qd is not None:
+        qd = check_q(arm, qd, "qd")
+    if qdd is not None:
+        qdd = check_q(arm, qdd, "qdd")
+    g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
+    out = np.empty((q.shape[0], 6))
+    for s in range(0, q.shape[0], chunk):
+        e = min(s + chunk, q.shape[0])
+        out[s:e] = _chunk_wrench(
+            arm, q[s:e], None if qd is None else qd[s:e], None if qdd is None else qdd[s:e], g_s
+        )
+    return out
+
+
+def gravity_wrench(arm: Arm, q: Array, gravity_root: Array | None = None,
+                   *, chunk: int = CHUNK) -> Array:
+    """w_gravity (T, 6) in S for joint positions q (T, n); gravity (3,) m/s² in the URDF root frame."""
+    return _run(arm, q, None, None, gravity_root, chunk)
+
+
+def sensor_wrench(arm: Arm, q: Array, qd: Array, qdd: Array, gravity_root: Array | None = None,
+                  *, chunk: int = CHUNK) -> Array:
+    """w_gravity + w_dynamics (T, 6) in S: what the contact-free arm exerts on the sensor.
+
+    q (T, n) rad or m, qd (T, n) per s, qdd (T, n) per s², gravity (3,) m/s² in the URDF root frame
+    (default -9.81 along its z).
+    """
+    return _run(arm, q, qd, qdd, gravity_root, chunk)
+
+
+def dynamics_wrench(arm: Arm, q: Array, qd: Array, qdd: Array, *, chunk: int = CHUNK) -> Array:
+    """w_dynamics (T, 6) in S alone (gravity excluded)."""
+    return _run(arm, q, qd, qdd, np.zeros(3), chunk)
