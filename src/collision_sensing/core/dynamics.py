@@ -9,16 +9,101 @@ computed in chunks that stay in cache. Wrenches are (T, 6): force N then torque 
 
 from __future__ import annotations
 
+from functools import lru_cache
+from typing import Any
+
 import numpy as np
 
+from . import _ne_kernel
 from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
 from .model import Arm
-from .transforms import Array, cross
+from .transforms import Array, cross, skew
 
 #: Default gravity in the URDF root frame, m/s².
 GRAVITY_ROOT: Array = np.array([0.0, 0.0, -9.81])
 #: Samples per chunk: small enough for the working set to stay in cache, large enough for numpy.
 CHUNK = 4096
+#: Use the compiled kernel when numba is installed (False forces the numpy path, e.g. in tests).
+USE_KERNEL = True
+
+
+@lru_cache(maxsize=32)
+def _packed(arm: Arm) -> tuple[Any, ...]:
+    """The arm's constants as flat arrays for the compiled kernel, fixed joints folded away.
+
+    Kernel nodes are S (node 0) and the links moved by a joint; a fixed link becomes part of the
+    nearest such node (its transform pre-composed), and everything rigidly on S becomes one body at
+    node 0, whose wrench is its weight alone.
+    """
+    n_l = len(arm.link_names)
+    code = {
+        "revolute": _ne_kernel.REVOLUTE,
+        "continuous": _ne_kernel.REVOLUTE,
+        "prismatic": _ne_kernel.PRISMATIC,
+    }
+    node_of = [0] * n_l
+    T_node_link = [np.eye(4)] * n_l
+    nodes = [0]
+    for i in range(1, n_l):
+        if arm.joint_index[i] >= 0:
+            node_of[i] = len(nodes)
+            nodes.append(i)
+        else:
+            node_of[i] = node_of[arm.parent[i]]
+            T_node_link[i] = T_node_link[arm.parent[i]] @ arm.T_parent_link[i]
+    n_n = len(nodes)
+    parent = np.zeros(n_n, dtype=np.int64)
+    jidx = -np.ones(n_n, dtype=np.int64)
+    jtype = np.zeros(n_n, dtype=np.int64)
+    Ro = np.zeros((n_n, 3, 3))
+    to = np.zeros((n_n, 3))
+    axis = np.zeros((n_n, 3))
+    K1 = np.zeros((n_n, 3, 3))
+    for k, i in enumerate(nodes[1:], start=1):
+        par = arm.parent[i]
+        T = T_node_link[par] @ arm.T_parent_link[i]
+        parent[k] = node_of[par]
+        jidx[k] = arm.joint_index[i]
+        jtype[k] = code[arm.joint_type[i]]
+        Ro[k], to[k], axis[k], K1[k] = T[:3, :3], T[:3, 3], arm.axis[i], skew(arm.axis[i])
+    # Bodies: one per moving node (as in Arm), plus the ground body merged into node 0.
+    body = -np.ones(n_n, dtype=np.int64)
+    mass: list[float] = []
+    com: list[Array] = []
+    inertia: list[Array] = []
+    m0, first0 = 0.0, np.zeros(3)
+    for b, li in enumerate(arm.body_link):
+        if arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any():
+            continue
+        if arm.joint_index[li] >= 0:
+            body[node_of[li]] = len(mass)
+            mass.append(float(arm.body_mass[b]))
+            com.append(arm.body_com[b])
+            inertia.append(arm.body_inertia[b])
+        else:  # rigidly on S: only its weight acts, at its CoM in S
+            T = T_node_link[li]
+            m0 += arm.body_mass[b]
+            first0 += arm.body_mass[b] * (T[:3, :3] @ arm.body_com[b] + T[:3, 3])
+    if m0 > 0.0:
+        body[0] = len(mass)
+        mass.append(m0)
+        com.append(first0 / m0)
+        inertia.append(np.zeros((3, 3)))
+    RoK1 = np.einsum("lij,ljk->lik", Ro, K1)
+    return (
+        parent,
+        jidx,
+        jtype,
+        Ro,
+        to,
+        axis,
+        RoK1,
+        np.einsum("lij,ljk->lik", RoK1, K1),
+        body,
+        np.array(mass, dtype=float),
+        np.array(com, dtype=float).reshape(-1, 3),
+        np.array(inertia, dtype=float).reshape(-1, 3, 3),
+    )
 
 
 def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array) -> Array:
@@ -67,7 +152,7 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
                     aoi = aoi + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
             ao[i] = aoi
         b = body_at.get(i)
-        if b is None or arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any():
+        if b is None or (arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any()):
             continue
         m = arm.body_mass[b]
         rc = _apply_const(Ri, arm.body_com[b])
@@ -92,8 +177,9 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
     return out
 
 
-def _run(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, gravity_root: Array | None,
-         chunk: int) -> Array:
+def _run(
+    arm: Arm, q: Array, qd: Array | None, qdd: Array | None, gravity_root: Array | None, chunk: int
+) -> Array:
     q = check_q(arm, q)
     if qd is not None:
         qd = check_q(arm, qd, "qd")
@@ -101,6 +187,12 @@ def _run(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, gravity_root: 
         qdd = check_q(arm, qdd, "qdd")
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.empty((q.shape[0], 6))
+    if USE_KERNEL and _ne_kernel.kernel is not None:
+        dyn = qd is not None and qdd is not None
+        _ne_kernel.kernel(
+            *_packed(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
+        )
+        return out
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
         out[s:e] = _chunk_wrench(
@@ -109,14 +201,22 @@ def _run(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, gravity_root: 
     return out
 
 
-def gravity_wrench(arm: Arm, q: Array, gravity_root: Array | None = None,
-                   *, chunk: int = CHUNK) -> Array:
+def gravity_wrench(
+    arm: Arm, q: Array, gravity_root: Array | None = None, *, chunk: int = CHUNK
+) -> Array:
     """w_gravity (T, 6) in S for joint positions q (T, n); gravity (3,) m/s² in the URDF root frame."""
     return _run(arm, q, None, None, gravity_root, chunk)
 
 
-def sensor_wrench(arm: Arm, q: Array, qd: Array, qdd: Array, gravity_root: Array | None = None,
-                  *, chunk: int = CHUNK) -> Array:
+def sensor_wrench(
+    arm: Arm,
+    q: Array,
+    qd: Array,
+    qdd: Array,
+    gravity_root: Array | None = None,
+    *,
+    chunk: int = CHUNK,
+) -> Array:
     """w_gravity + w_dynamics (T, 6) in S: what the contact-free arm exerts on the sensor.
 
     q (T, n) rad or m, qd (T, n) per s, qdd (T, n) per s², gravity (3,) m/s² in the URDF root frame
@@ -128,3 +228,13 @@ def sensor_wrench(arm: Arm, q: Array, qd: Array, qdd: Array, gravity_root: Array
 def dynamics_wrench(arm: Arm, q: Array, qd: Array, qdd: Array, *, chunk: int = CHUNK) -> Array:
     """w_dynamics (T, 6) in S alone (gravity excluded)."""
     return _run(arm, q, qd, qdd, np.zeros(3), chunk)
+
+
+def contact_wrench(point: Array, force: Array) -> Array:
+    """h(c, p) = (p, c x p): the wrench (N, 6) on the sensor of point forces p (N, 3) N at c (N, 3) m."""
+    point = np.atleast_2d(np.asarray(point, dtype=float))
+    force = np.atleast_2d(np.asarray(force, dtype=float))
+    out = np.empty((max(point.shape[0], force.shape[0]), 6))
+    out[:, :3] = force
+    cross(point, force, out=out[:, 3:])
+    return out

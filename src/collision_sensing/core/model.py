@@ -252,7 +252,7 @@ def build_arm(model: RobotModel, sensor_link: str) -> Arm:
     second = np.zeros((nb, 3, 3))  # inertia about the body frame origin
     for i in range(1, len(names)):
         inert = model.links[names[i]].inertial
-        if inert is None or inert.mass == 0.0 and not inert.inertia.any():
+        if inert is None or (inert.mass == 0.0 and not inert.inertia.any()):
             continue
         b = body_of[i]
         R = T_body_link[i][:3, :3]

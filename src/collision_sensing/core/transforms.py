@@ -71,12 +71,14 @@ def rotate(R: Array, v: Array) -> Array:
     """Apply stacked rotations (T, 3, 3) to stacked vectors (T, 3) or one vector (3,)."""
     if v.ndim == 1:
         return (R.reshape(-1, 3) @ v).reshape(R.shape[:-1])
-    return np.einsum("...ij,...j->...i", R, v)
+    out: Array = np.einsum("...ij,...j->...i", R, v)
+    return out
 
 
 def rotate_transposed(R: Array, v: Array) -> Array:
     """Apply the inverses (transposes) of stacked rotations (T, 3, 3) to vectors (T, 3)."""
-    return np.einsum("...ji,...j->...i", R, v)
+    out: Array = np.einsum("...ji,...j->...i", R, v)
+    return out
 
 
 def axis_angle_matrices(axis: Array, angle: Array) -> Array:

@@ -41,7 +41,9 @@ def load_urdf(source: str, *, origin: str = "URDF") -> RobotModel:
     if len(source) > MAX_URDF_BYTES:
         raise ModelError(f"{origin}: URDF is {len(source)} bytes, over the {MAX_URDF_BYTES} limit.")
     try:
-        root = SafeET.fromstring(source, forbid_dtd=False, forbid_entities=True, forbid_external=True)
+        root = SafeET.fromstring(
+            source, forbid_dtd=False, forbid_entities=True, forbid_external=True
+        )
     except DefusedXmlException as err:
         raise ModelError(
             f"{origin}: URDF refused: it declares XML entities or external references ({err}); "
@@ -82,8 +84,11 @@ def _floats(text: str | None, n: int, where: str, default: tuple[float, ...] | N
 
 
 def _float(el: ET.Element, attr: str, where: str, default: float | None = None) -> float:
-    return float(_floats(el.get(attr), 1, f"{where} attribute '{attr}'",
-                         None if default is None else (default,))[0])
+    return float(
+        _floats(
+            el.get(attr), 1, f"{where} attribute '{attr}'", None if default is None else (default,)
+        )[0]
+    )
 
 
 def _origin(parent: ET.Element, where: str) -> Array:
@@ -156,8 +161,17 @@ def _parse_collision(el: ET.Element, link: str, k: int, where: str) -> list[Prim
         if r <= 0 or length <= 0:
             raise ModelError(f"{w} <cylinder> radius and length must be positive.")
         caps = g.get("caps")
-        return [Primitive("cylinder", link, name, T, radius=r, length=length,
-                          caps=True if caps is None else _bool(caps, f"{w} <cylinder caps>"))]
+        return [
+            Primitive(
+                "cylinder",
+                link,
+                name,
+                T,
+                radius=r,
+                length=length,
+                caps=True if caps is None else _bool(caps, f"{w} <cylinder caps>"),
+            )
+        ]
     if g.tag == "box":
         size = _floats(g.get("size"), 3, f"{w} <box size>", None)
         if (size <= 0).any():
@@ -235,8 +249,12 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
         child_of[child] = jname
         T = _origin(el, where)
         axis_el = el.find("axis")
-        axis = _floats(None if axis_el is None else axis_el.get("xyz"), 3, f"{where} <axis xyz>",
-                       (1.0, 0.0, 0.0))
+        axis = _floats(
+            None if axis_el is None else axis_el.get("xyz"),
+            3,
+            f"{where} <axis xyz>",
+            (1.0, 0.0, 0.0),
+        )
         n = float(np.linalg.norm(axis))
         if jtype != "fixed" and n < 1e-12:
             raise ModelError(f"{where} <axis xyz> is zero.")
@@ -263,10 +281,10 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     reached = {roots[0]}
     stack = [roots[0]]
     while stack:
-        for c in by_parent.get(stack.pop(), []):
-            if c not in reached:
-                reached.add(c)
-                stack.append(c)
+        for child_name in by_parent.get(stack.pop(), []):
+            if child_name not in reached:
+                reached.add(child_name)
+                stack.append(child_name)
     unreached = [ln for ln in links if ln not in reached]
     if unreached:
         raise ModelError(

@@ -1,0 +1,83 @@
+"""Pinocchio as the independent reference for the sensor wrench (test helper, not part of cs).
+
+The subtree above the sensor is rebuilt as its own URDF, rooted at the sensor link with that link's
+inertial removed, and loaded with a free-flyer root held at identity: rnea's first six entries are then
+the wrench the support exerts on the arm, in the sensor frame, torque about its origin; the wrench on
+the sensor is its negative.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+ERD = Path(pin.__file__).resolve()
+for _up in ERD.parents:
+    cand = _up / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+    if cand.is_dir():
+        ERD_ROBOTS: Path | None = cand
+        break
+else:  # pragma: no cover - example-robot-data missing
+    ERD_ROBOTS = None
+
+
+def subtree_urdf(urdf: str, sensor_link: str) -> str:
+    """URDF text of the links distal to `sensor_link`, rooted there, the sensor's inertial removed."""
+    root = ET.fromstring(urdf)
+    children: dict[str, list[ET.Element]] = {}
+    for j in root.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    keep_links, keep_joints = {sensor_link}, []
+    stack = [sensor_link]
+    while stack:
+        for j in children.get(stack.pop(), []):
+            c = j.find("child").get("link")
+            keep_links.add(c)
+            keep_joints.append(j)
+            stack.append(c)
+    out = ET.Element("robot", {"name": root.get("name", "robot")})
+    for link in root.findall("link"):
+        if link.get("name") in keep_links:
+            new = ET.SubElement(out, "link", {"name": link.get("name")})
+            if link.get("name") != sensor_link:
+                for el in link.findall("inertial"):
+                    new.append(el)
+    for j in keep_joints:
+        for lim in j.findall("limit"):
+            lim.attrib.setdefault("effort", "100")
+            lim.attrib.setdefault("velocity", "10")
+        out.append(j)
+    return ET.tostring(out, encoding="unicode")
+
+
+class PinocchioSensor:
+    """Sensor-frame wrench of the arm above `sensor_link`, one sample at a time, via Pinocchio."""
+
+    def __init__(self, urdf: str, sensor_link: str, joint_names: tuple[str, ...]):
+        self.model = pin.buildModelFromXML(
+            subtree_urdf(urdf, sensor_link), pin.JointModelFreeFlyer()
+        )
+        self.data = self.model.createData()
+        ids = [self.model.getJointId(n) for n in joint_names]
+        self.iq = [self.model.idx_qs[i] for i in ids]
+        self.nq = [self.model.nqs[i] for i in ids]  # 2 for continuous joints: (cos, sin)
+        self.iv = [self.model.idx_vs[i] for i in ids]
+
+    def wrench(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, g_s: np.ndarray) -> np.ndarray:
+        """(6,) wrench on the sensor for one state; g_s (3,) gravity in the sensor frame."""
+        m = self.model
+        m.gravity.linear = np.asarray(g_s, dtype=float)
+        qf = pin.neutral(m)
+        v = np.zeros(m.nv)
+        a = np.zeros(m.nv)
+        for k, (iq, nq) in enumerate(zip(self.iq, self.nq, strict=True)):
+            if nq == 2:
+                qf[iq], qf[iq + 1] = np.cos(q[k]), np.sin(q[k])
+            else:
+                qf[iq] = q[k]
+        v[self.iv] = qd
+        a[self.iv] = qdd
+        return -pin.rnea(m, self.data, qf, v, a)[:6].copy()
