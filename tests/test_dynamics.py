@@ -168,3 +168,59 @@ def test_sensor_links_own_mass_is_not_measured():
     a = build_arm(_load(urdf), "ft_sensor")
     b = build_arm(_load(builtin_urdf("paper-arm")), "ft_sensor")
     assert a.total_mass == pytest.approx(b.total_mass)
+
+
+@pytest.mark.parametrize(("name", "urdf", "sensor"), _robots(), ids=lambda v: str(v)[:12])
+def test_joint_torques_match_pinocchio_rnea(name, urdf, sensor):
+    import pinocchio as pin
+
+    from collision_sensing.core.dynamics import joint_torques
+
+    arm = build_arm(_load(urdf), sensor)
+    ref = PinocchioSensor(urdf, sensor, arm.joint_names)
+    rng = np.random.default_rng(17)
+    q, qd, qdd = _random_states(arm, 60, rng)
+    ours = joint_torques(arm, q, qd, qdd, chunk=25)
+    m, d = ref.model, ref.data
+    m.gravity.linear = arm.gravity_in_sensor(G)
+    theirs = np.empty_like(ours)
+    for t in range(len(q)):
+        qf, v, a = pin.neutral(m), np.zeros(m.nv), np.zeros(m.nv)
+        qf[ref.iq], v[ref.iv], a[ref.iv] = q[t], qd[t], qdd[t]
+        theirs[t] = pin.rnea(m, d, qf, v, a)[ref.iv]
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
+
+
+def test_contact_joint_torques_match_pinocchio_external_force():
+    import pinocchio as pin
+
+    from collision_sensing.core.dynamics import contact_joint_torques
+    from collision_sensing.core.kinematics import forward_kinematics, joint_axes
+
+    urdf = builtin_urdf("paper-arm")
+    arm = build_arm(_load(urdf), "ft_sensor")
+    ref = PinocchioSensor(urdf, "ft_sensor", arm.joint_names)
+    m, d = ref.model, ref.data
+    m.gravity.linear = np.zeros(3)
+    rng = np.random.default_rng(2)
+    q = rng.uniform(-1, 1, (8, 3))
+    poses = forward_kinematics(arm, q)
+    z, o = joint_axes(arm, poses)
+    link = np.array([2, 3, 4, 4, 2, 3, 4, 1])  # link1..link3 (and link0: no joint carries it)
+    c = poses.p[np.arange(8), link] + rng.normal(scale=0.05, size=(8, 3))
+    p = rng.normal(scale=30, size=(8, 3))
+    ours = contact_joint_torques(arm, z, o, link, c, p)
+    for t in range(8):
+        qf = pin.neutral(m)
+        qf[ref.iq] = q[t]
+        pin.forwardKinematics(m, d, qf)
+        fext = [pin.Force.Zero() for _ in range(m.njoints)]
+        lname = arm.link_names[link[t]]
+        jid = m.frames[m.getFrameId(lname)].parentJoint
+        if jid > 1:  # attached to a moving joint (1 is the free flyer)
+            oMi = d.oMi[jid]
+            f_world = pin.Force(p[t], np.cross(c[t], p[t]))
+            fext[jid] = oMi.actInv(f_world)
+        tau = pin.rnea(m, d, qf, np.zeros(m.nv), np.zeros(m.nv), fext)[ref.iv]
+        # With the contact the motors supply tau (pinocchio) = 0 - J^T p = -ours.
+        np.testing.assert_allclose(-tau, ours[t], atol=1e-10)

@@ -47,7 +47,12 @@ def test_cli_help_and_version():
     exe = [sys.executable, "-m", "collision_sensing"]
     out = subprocess.run([*exe, "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == f"cs (collision-sensing) {collision_sensing.__version__}"
-    out = subprocess.run([*exe, "--help"], capture_output=True, text=True, check=True,
-                         env={**os.environ, "COLUMNS": "100"})
+    out = subprocess.run(
+        [*exe, "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "COLUMNS": "100"},
+    )
     assert "Usage: cs" in out.stdout
     assert "--version" in out.stdout

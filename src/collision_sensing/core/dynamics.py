@@ -106,9 +106,18 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
     )
 
 
-def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array) -> Array:
+def _body_wrenches(
+    arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array
+) -> tuple[Array, Array, Array, Array]:
+    """Per body the wrench its motion and weight need, about S's origin, in S: (F, N) each (T, B, 3).
+
+    F_b = m_b (a_b - g), N_b = c_b x F_b + I_b alpha_b + omega_b x I_b omega_b (zero velocities and
+    accelerations when qd or qdd is None). Also every movable joint's axis z and origin o (T, n, 3).
+    The arm exerts -sum_b (F_b, N_b) on the sensor.
+    """
     n_t = q.shape[0]
     n_l = len(arm.link_names)
+    n_b = len(arm.body_link)
     dyn = qd is not None and qdd is not None
     R: list[Array | None] = [None] * n_l
     p: list[Array | None] = [None] * n_l
@@ -118,7 +127,10 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
     eye = np.broadcast_to(np.eye(3), (n_t, 3, 3))
     zero = np.zeros((n_t, 3))
     R[0], p[0], w[0], al[0], ao[0] = eye, zero, zero, zero, zero
-    out = np.zeros((n_t, 6))
+    F = np.zeros((n_t, n_b, 3))
+    N = np.zeros((n_t, n_b, 3))
+    z = np.zeros((n_t, arm.n_joints, 3))
+    o = np.zeros((n_t, arm.n_joints, 3))
     body_at = {li: b for b, li in enumerate(arm.body_link)}
     for i in range(1, n_l):
         par = arm.parent[i]
@@ -131,10 +143,12 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
         jt = arm.joint_type[i]
         Ri = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
         pi = pp + r
+        s = _apply_const(A, arm.axis[i])
         if jt == "prismatic":
-            s = _apply_const(A, arm.axis[i])
             pi = pi + s * q[:, j : j + 1]
             r = pi - pp
+        if j >= 0:
+            z[:, j], o[:, j] = s, pi
         R[i], p[i] = Ri, pi
         if dyn:
             assert qd is not None and qdd is not None
@@ -142,7 +156,6 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
             assert wp is not None and alp is not None and aop is not None
             aoi = aop + cross(alp, r) + cross(wp, cross(wp, r))
             if j >= 0 and jt != "prismatic":
-                s = _apply_const(A, arm.axis[i])
                 sqd = s * qd[:, j : j + 1]
                 w[i] = wp + sqd
                 al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
@@ -161,19 +174,71 @@ def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: 
             wi, ali, aoi2 = w[i], al[i], ao[i]
             assert wi is not None and ali is not None and aoi2 is not None
             ac = aoi2 + cross(ali, rc) + cross(wi, cross(wi, rc))
-            f = m * (g_s - ac)
+            f = m * (ac - g_s)
             # I_S v = R I R^T v, evaluated in the link frame.
             Ib = arm.body_inertia[b]
             wl = np.einsum("tji,tj->ti", Ri, wi)
             alpha_l = np.einsum("tji,tj->ti", Ri, ali)
             hl = alpha_l @ Ib.T + cross(wl, wl @ Ib.T)
-            h = np.einsum("tij,tj->ti", Ri, hl)
-            out[:, :3] += f
-            out[:, 3:] += cross(c, f) - h
+            N[:, b] = cross(c, f) + np.einsum("tij,tj->ti", Ri, hl)
         else:
-            f = m * np.broadcast_to(g_s, (n_t, 3))
-            out[:, :3] += f
-            out[:, 3:] += cross(c, f)
+            f = np.broadcast_to(-m * g_s, (n_t, 3)).copy()
+            N[:, b] = cross(c, f)
+        F[:, b] = f
+    return F, N, z, o
+
+
+def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array) -> Array:
+    F, N, _, _ = _body_wrenches(arm, q, qd, qdd, g_s)
+    out = np.empty((q.shape[0], 6))
+    out[:, :3] = -F.sum(axis=1)
+    out[:, 3:] = -N.sum(axis=1)
+    return out
+
+
+@lru_cache(maxsize=32)
+def _joint_bodies(arm: Arm) -> tuple[tuple[int, ...], ...]:
+    """For each movable joint, the bodies it carries (those distal to it)."""
+    out = []
+    for li in arm.joint_link:
+        out.append(tuple(b for b, bl in enumerate(arm.body_link) if li in arm.ancestors(bl)))
+    return tuple(out)
+
+
+def joint_torques(
+    arm: Arm,
+    q: Array,
+    qd: Array,
+    qdd: Array,
+    gravity_root: Array | None = None,
+    *,
+    chunk: int = CHUNK,
+) -> Array:
+    """Inverse dynamics: the torque (force for a prismatic joint) every movable joint must supply,
+    (T, n) N m or N, for the contact-free arm in state (q, qd, qdd) (T, n) with its base fixed.
+
+    tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
+    link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
+    `contact_joint_torques`).
+    """
+    q = check_q(arm, q)
+    qd = check_q(arm, qd, "qd")
+    qdd = check_q(arm, qdd, "qdd")
+    g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
+    carried = _joint_bodies(arm)
+    out = np.zeros((q.shape[0], arm.n_joints))
+    for s in range(0, q.shape[0], chunk):
+        e = min(s + chunk, q.shape[0])
+        F, N, z, o = _body_wrenches(arm, q[s:e], qd[s:e], qdd[s:e], g_s)
+        for k, bodies in enumerate(carried):
+            if not bodies:
+                continue
+            Fk = F[:, list(bodies)].sum(axis=1)
+            Nk = N[:, list(bodies)].sum(axis=1)
+            if arm.joint_type[arm.joint_link[k]] == "prismatic":  # a force along the axis
+                out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Fk)
+            else:
+                out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Nk - cross(o[:, k], Fk))
     return out
 
 
@@ -238,3 +303,27 @@ def contact_wrench(point: Array, force: Array) -> Array:
     out[:, :3] = force
     cross(point, force, out=out[:, 3:])
     return out
+
+
+def contact_joint_torques(
+    arm: Arm, z: Array, o: Array, link: Array, point: Array, force: Array
+) -> Array:
+    """External joint torques of point contacts: tau_k = z_k . ((c - o_k) x p) for every joint k
+    that carries the contact's link, 0 for the others, shape (T, n).
+
+    z, o (T, n, 3) joint axes and origins in S (from `kinematics.joint_axes`); link (T,) indices
+    into `arm.link_names`; point c and force p (T, 3) in S, m and N. The motors answer with the
+    opposite torque: a contact changes the measured joint torques by -tau.
+    """
+    link = np.asarray(link, dtype=np.int64)
+    carries = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
+    for i in range(len(arm.link_names)):
+        carries[i, arm.joints_supporting(i)] = True
+    lever = np.asarray(point)[:, None, :] - o
+    m = cross(lever, np.broadcast_to(np.asarray(force)[:, None, :], lever.shape))
+    tau = np.einsum("tki,tki->tk", z, m)
+    # prismatic joints carry the force along their axis, not a moment
+    for k, li in enumerate(arm.joint_link):
+        if arm.joint_type[li] == "prismatic":
+            tau[:, k] = np.einsum("ti,ti->t", z[:, k], force)
+    return np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau, 0.0)
