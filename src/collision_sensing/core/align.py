@@ -1,0 +1,155 @@
+"""Bring joint states and currents onto the F/T stamps: cleaning, interpolation, smoothed derivatives.
+
+Joint positions are interpolated with a cubic spline through their own (jittered, slower) stamps onto a
+uniform grid at the F/T rate, then q, q̇ and q̈ come from a centred Savitzky-Golay fit there (logged
+velocities are used for q̇ when present), then they are read off at the F/T stamps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import savgol_filter
+
+from ..errors import DataError
+from .transforms import Array
+
+
+@dataclass(frozen=True, eq=False)
+class Aligned:
+    """Arrays on the F/T stamps.
+
+    t_ns (T,) int64; wrench (T, 6) raw (sign applied); q, qd, qdd (T, n) rad, rad/s, rad/s²;
+    valid (T,) bool: joint data cover the sample (no gap, no extrapolation); current (T, m) A or None.
+    notes: what was dropped or repaired, for the user.
+    """
+
+    t_ns: np.ndarray
+    wrench: Array
+    q: Array
+    qd: Array
+    qdd: Array
+    valid: np.ndarray
+    current: Array | None
+    notes: tuple[str, ...]
+
+
+def clean_stamps(t_ns: np.ndarray, values: Array, what: str) -> tuple[np.ndarray, Array, list[str]]:
+    """Sort by stamp, drop duplicate stamps and rows with NaN or inf; return notes saying how many."""
+    notes: list[str] = []
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    values = np.asarray(values, dtype=float)
+    finite = np.isfinite(values).all(axis=1) if values.ndim == 2 else np.isfinite(values)
+    if not finite.all():
+        notes.append(f"{what}: dropped {int((~finite).sum())} samples with NaN or infinite values")
+        t_ns, values = t_ns[finite], values[finite]
+    if t_ns.size > 1 and (np.diff(t_ns) < 0).any():
+        n_back = int((np.diff(t_ns) < 0).sum())
+        notes.append(f"{what}: {n_back} stamps went backwards; samples sorted by stamp")
+        order = np.argsort(t_ns, kind="stable")
+        t_ns, values = t_ns[order], values[order]
+    if t_ns.size > 1:
+        dup = np.concatenate([[False], np.diff(t_ns) == 0])  # keep the first of equal stamps
+        if dup.any():
+            notes.append(f"{what}: dropped {int(dup.sum())} samples with duplicate stamps")
+            t_ns, values = t_ns[~dup], values[~dup]
+    return t_ns, values, notes
+
+
+def _uniform_grid(t_ns: np.ndarray) -> tuple[np.ndarray, float]:
+    dt = float(np.median(np.diff(t_ns))) if t_ns.size > 1 else 1e6
+    n = round((t_ns[-1] - t_ns[0]) / dt) + 1
+    return t_ns[0] + np.round(np.arange(n) * dt).astype(np.int64), dt * 1e-9
+
+
+def align(
+    ft_t_ns: np.ndarray,
+    wrench: Array,
+    joint_t_ns: np.ndarray,
+    q: Array,
+    *,
+    qd: Array | None = None,
+    current_t_ns: np.ndarray | None = None,
+    current: Array | None = None,
+    wrench_sign: float = 1.0,
+    derivative_window_s: float = 0.041,
+    derivative_polyorder: int = 3,
+    max_joint_gap_s: float = 0.1,
+) -> Aligned:
+    """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`."""
+    notes: list[str] = []
+    t, w, n1 = clean_stamps(ft_t_ns, wrench, "F/T")
+    notes += n1
+    if t.size < 2:
+        raise DataError("the F/T channel has fewer than two usable samples.")
+    cols = q.shape[1]
+    jv = q if qd is None else np.concatenate([q, qd], axis=1)
+    tj, jv, n2 = clean_stamps(joint_t_ns, jv, "joints")
+    notes += n2
+    if tj.size < 4:
+        raise DataError("the joint channel has fewer than four usable samples.")
+    qj = jv[:, :cols]
+    qdj = None if qd is None else jv[:, cols:]
+
+    grid, h = _uniform_grid(t)
+    win = max(derivative_polyorder + 2, round(derivative_window_s / h) | 1)
+    ts = (tj - tj[0]) * 1e-9
+    gs = (grid - tj[0]) * 1e-9
+    gs_c = gs
+    q_grid = CubicSpline(ts, qj, axis=0)(gs_c)  # extrapolates a little past the joint data
+    n_g = q_grid.shape[0]
+    win = min(win, n_g if n_g % 2 else n_g - 1)
+    if win <= derivative_polyorder:
+        raise DataError("the log is too short to differentiate the joint positions.")
+
+    def sg(v: Array, deriv: int) -> Array:
+        out: Array = savgol_filter(
+            v, win, derivative_polyorder, deriv=deriv, delta=h, axis=0, mode="interp"
+        )
+        return out
+
+    q_s = sg(q_grid, 0)
+    if qdj is None:
+        qd_s, qdd_s = sg(q_grid, 1), sg(q_grid, 2)
+    else:
+        qd_grid = CubicSpline(ts, qdj, axis=0)(gs_c)
+        qd_s, qdd_s = sg(qd_grid, 0), sg(qd_grid, 1)
+
+    def at_ft(v: Array) -> Array:
+        out = np.empty((t.size, v.shape[1]))
+        for k in range(v.shape[1]):
+            out[:, k] = np.interp(t, grid, v[:, k])
+        return out
+
+    # F/T samples not covered by joint data: outside its span, or inside a gap.
+    valid = (t >= tj[0]) & (t <= tj[-1])
+    gaps = np.flatnonzero(np.diff(tj) > max_joint_gap_s * 1e9)
+    for g in gaps:
+        valid &= ~((t > tj[g]) & (t < tj[g + 1]))
+    if gaps.size:
+        notes.append(
+            f"joints: {gaps.size} gaps longer than {max_joint_gap_s * 1e3:.0f} ms; "
+            "F/T samples inside them are not analysed"
+        )
+    n_out = int((~valid).sum())
+    if n_out and not gaps.size:
+        notes.append(
+            f"joints: {n_out} F/T samples lie outside the joint data's time span and are "
+            "not analysed"
+        )
+
+    cur = None
+    if current is not None and current_t_ns is not None:
+        tc, cv, n3 = clean_stamps(current_t_ns, current, "currents")
+        notes += n3
+        if tc.size >= 2:
+            cur = np.empty((t.size, cv.shape[1]))
+            for k in range(cv.shape[1]):
+                cur[:, k] = np.interp(t, tc, cv[:, k])
+        else:
+            notes.append("currents: fewer than two usable samples; currents not used")
+    return Aligned(
+        t, wrench_sign * w, at_ft(q_s), at_ft(qd_s), at_ft(qdd_s), valid, cur, tuple(notes)
+    )

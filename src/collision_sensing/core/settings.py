@@ -1,0 +1,78 @@
+"""Every tunable of the pipeline, with its default: the settings file (TOML) maps onto this.
+
+Units are in the names. A None noise level means "estimate it from the log".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from ..errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Pipeline settings (see the README's settings section for the TOML form)."""
+
+    # measurement model
+    wrench_sign: float = 1.0
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    torque_constants: dict[str, float] = field(default_factory=dict)  # joint -> N m per A
+    # noise: 1-sigma per F/T sample (N, N m) and per current sample (A); None = estimate
+    noise_force_n: float | None = None
+    noise_torque_nm: float | None = None
+    noise_current_a: float | None = None
+    # alignment: Savitzky-Golay differentiation of q
+    derivative_window_s: float = 0.041
+    derivative_polyorder: int = 3
+    max_joint_gap_s: float = 0.1
+    # offset: robust per-block medians of contact-free residual, interpolated
+    offset_window_s: float = 5.0
+    # detection: causal, against a local baseline
+    detect_window_s: float = 0.002
+    baseline_window_s: float = 0.2
+    baseline_gap_s: float = 0.01
+    false_alarm_per_sample: float = 1e-10
+    release_probability: float = 1e-4
+    min_duration_s: float = 0.01
+    merge_gap_s: float = 0.02
+    onset_search_s: float = 0.1
+    # localisation
+    solver: str = "wls"
+    contact_lowpass_hz: float = 50.0
+    central_fraction: float = 0.8
+    min_force_n: float = 2.0
+
+    def with_values(self, values: dict[str, Any], *, origin: str = "settings") -> Settings:
+        """A copy with `values` applied; ConfigError naming an unknown key or a bad value."""
+        known = {f.name: f for f in fields(self)}
+        clean: dict[str, Any] = {}
+        for key, val in values.items():
+            if key not in known:
+                raise ConfigError(
+                    f"{origin}: unknown setting '{key}' (known: {', '.join(sorted(known))})."
+                )
+            default = getattr(self, key)
+            try:
+                if isinstance(default, dict):
+                    clean[key] = {str(k): float(v) for k, v in dict(val).items()}
+                elif isinstance(default, tuple):
+                    clean[key] = tuple(float(v) for v in val)
+                    if len(clean[key]) != len(default):
+                        raise ValueError(f"needs {len(default)} numbers")
+                elif key == "solver":
+                    if val not in ("wls", "paper"):
+                        raise ValueError("must be 'wls' or 'paper'")
+                    clean[key] = str(val)
+                elif isinstance(default, int) and not isinstance(default, bool):
+                    clean[key] = int(val)
+                elif default is None or isinstance(default, float):
+                    clean[key] = None if val is None else float(val)
+                else:
+                    clean[key] = val
+            except (TypeError, ValueError) as err:
+                raise ConfigError(
+                    f"{origin}: setting '{key}' = {val!r} is invalid: {err}."
+                ) from None
+        return replace(self, **clean)
