@@ -1,0 +1,325 @@
+"""A recording to collision events: align, compensate, detect, isolate, localise, summarise.
+
+This is the one composition of the core; `cs localize`, `cs export` and `cs batch` all call `run`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import PurePath
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from ..errors import DataError
+from .align import Aligned, align
+from .detect import Detection, detect
+from .dynamics import joint_torques, sensor_wrench
+from .kinematics import LinkPoses, forward_kinematics
+from .localize import localize
+from .model import Arm
+from .settings import Settings
+from .surfaces import arm_surfaces, nearest_on_link
+from .transforms import Array
+from .types import Event, Recording
+
+#: A current jump counts when it exceeds this many noise sigmas (the scale-free rule).
+JUMP_SIGMAS = 6.0
+#: Relative spread of link-frame points (in their own sigmas) above which a contact is sliding.
+SLIDE_SIGMAS = 6.0
+#: Half-width of the window around t_peak used for the force and for a sliding point, s.
+PEAK_WINDOW_S = 0.005
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True, eq=False)
+class SampleTrack:
+    """Per F/T sample localisation (NaN / -1 outside contacts): link (T,), point, force (T, 3) in S."""
+
+    link: np.ndarray
+    point: Array
+    force: Array
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Everything the pipeline computed for one recording.
+
+    aligned: the arrays on the F/T stamps; model_wrench (T, 6) w_gravity + w_dynamics; external
+    (T, 6) the compensated external wrench (offset removed); detection; events; track (per sample);
+    timings: seconds per phase; notes: warnings for the user.
+    """
+
+    arm: Arm
+    aligned: Aligned
+    model_wrench: Array
+    external: Array
+    detection: Detection
+    events: list[Event]
+    track: SampleTrack
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+
+def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarray, list[str]]:
+    """Column of each arm joint in a channel's names (-1 where absent), and notes on what is missing."""
+    index = {n: i for i, n in enumerate(names)}
+    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
+    notes = []
+    missing = [n for n, c in zip(arm.joint_names, cols, strict=True) if c < 0]
+    if missing:
+        notes.append(f"{what}: no data for joint(s) {', '.join(missing)} of the model; "
+                     "taken as 0")
+    return cols, notes
+
+
+def _take(x: Array | None, cols: np.ndarray) -> Array | None:
+    if x is None:
+        return None
+    out = np.zeros((x.shape[0], cols.size))
+    ok = cols >= 0
+    out[:, ok] = x[:, cols[ok]]
+    return out
+
+
+def noise_cov(settings: Settings) -> Array | None:
+    """The configured per-sample F/T noise covariance (6, 6), or None to estimate it."""
+    if settings.noise_force_n is None or settings.noise_torque_nm is None:
+        return None
+    return np.diag([settings.noise_force_n**2] * 3 + [settings.noise_torque_nm**2] * 3)
+
+
+def _lowpass_gain(fc_hz: float, fs_hz: float) -> tuple[np.ndarray | None, float]:
+    """Zero-phase Butterworth sections and the factor by which they reduce white-noise variance."""
+    if fc_hz <= 0 or fc_hz >= 0.45 * fs_hz:
+        return None, 1.0
+    sos = butter(2, fc_hz / (0.5 * fs_hz), output="sos")
+    imp = np.zeros(4001)
+    imp[2000] = 1.0
+    h = sosfiltfilt(sos, imp)
+    return sos, float((h**2).sum())
+
+
+def run(rec: Recording, arm: Arm, settings: Settings | None = None,
+        progress: Progress | None = None) -> Result:
+    """The whole pipeline on one recording (see the module docstring and METHOD.md section 5)."""
+    s = settings or Settings()
+    say = progress or (lambda _phase: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    notes: list[str] = list(rec.notes)
+
+    say("align")
+    jcols, n1 = joint_columns(arm, rec.joint_names, "joints")
+    notes += n1
+    qj = _take(rec.joint_position, jcols)
+    assert qj is not None
+    qdj = _take(rec.joint_velocity, jcols)
+    if qdj is not None and not np.isfinite(qdj).all():
+        qdj = None  # some messages lacked velocities: differentiate q instead
+    cur = None
+    kt = np.full(arm.n_joints, np.nan)
+    ccols = np.full(arm.n_joints, -1)
+    if rec.current is not None and rec.current_t_ns is not None:
+        ccols, _ = joint_columns(arm, rec.current_names, "currents")
+        cur = _take(rec.current, ccols)
+        for k, name in enumerate(arm.joint_names):
+            kt[k] = s.torque_constants.get(name, np.nan)
+    al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,
+               current_t_ns=rec.current_t_ns, current=cur, wrench_sign=s.wrench_sign,
+               derivative_window_s=s.derivative_window_s,
+               derivative_polyorder=s.derivative_polyorder, max_joint_gap_s=s.max_joint_gap_s)
+    notes += al.notes
+    timings["align"] = time.perf_counter() - t0
+
+    say("compensate")
+    t1 = time.perf_counter()
+    g = np.asarray(s.gravity, dtype=float)
+    model = sensor_wrench(arm, al.q, al.qd, al.qdd, g)
+    residual = al.wrench - model
+    timings["compensate"] = time.perf_counter() - t1
+
+    say("detect")
+    t1 = time.perf_counter()
+    det = detect(al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
+                 detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
+                 baseline_gap_s=s.baseline_gap_s, false_alarm_per_sample=s.false_alarm_per_sample,
+                 release_probability=s.release_probability, min_duration_s=s.min_duration_s,
+                 merge_gap_s=s.merge_gap_s, onset_search_s=s.onset_search_s,
+                 offset_window_s=s.offset_window_s)
+    external = residual - det.offset
+    timings["detect"] = time.perf_counter() - t1
+
+    say("localise")
+    t1 = time.perf_counter()
+    n = al.t_ns.size
+    track = SampleTrack(-np.ones(n, dtype=np.int64), np.full((n, 3), np.nan), np.full((n, 3), np.nan))
+    events: list[Event] = []
+    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
+    sos, var_gain = _lowpass_gain(s.contact_lowpass_hz, 1.0 / dt_s)
+    cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
+    log_name = PurePath(rec.source).name if rec.source else ""
+    for k, (a, b) in enumerate(det.events):
+        ev = _event(arm, al, residual, det, k, int(a), int(b), sos, var_gain, kt, cur_sigma, s,
+                    track, log_name, len(events) + 1)
+        if ev is not None:
+            events.append(ev)
+    timings["localise"] = time.perf_counter() - t1
+    timings["total"] = time.perf_counter() - t0
+    return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
+
+
+def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> Array | None:
+    """Per-joint current noise (A), from settings or from sample-to-sample differences."""
+    if current is None:
+        return None
+    if s.noise_current_a is not None:
+        return np.full(current.shape[1], s.noise_current_a)
+    free = ~contact
+    d = np.diff(current[free], axis=0) if free.sum() > 10 else np.diff(current, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0) * 1.4826 / np.sqrt(2.0)
+    return np.maximum(mad, 1e-9)
+
+
+def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: int, b: int,
+           sos: np.ndarray | None, var_gain: float, kt: Array, cur_sigma: Array | None,
+           s: Settings, track: SampleTrack, log_name: str, number: int) -> Event | None:
+    n = al.t_ns.size
+    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
+    W = max(5, round(s.baseline_window_s / dt_s))
+    gap = max(1, round(s.baseline_gap_s / dt_s))
+    pad = max(10, round(0.05 / dt_s))
+    # The contact's own wrench: the residual against the level just before it (which also takes
+    # out slowly varying model error), zero-phase filtered over a padded window.
+    lo, hi = max(0, a - pad), min(n, b + pad)
+    base = det.baseline[k]
+    w = residual[lo:hi] - base
+    if sos is not None and w.shape[0] > 15:
+        w = sosfiltfilt(sos, w, axis=0)
+    w = w[a - lo : b - lo]
+    idx = np.arange(a, b)
+    fn = np.linalg.norm(w[:, :3], axis=1)
+    peak = float(fn.max(initial=0.0))
+    if peak < s.min_force_n:
+        return None
+    use = fn >= max(s.min_force_n, 0.2 * peak)
+    sub = idx[use]
+    q = al.q[sub]
+    poses = forward_kinematics(arm, q)
+    cov = det.cov * var_gain
+
+    # External joint torques from the currents (model-based), or which joints jumped (scale-free).
+    jt, tcov, jumps = None, None, None
+    if al.current is not None and cur_sigma is not None:
+        b_lo, b_hi = max(0, a - gap - W), max(1, a - gap)
+        if np.isfinite(kt).any():
+            known = np.isfinite(kt)
+            kk = np.where(known, kt, 0.0)
+            rows = np.concatenate([np.arange(b_lo, b_hi), sub])
+            tau_model = joint_torques(arm, al.q[rows], al.qd[rows], al.qdd[rows],
+                                      np.asarray(s.gravity, dtype=float))
+            rho = al.current[rows] * kk - tau_model
+            bias = rho[: b_hi - b_lo].mean(axis=0)
+            jt = -(rho[b_hi - b_lo :] - bias)
+            var = (cur_sigma * kk) ** 2 * (1.0 + 1.0 / max(1, b_hi - b_lo))
+            tcov = np.diag(np.where(known, np.maximum(var, 1e-12), 1e6))
+            jt[:, ~known] = 0.0
+        else:
+            before = al.current[b_lo:b_hi].mean(axis=0)
+            jumps = np.abs(al.current[sub] - before) > JUMP_SIGMAS * cur_sigma
+    est = localize(arm, poses, w[use], cov=cov, solver=s.solver, joint_torque=jt,
+                   torque_cov=tcov, joint_jump=jumps)
+    if not est.valid.any():
+        return None
+
+    # The link: joint-torque evidence summed over the contact, else the per-sample majority.
+    central = fn[use] >= s.central_fraction * peak
+    votes = est.valid & central if (est.valid & central).any() else est.valid
+    links = est.link[votes]
+    ambiguous = bool(np.mean(est.ambiguous[votes]) > 0.5)
+    candidates: tuple[str, ...] = ()
+    if est.candidate_score is not None and np.isfinite(est.candidate_score[votes]).any():
+        score = np.where(np.isfinite(est.candidate_score[votes]), est.candidate_score[votes], 0.0)
+        seen = np.isfinite(est.candidate_score[votes]).all(axis=0)
+        total = np.where(seen, score.sum(axis=0), np.inf)
+        order = np.argsort(total)
+        link = int(order[0])
+        ambiguous = bool(len(order) > 1 and np.isfinite(total[order[1]])
+                         and total[order[1]] - total[order[0]] < 9.0)
+        if ambiguous:
+            candidates = tuple(arm.link_names[i] for i in order[1:] if np.isfinite(total[i]))
+    else:
+        link = int(np.bincount(links).argmax())
+        if ambiguous and est.candidate_point is not None:
+            seen = np.isfinite(est.candidate_point[votes][:, :, 0]).any(axis=0)
+            candidates = tuple(arm.link_names[i] for i in np.flatnonzero(seen) if i != link)
+
+    on_link = est.valid & (est.link == link)
+    if not on_link.any():
+        on_link = est.valid
+    # Points and forces in the link's own frame: constant for a contact that holds still.
+    R_l = poses.R[:, link]
+    p_l = poses.p[:, link]
+    pt_l = np.einsum("tji,tj->ti", R_l, est.point - p_l)
+    n_l = np.einsum("tji,tj->ti", R_l, est.normal)
+    t_sub = al.t_ns[sub]
+    cen = np.flatnonzero(central & on_link)
+    if cen.size == 0:
+        cen = np.flatnonzero(on_link)
+    i_peak = int(cen[(cen.size - 1) // 2]) if _is_plateau(fn[use][cen], peak) else int(
+        cen[np.argmax(fn[use][cen])])
+    t_peak = int(t_sub[i_peak])
+    std_m = np.nan_to_num(est.point_std_mm[cen], nan=1.0) * 1e-3
+    spread = np.linalg.norm(pt_l[cen] - np.median(pt_l[cen], axis=0), axis=1)
+    sliding = bool(np.median(spread / np.maximum(std_m, 1e-6)) > SLIDE_SIGMAS)
+    half = max(1, round(PEAK_WINDOW_S / dt_s))
+    near = cen[np.abs(cen - i_peak) <= half] if sliding else cen
+    wts = 1.0 / np.maximum(std_m[np.isin(cen, near)], 1e-6) ** 2
+    pt = (pt_l[near] * wts[:, None]).sum(axis=0) / wts.sum()
+    nrm = n_l[near].mean(axis=0)
+    nrm /= max(float(np.linalg.norm(nrm)), 1e-12)
+    # Back to S at t_peak, onto the surface.
+    pose_pk = LinkPoses(poses.R[i_peak : i_peak + 1], poses.p[i_peak : i_peak + 1])
+    point_S = pose_pk.R[0, link] @ pt + pose_pk.p[0, link]
+    proj, _ = nearest_on_link(arm_surfaces(arm), pose_pk, point_S[None], np.array([link]))
+    if np.isfinite(proj).all():
+        point_S = proj[0]
+        pt = pose_pk.R[0, link].T @ (point_S - pose_pk.p[0, link])
+    normal_S = pose_pk.R[0, link] @ nrm
+    win = np.abs(np.arange(use.sum()) - i_peak) <= half
+    force_S = w[use][win, :3].mean(axis=0)
+    n_eff = max(1.0, near.size * var_gain)
+    point_std = float(np.nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
+    dir_std = float(np.nanmedian(est.direction_std_deg[near]) / np.sqrt(max(1.0, win.sum() * var_gain)))
+
+    track.link[sub[est.valid]] = est.link[est.valid]
+    track.point[sub[est.valid]] = est.point[est.valid]
+    track.force[sub[est.valid]] = w[use][est.valid, :3]
+    return Event(
+        event=number, log=log_name, t_onset_ns=int(al.t_ns[a]), t_end_ns=int(al.t_ns[b - 1]),
+        t_peak_ns=t_peak, link=arm.link_names[link], frame=arm.sensor_link,
+        point=_tup(point_S), force=_tup(force_S), normal=_tup(normal_S), link_point=_tup(pt),
+        point_std_mm=point_std, ambiguous=ambiguous, direction_std_deg=dir_std,
+        candidates=candidates,
+    )
+
+
+def _is_plateau(f: Array, peak: float) -> bool:
+    """A held contact (most of the central part within 5 % of the peak) has its peak in the middle."""
+    return bool(f.size and np.mean(f >= 0.95 * peak) > 0.5)
+
+
+def _tup(v: Array) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def check_recording(rec: Recording) -> None:
+    """Shape checks on a recording before the pipeline; DataError naming the array."""
+    if rec.wrench.ndim != 2 or rec.wrench.shape[1] != 6 or rec.wrench.shape[0] != rec.ft_t_ns.size:
+        raise DataError(f"{rec.source}: F/T wrench has shape {rec.wrench.shape}, expected "
+                        f"({rec.ft_t_ns.size}, 6).")
+    if rec.joint_position.shape[0] != rec.joint_t_ns.size:
+        raise DataError(f"{rec.source}: joint positions and stamps differ in length.")
