@@ -1,0 +1,68 @@
+"""The simulated sensors: sampling instants per channel (rate, offset, jitter), and the F/T, joint and
+current noise, offset and drift models. Stamps are int64 ns; a stamp is the instant sampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.transforms import Array
+
+
+@dataclass(frozen=True)
+class ChannelTiming:
+    """A channel sampled every 1/rate_hz s from the log start plus offset_s, each instant moved by
+    a uniform jitter in ±jitter_s (kept below half a period, so stamps stay increasing)."""
+
+    rate_hz: float
+    offset_s: float = 0.0
+    jitter_s: float = 0.0
+
+    def stamps(self, t0_ns: int, duration_s: float, rng: np.random.Generator) -> Array:
+        """Sample stamps (N,) int64 ns within [t0, t0 + duration)."""
+        period_ns = 1e9 / self.rate_hz
+        n = int(np.floor((duration_s - self.offset_s) * self.rate_hz - 1e-9)) + 1
+        base = self.offset_s * 1e9 + np.arange(n) * period_ns
+        jit = min(self.jitter_s * 1e9, 0.45 * period_ns)
+        if jit > 0:
+            base = base + rng.uniform(-jit, jit, size=n)
+        t = t0_ns + np.round(base).astype(np.int64)
+        end = t0_ns + int(round(duration_s * 1e9))
+        return np.asarray(t[(t >= t0_ns) & (t < end)])
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Sampling and noise of every simulated channel (defaults: CONTRACT.md-realistic values).
+
+    F/T: Gaussian noise per axis (N, N m, 1-sigma); an unknown constant offset drawn uniformly with
+    each axis's size in [offset/3, offset]; a linear drift (per second) drawn the same way.
+    Joints: position and velocity noise (rad, rad/s). Currents: noise (A); torque constants drawn per
+    joint in `torque_constant_nm_per_a` (N m at the joint per A of motor current).
+    """
+
+    ft: ChannelTiming = field(default_factory=lambda: ChannelTiming(1000.0))
+    joints: ChannelTiming = field(default_factory=lambda: ChannelTiming(500.0, 0.0003, 20e-6))
+    currents: ChannelTiming = field(default_factory=lambda: ChannelTiming(500.0, 0.0007, 20e-6))
+    ft_force_sigma_n: float = 0.05
+    ft_torque_sigma_nm: float = 0.002
+    ft_offset_force_n: float = 3.0
+    ft_offset_torque_nm: float = 0.1
+    ft_drift_force_n_per_s: float = 0.0
+    ft_drift_torque_nm_per_s: float = 0.0
+    joint_position_sigma_rad: float = 2e-5
+    joint_velocity_sigma_rad_s: float = 2e-3
+    current_sigma_a: float = 0.01
+    torque_constant_nm_per_a: tuple[float, float] = (4.0, 10.0)
+
+    @property
+    def ft_sigma(self) -> Array:
+        """Per-axis F/T noise (6,): N, N, N, N m, N m, N m."""
+        return np.array([self.ft_force_sigma_n] * 3 + [self.ft_torque_sigma_nm] * 3)
+
+
+def signed_sizes(rng: np.random.Generator, size: float, n: int) -> Array:
+    """n values of random sign with |v| uniform in [size/3, size]."""
+    return np.asarray(rng.choice([-1.0, 1.0], size=n) * rng.uniform(size / 3, size, size=n) + 0.0)

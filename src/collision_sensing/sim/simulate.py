@@ -1,0 +1,286 @@
+"""Run a scenario: exact physics at every channel's instants, then the sensors' noise, offset and
+drift; the truth as events; and the files (log, `<stem>.truth.csv`, `<stem>.toml` settings).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.model import Arm, build_arm
+from ..core.transforms import Array
+from ..core.types import EVENT_COLUMNS, Event, Recording
+from ..core.urdf import load_urdf
+from ..errors import OutputError
+from .geometry import contact_links, line_entries
+from .physics import ArmPhysics, PhysicsResult
+from .scenarios import T0_NS, Scenario, build_scenario
+from .sensors import signed_sizes
+
+#: Columns the truth CSV has after EVENT_COLUMNS: the hold's exact limits (s), the other links whose
+#: surface the true line of action enters (';'-separated), how far the contact slid (mm).
+TRUTH_EXTRA_COLUMNS: tuple[str, ...] = ("t_hold_start", "t_hold_end", "candidates", "slide_mm")
+
+#: Log formats by name (the CLI's --format) -> the io writer's format name.
+FORMATS: dict[str, str] = {"mcap": "mcap", "bag": "ros1", "ros1": "ros1", "ros2": "ros2"}
+
+
+@dataclass(frozen=True, eq=False)
+class TruthEvent:
+    """One simulated collision as the events CSV states it, plus the hold's limits and the slide."""
+
+    event: Event
+    t_hold_start_ns: int
+    t_hold_end_ns: int
+    slide_mm: float
+
+
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """A simulated log and everything known about it.
+
+    recording: what the log holds (noisy, offset). wrench_clean (T, 6): the exact wrench on the
+    sensor at the F/T stamps (no noise, offset or drift); wrench_contact (T, 6): its contact part
+    (p, c × p). ft_offset (6,) and ft_drift_per_s (6,): offset(t) = ft_offset + drift · (t - t0).
+    q, qd, qdd (T, n): the exact joint state at the F/T stamps. tau_current (Tc, n) N m: the exact
+    motor torques at the current stamps. torque_constants: joint -> N m/A.
+    """
+
+    scenario: Scenario
+    seed: int
+    arm: Arm
+    recording: Recording
+    truth: tuple[TruthEvent, ...]
+    wrench_clean: Array
+    wrench_contact: Array
+    ft_offset: Array
+    ft_drift_per_s: Array
+    q: Array
+    qd: Array
+    qdd: Array
+    tau_current: Array
+    torque_constants: dict[str, float] = field(default_factory=dict)
+
+
+def simulate(scenario: str = "static", *, urdf: str, sensor_link: str, seed: int = 0,
+             duration_s: float | None = None, t0_ns: int = T0_NS,
+             with_noise: bool = True) -> Simulation:
+    """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
+
+    Every random draw comes from one generator seeded with `seed`, in a fixed order: same arguments,
+    same arrays. `with_noise` False leaves out noise, offset and drift (for tests).
+    """
+    rng = np.random.default_rng(seed)
+    arm = build_arm(load_urdf(urdf), sensor_link)
+    scen0 = build_scenario(scenario, arm, ArmPhysics(arm, urdf), rng, duration_s, t0_ns)
+    return run_scenario(scen0, arm, urdf, rng, seed=seed, with_noise=with_noise)
+
+
+def run_scenario(scen: Scenario, arm: Arm, urdf: str, rng: np.random.Generator, *, seed: int = 0,
+                 with_noise: bool = True) -> Simulation:
+    """Simulate a built scenario (see `simulate`)."""
+    physics = ArmPhysics(arm, urdf, scen.gravity_root)
+    sm = scen.sensors
+    t_ft = sm.ft.stamps(scen.t0_ns, scen.duration_s, rng)
+    t_j = sm.joints.stamps(scen.t0_ns, scen.duration_s, rng)
+    t_c = sm.currents.stamps(scen.t0_ns, scen.duration_s, rng)
+
+    def state(t_ns: Array) -> tuple[Array, Array, Array]:
+        return scen.trajectory((t_ns - scen.t0_ns) * 1e-9)
+
+    q, qd, qdd = state(t_ft)
+    contacts = tuple(c.sampled(t_ft) for c in scen.contacts)
+    ft = physics.compute(q, qd, qdd, contacts)
+    free = physics.compute(q, qd, qdd)
+    n = arm.n_joints
+    kt_lo, kt_hi = sm.torque_constant_nm_per_a
+    kt = rng.uniform(kt_lo, kt_hi, size=n)
+    offset = np.concatenate([signed_sizes(rng, sm.ft_offset_force_n, 3),
+                             signed_sizes(rng, sm.ft_offset_torque_nm, 3)])
+    drift = np.concatenate([signed_sizes(rng, sm.ft_drift_force_n_per_s, 3),
+                            signed_sizes(rng, sm.ft_drift_torque_nm_per_s, 3)])
+    ft_noise = rng.normal(size=(t_ft.shape[0], 6)) * sm.ft_sigma
+    qj, qdj, _ = state(t_j)
+    qj_noise = rng.normal(size=qj.shape) * sm.joint_position_sigma_rad
+    qdj_noise = rng.normal(size=qj.shape) * sm.joint_velocity_sigma_rad_s
+    qc, qdc, qddc = state(t_c)
+    tau_c = physics.compute(qc, qdc, qddc, tuple(c.sampled(t_c) for c in scen.contacts)).tau
+    cur_noise = rng.normal(size=tau_c.shape) * sm.current_sigma_a
+    if not with_noise:
+        offset[:] = 0.0
+        drift[:] = 0.0
+        ft_noise[:] = 0.0
+        qj_noise[:] = 0.0
+        qdj_noise[:] = 0.0
+        cur_noise[:] = 0.0
+    elapsed = ((t_ft - scen.t0_ns) * 1e-9)[:, None]
+    wrench = ft.wrench_on_sensor + offset + drift * elapsed + ft_noise
+    rec = Recording(
+        ft_t_ns=t_ft,
+        wrench=wrench,
+        ft_frame=arm.sensor_link,
+        joint_t_ns=t_j,
+        joint_names=arm.joint_names,
+        joint_position=qj + qj_noise,
+        joint_velocity=qdj + qdj_noise,
+        current_t_ns=t_c,
+        current_names=arm.joint_names,
+        current=tau_c / kt + cur_noise,
+        urdf=urdf,
+        source=f"cs simulate --scenario {scen.name} --seed {seed}",
+    )
+    truth = _truth(scen, arm, physics, t_ft, q, ft)
+    return Simulation(
+        scenario=scen, seed=seed, arm=arm, recording=rec, truth=truth,
+        wrench_clean=ft.wrench_on_sensor, wrench_contact=ft.wrench_on_sensor - free.wrench_on_sensor,
+        ft_offset=offset, ft_drift_per_s=drift, q=q, qd=qd, qdd=qdd, tau_current=tau_c,
+        torque_constants={name: float(k) for name, k in zip(arm.joint_names, kt, strict=True)},
+    )
+
+
+def _truth(scen: Scenario, arm: Arm, physics: ArmPhysics, t_ft: Array, q: Array,
+           ft: PhysicsResult) -> tuple[TruthEvent, ...]:
+    out = []
+    links = contact_links(arm)
+    for k, c in enumerate(scen.contacts):
+        on = np.flatnonzero(c.size(t_ft) > 0)
+        if on.size == 0:
+            continue
+        i_peak = int(np.argmin(np.abs(t_ft - c.t_mid_hold_ns)))
+        point = ft.points[k, i_peak]
+        force = ft.forces[k, i_peak]
+        R, p = physics.link_poses(q[i_peak][None], [c.link, *links])
+        normal = R[0, 0] @ c.normal
+        cands = [
+            other for i, other in enumerate(links, start=1)
+            if other != c.link and line_entries(arm, other, R[0, i], p[0, i], point, force)
+        ]
+        ev = Event(
+            event=k + 1, log="", t_onset_ns=int(t_ft[on[0]]), t_end_ns=int(t_ft[on[-1]]),
+            t_peak_ns=int(t_ft[i_peak]), link=c.link, frame=arm.sensor_link,
+            point=_tup(point), force=_tup(force), normal=_tup(normal),
+            link_point=_tup(c.point(t_ft[i_peak : i_peak + 1])[0]), point_std_mm=0.0,
+            ambiguous=bool(cands), direction_std_deg=0.0, candidates=tuple(cands),
+        )
+        out.append(TruthEvent(ev, c.t_hold_start_ns, c.t_hold_end_ns, c.slide_m * 1000.0))
+    return tuple(out)
+
+
+def _tup(v: Array) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def ns_to_s_text(t_ns: int) -> str:
+    """Integer ns as exact decimal seconds text ('1700000000.123456789')."""
+    sign = "-" if t_ns < 0 else ""
+    a = abs(int(t_ns))
+    return f"{sign}{a // 1_000_000_000}.{a % 1_000_000_000:09d}"
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def truth_csv_text(sim: Simulation, log_name: str) -> str:
+    """The truth CSV: EVENT_COLUMNS then TRUTH_EXTRA_COLUMNS, one row per collision."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow((*EVENT_COLUMNS, *TRUTH_EXTRA_COLUMNS))
+    for te in sim.truth:
+        e = te.event
+        w.writerow((
+            e.event, log_name, ns_to_s_text(e.t_onset_ns), ns_to_s_text(e.t_end_ns),
+            ns_to_s_text(e.t_peak_ns), e.link, e.frame,
+            *map(_num, e.point), *map(_num, e.force), _num(e.force_norm),
+            *map(_num, e.normal), *map(_num, e.link_point), _num(e.point_std_mm),
+            "true" if e.ambiguous else "false",
+            ns_to_s_text(te.t_hold_start_ns), ns_to_s_text(te.t_hold_end_ns),
+            ";".join(e.candidates), _num(te.slide_mm),
+        ))
+    return buf.getvalue()
+
+
+def settings_toml_text(sim: Simulation, log_name: str) -> str:
+    """The settings file for processing the log with cs (`--config`), plus what was simulated.
+
+    [torque_constants] joint -> N m at the joint per A of motor current; [noise] 1-sigma levels;
+    [simulation] is information only.
+    """
+    sm = sim.scenario.sensors
+    lines = [
+        f"# cs settings for {log_name}: written by `cs simulate` (scenario {sim.scenario.name}, "
+        f"seed {sim.seed}).",
+        "",
+        "[torque_constants]  # joint -> N m at the joint per A of motor current",
+        *(f'"{k}" = {_num(v)}' for k, v in sim.torque_constants.items()),
+        "",
+        "[noise]  # 1-sigma, per axis",
+        f"ft_force_n = {_num(sm.ft_force_sigma_n)}",
+        f"ft_torque_nm = {_num(sm.ft_torque_sigma_nm)}",
+        f"current_a = {_num(sm.current_sigma_a)}",
+        f"joint_position_rad = {_num(sm.joint_position_sigma_rad)}",
+        f"joint_velocity_rad_s = {_num(sm.joint_velocity_sigma_rad_s)}",
+        "",
+        "[simulation]  # what the simulator did; information only",
+        f'scenario = "{sim.scenario.name}"',
+        f"seed = {sim.seed}",
+        f'robot = "{sim.arm.model.name}"',
+        f'sensor_link = "{sim.arm.sensor_link}"',
+        f"duration_s = {_num(sim.scenario.duration_s)}",
+        f"t0_ns = {sim.scenario.t0_ns}",
+        f"ft_offset = [{', '.join(map(_num, sim.ft_offset))}]  # N, N m, on the sensor, at t0",
+        f"ft_drift_per_s = [{', '.join(map(_num, sim.ft_drift_per_s))}]",
+        f"gravity_root = [{', '.join(map(_num, sim.scenario.gravity_root))}]",
+    ]
+    for role, ch in (("ft", sm.ft), ("joints", sm.joints), ("currents", sm.currents)):
+        lines.append(f"{role}_rate_hz = {_num(ch.rate_hz)}")
+        lines.append(f"{role}_offset_s = {_num(ch.offset_s)}")
+        lines.append(f"{role}_jitter_s = {_num(ch.jitter_s)}")
+    return "\n".join(lines) + "\n"
+
+
+def companion_paths(out: Path) -> tuple[Path, Path]:
+    """(truth CSV, settings TOML) beside a log `out`: `<stem>.truth.csv`, `<stem>.toml`."""
+    stem = out.name if out.suffix == "" else out.stem
+    return out.with_name(f"{stem}.truth.csv"), out.with_name(f"{stem}.toml")
+
+
+def format_for(out: Path, fmt: str | None) -> str:
+    """The io writer's format for a path: `fmt` if given, else from the suffix (.mcap, .bag; a
+    suffix-less path is a ROS 2 bag directory)."""
+    if fmt is not None:
+        return FORMATS[fmt]
+    if out.suffix == ".mcap":
+        return "mcap"
+    if out.suffix == ".bag":
+        return "ros1"
+    return "ros2"
+
+
+def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tuple[Path, Path, Path]:
+    """Write the log (MCAP, ROS 1 bag or ROS 2 bag directory), its truth CSV and its settings TOML.
+
+    Returns (log, truth, settings) paths.
+    """
+    from ..io.logwrite import write_log  # the writer lives in io; sim only uses it
+
+    out = Path(out)
+    fmt_io = format_for(out, fmt)
+    truth_path, toml_path = companion_paths(out)
+    r = sim.recording
+    write_log(
+        out, fmt_io, ft_t_ns=r.ft_t_ns, wrench=r.wrench, ft_frame=r.ft_frame,
+        joint_t_ns=r.joint_t_ns, joint_names=r.joint_names, joint_position=r.joint_position,
+        joint_velocity=r.joint_velocity, current_t_ns=r.current_t_ns,
+        current_names=r.current_names, current=r.current, urdf=r.urdf,
+    )
+    try:
+        truth_path.write_text(truth_csv_text(sim, out.name), encoding="utf-8")
+        toml_path.write_text(settings_toml_text(sim, out.name), encoding="utf-8")
+    except OSError as err:
+        raise OutputError(f"{truth_path.parent}: cannot write the truth and settings: {err}.") from None
+    return out, truth_path, toml_path
