@@ -1,0 +1,217 @@
+"""Write a robot log (F/T, joints, currents, URDF) as MCAP, a ROS 2 bag or a ROS 1 bag, fast.
+
+Payloads are laid out in bulk with numpy (`rosmsg`); message times are the header stamps. The file
+is written beside its target under a temporary name and renamed into place when complete.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError
+from . import rosmsg
+from .mcap_raw import McapWriter, Messages
+
+#: Default topic per role (CONTRACT.md).
+DEFAULT_TOPICS: dict[str, str] = {
+    "ft": "/ft_sensor",
+    "joints": "/joint_states",
+    "currents": "/motor_currents",
+    "robot_description": "/robot_description",
+}
+
+FORMATS = ("mcap", "ros2", "ros1")
+
+
+def _as_2d(name: str, arr: np.ndarray | None, rows: int, cols: int) -> np.ndarray | None:
+    if arr is None:
+        return None
+    out = np.asarray(arr, np.float64)
+    if out.shape != (rows, cols):
+        raise ValueError(f"{name} must have shape ({rows}, {cols}), got {out.shape}")
+    return out
+
+
+def write_log(
+    path: str | os.PathLike[str],
+    fmt: str,
+    *,
+    ft_t_ns: np.ndarray,
+    wrench: np.ndarray,
+    ft_frame: str,
+    joint_t_ns: np.ndarray,
+    joint_names: Sequence[str],
+    joint_position: np.ndarray,
+    joint_velocity: np.ndarray | None = None,
+    joint_effort: np.ndarray | None = None,
+    current_t_ns: np.ndarray | None = None,
+    current_names: Sequence[str] = (),
+    current: np.ndarray | None = None,
+    urdf: str | None = None,
+    topics: Mapping[str, str] | None = None,
+    chunk_size: int = 1 << 20,
+    compression: str = "zstd",
+) -> Path:
+    """Write a log at `path` in `fmt` ("mcap", "ros2" = ROS 2 sqlite3 bag directory, "ros1").
+
+    ft_t_ns (T,) int64 ns, wrench (T, 6) N and N m in `ft_frame`; joint_t_ns (Tj,), joint_names
+    (n,), joint_position (Tj, n) rad, joint_velocity / joint_effort (Tj, n) or None (empty arrays
+    in the messages); current_t_ns (Tc,), current_names (m,), current (Tc, m) A written as the
+    `effort` of a JointState; urdf written once on /robot_description at the first stamp.
+    topics overrides the default topic per role ("ft", "joints", "currents",
+    "robot_description"). chunk_size / compression ("zstd", "lz4", "none") apply to MCAP.
+    Returns the path written.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown log format {fmt!r}; use one of {', '.join(FORMATS)}")
+    topic = {**DEFAULT_TOPICS, **(topics or {})}
+    enc = "ros1" if fmt == "ros1" else "cdr"
+    ft_t = np.asarray(ft_t_ns, np.int64).reshape(-1)
+    j_t = np.asarray(joint_t_ns, np.int64).reshape(-1)
+    names = tuple(joint_names)
+    w = _as_2d("wrench", wrench, len(ft_t), 6)
+    pos = _as_2d("joint_position", joint_position, len(j_t), len(names))
+    vel = _as_2d("joint_velocity", joint_velocity, len(j_t), len(names))
+    eff = _as_2d("joint_effort", joint_effort, len(j_t), len(names))
+    assert w is not None and pos is not None
+
+    # (topic, msgtype, log times, payload block or list of bytes)
+    streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]] = []
+    t_first = int(min(ft_t.min(initial=2**62), j_t.min(initial=2**62)))
+    if urdf is not None:
+        t0 = t_first if t_first < 2**62 else 0
+        streams.append(
+            (
+                topic["robot_description"],
+                rosmsg.STRING,
+                np.array([t0], np.int64),
+                [rosmsg.serialize_string(urdf, enc)],
+            )
+        )
+    streams.append(
+        (topic["ft"], rosmsg.WRENCH, ft_t, rosmsg.serialize_wrench(ft_t, w, ft_frame, enc))
+    )
+    streams.append(
+        (
+            topic["joints"],
+            rosmsg.JOINT_STATE,
+            j_t,
+            rosmsg.serialize_joint_state(j_t, names, pos, vel, eff, enc),
+        )
+    )
+    if current_t_ns is not None and current is not None:
+        c_t = np.asarray(current_t_ns, np.int64).reshape(-1)
+        c_names = tuple(current_names)
+        cur = _as_2d("current", current, len(c_t), len(c_names))
+        assert cur is not None
+        streams.append(
+            (
+                topic["currents"],
+                rosmsg.JOINT_STATE,
+                c_t,
+                rosmsg.serialize_joint_state(c_t, c_names, None, None, cur, enc),
+            )
+        )
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        if fmt == "mcap":
+            _write_mcap(target, streams, chunk_size, compression)
+        else:
+            _write_bag(target, fmt, streams)
+    except OSError as err:
+        raise OutputError(f"Could not write {target}: {err}.") from err
+    return target
+
+
+def _write_mcap(
+    target: Path,
+    streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]],
+    chunk_size: int,
+    compression: str,
+) -> None:
+    store = rosmsg.typestore("cdr")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            out = McapWriter(f, profile="ros2", chunk_size=chunk_size, compression=compression)
+            schema_ids: dict[str, int] = {}
+            groups = []
+            for topic, msgtype, t, payload in streams:
+                if msgtype not in schema_ids:
+                    text = store.generate_msgdef(msgtype, ros_version=2)[0]
+                    schema_ids[msgtype] = out.add_schema(msgtype, "ros2msg", text.encode())
+                cid = out.add_channel(topic, "cdr", schema_ids[msgtype])
+                groups.append(Messages(cid, t, payload))
+            out.write_messages(groups)
+            out.finish()
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _write_bag(
+    target: Path,
+    fmt: str,
+    streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]],
+) -> None:
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import Writer as Writer2
+
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        if fmt == "ros1":
+            inner = tmpdir / target.name
+            writer_cm = Writer1(inner)
+            store = rosmsg.typestore("ros1")
+        else:
+            inner = tmpdir / "bag"
+            writer_cm = Writer2(inner, version=9)
+            store = rosmsg.typestore("cdr")
+        # Merge by time so a player sees the messages in order.
+        t_all = np.concatenate([s[2] for s in streams])
+        src = np.concatenate([np.full(len(s[2]), i) for i, s in enumerate(streams)])
+        row = np.concatenate([np.arange(len(s[2])) for s in streams])
+        order = np.argsort(t_all, kind="stable")
+        with writer_cm as writer:
+            conns = [writer.add_connection(s[0], s[1], typestore=store) for s in streams]
+            payloads = [s[3] for s in streams]
+            write = writer.write
+            for i, r, t in zip(
+                src[order].tolist(), row[order].tolist(), t_all[order].tolist(), strict=True
+            ):
+                p = payloads[i][r]
+                write(conns[i], t, p if isinstance(p, bytes) else p.tobytes())
+        if target.exists():
+            if target.is_dir():
+                shutil.rmtree(target)
+            else:
+                target.unlink()
+        if fmt == "ros1":
+            os.replace(inner, target)
+        else:
+            os.replace(inner, target)
+            # rosbags names the storage file after the directory; keep metadata consistent.
+            _rename_bag_storage(target)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+def _rename_bag_storage(bag: Path) -> None:
+    """Rename `bag.db3` inside a ROS 2 bag directory to `<dirname>.db3`, updating metadata.yaml."""
+    meta = bag / "metadata.yaml"
+    olds = list(bag.glob("bag.db3"))
+    if not olds or not meta.exists():
+        return
+    new = f"{bag.name}.db3"
+    os.replace(olds[0], bag / new)
+    text = meta.read_text()
+    meta.write_text(text.replace("- bag.db3", f"- {new}"))

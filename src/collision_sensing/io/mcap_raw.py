@@ -1,0 +1,478 @@
+"""MCAP at the record level: a writer that builds chunks from numpy blocks, and record codecs.
+
+`McapWriter` takes whole arrays of messages per channel (fixed-size payload rows or a few bytes
+objects), merges them by log time and lays out each chunk's records with numpy, so writing a
+million messages costs no Python loop per message. It can also copy records and chunks of another
+file verbatim (the annotated writer). Every file it writes has message indexes, chunk indexes,
+statistics, repeated schemas/channels and summary offsets.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import BinaryIO
+
+import numpy as np
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_MESSAGE_INDEX = 0x07
+OP_CHUNK_INDEX = 0x08
+OP_ATTACHMENT = 0x09
+OP_ATTACHMENT_INDEX = 0x0A
+OP_STATISTICS = 0x0B
+OP_METADATA = 0x0C
+OP_METADATA_INDEX = 0x0D
+OP_SUMMARY_OFFSET = 0x0E
+OP_DATA_END = 0x0F
+
+#: opcode, length, channel_id, sequence, log_time, publish_time: the fixed part of a Message record.
+MESSAGE_HEADER = np.dtype(
+    [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")]
+)
+assert MESSAGE_HEADER.itemsize == 31
+
+
+# --------------------------------------------------------------------------- encoders
+
+
+def _str(s: str) -> bytes:
+    raw = s.encode()
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _map_str(m: Mapping[str, str]) -> bytes:
+    body = b"".join(_str(k) + _str(v) for k, v in m.items())
+    return struct.pack("<I", len(body)) + body
+
+
+def record(op: int, body: bytes) -> bytes:
+    """One record: opcode, uint64 length, body."""
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def schema_body(schema_id: int, name: str, encoding: str, data: bytes) -> bytes:
+    return (
+        struct.pack("<H", schema_id)
+        + _str(name)
+        + _str(encoding)
+        + struct.pack("<I", len(data))
+        + data
+    )
+
+
+def channel_body(
+    channel_id: int, schema_id: int, topic: str, message_encoding: str, metadata: Mapping[str, str]
+) -> bytes:
+    return (
+        struct.pack("<HH", channel_id, schema_id)
+        + _str(topic)
+        + _str(message_encoding)
+        + _map_str(metadata)
+    )
+
+
+# --------------------------------------------------------------------------- decoders
+
+
+class Cursor:
+    """Reads MCAP primitives from a bytes-like body."""
+
+    def __init__(self, data: bytes | memoryview, pos: int = 0) -> None:
+        self.data = data
+        self.pos = pos
+
+    def _unpack(self, fmt: str) -> int:
+        (v,) = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += struct.calcsize(fmt)
+        return int(v)
+
+    def u8(self) -> int:
+        return self._unpack("<B")
+
+    def u16(self) -> int:
+        return self._unpack("<H")
+
+    def u32(self) -> int:
+        return self._unpack("<I")
+
+    def u64(self) -> int:
+        return self._unpack("<Q")
+
+    def raw(self, n: int) -> bytes:
+        out = bytes(self.data[self.pos : self.pos + n])
+        if len(out) != n:
+            raise ValueError("field runs past the end of its record")
+        self.pos += n
+        return out
+
+    def string(self) -> str:
+        return self.raw(self.u32()).decode()
+
+    def bytes32(self) -> bytes:
+        return self.raw(self.u32())
+
+    def bytes64(self) -> bytes:
+        return self.raw(self.u64())
+
+    def map_str(self) -> dict[str, str]:
+        end = self.u32() + self.pos
+        out: dict[str, str] = {}
+        while self.pos < end:
+            k = self.string()
+            out[k] = self.string()
+        return out
+
+
+@dataclass(frozen=True)
+class SchemaRec:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ChannelRec:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+def parse_schema(body: bytes | memoryview) -> SchemaRec:
+    c = Cursor(body)
+    return SchemaRec(c.u16(), c.string(), c.string(), c.bytes32())
+
+
+def parse_channel(body: bytes | memoryview) -> ChannelRec:
+    c = Cursor(body)
+    return ChannelRec(c.u16(), c.u16(), c.string(), c.string(), c.map_str())
+
+
+# --------------------------------------------------------------------------- writer
+
+
+@dataclass
+class Messages:
+    """Messages of one channel: log_time (n,) int ns, publish_time (n,), and payloads.
+
+    payload: an (n, size) uint8 block (fixed size), or a sequence of n bytes objects.
+    """
+
+    channel_id: int
+    log_time: np.ndarray
+    payload: np.ndarray | Sequence[bytes]
+    publish_time: np.ndarray | None = None
+    sequence: np.ndarray | None = None
+
+
+def _compressor(compression: str):  # type: ignore[no-untyped-def]
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdCompressor(level=3).compress
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.compress
+    if compression in ("", "none"):
+        return None
+    raise ValueError(f"unknown MCAP chunk compression {compression!r} (use zstd, lz4 or none)")
+
+
+class McapWriter:
+    """Writes an indexed, chunked MCAP file to `stream` (a binary file opened for writing)."""
+
+    def __init__(
+        self,
+        stream: BinaryIO,
+        *,
+        profile: str = "ros2",
+        library: str = "collision-sensing",
+        chunk_size: int = 1 << 20,
+        compression: str = "zstd",
+    ) -> None:
+        self.f = stream
+        self.chunk_size = int(chunk_size)
+        self.compression = "" if compression == "none" else compression
+        self._compress = _compressor(compression)
+        self.schemas: dict[int, bytes] = {}
+        self.channels: dict[int, bytes] = {}
+        self.chunk_indexes: list[bytes] = []
+        self.attachment_indexes: list[bytes] = []
+        self.metadata_indexes: list[bytes] = []
+        self.counts: dict[int, int] = defaultdict(int)
+        self.n_messages = 0
+        self.n_attachments = 0
+        self.n_metadata = 0
+        self.t_min: int | None = None
+        self.t_max: int | None = None
+        self.f.write(MAGIC)
+        self.f.write(record(OP_HEADER, _str(profile) + _str(library)))
+
+    # -- definitions
+    def add_schema(
+        self, name: str, encoding: str, data: bytes, schema_id: int | None = None
+    ) -> int:
+        sid = schema_id if schema_id is not None else max(self.schemas, default=0) + 1
+        body = schema_body(sid, name, encoding, data)
+        if sid not in self.schemas:
+            self.schemas[sid] = body
+            self.f.write(record(OP_SCHEMA, body))
+        return sid
+
+    def add_channel(
+        self,
+        topic: str,
+        message_encoding: str,
+        schema_id: int,
+        metadata: Mapping[str, str] | None = None,
+        channel_id: int | None = None,
+    ) -> int:
+        cid = channel_id if channel_id is not None else max(self.channels, default=0) + 1
+        body = channel_body(cid, schema_id, topic, message_encoding, metadata or {})
+        if cid not in self.channels:
+            self.channels[cid] = body
+            self.f.write(record(OP_CHANNEL, body))
+        return cid
+
+    def add_schema_body(self, body: bytes) -> None:
+        """Copy a Schema record body verbatim (first definition of an id wins)."""
+        sid = struct.unpack_from("<H", body)[0]
+        if sid not in self.schemas:
+            self.schemas[sid] = bytes(body)
+            self.f.write(record(OP_SCHEMA, body))
+
+    def add_channel_body(self, body: bytes) -> None:
+        """Copy a Channel record body verbatim."""
+        cid = struct.unpack_from("<H", body)[0]
+        if cid not in self.channels:
+            self.channels[cid] = bytes(body)
+            self.f.write(record(OP_CHANNEL, body))
+
+    # -- attachments and metadata
+    def add_attachment_body(self, body: bytes) -> None:
+        c = Cursor(body)
+        log_time, create_time = c.u64(), c.u64()
+        name, media_type = c.string(), c.string()
+        size = c.u64()
+        offset = self.f.tell()
+        rec = record(OP_ATTACHMENT, body)
+        self.f.write(rec)
+        self.attachment_indexes.append(
+            struct.pack("<QQQQQ", offset, len(rec), log_time, create_time, size)
+            + _str(name)
+            + _str(media_type)
+        )
+        self.n_attachments += 1
+
+    def add_metadata_body(self, body: bytes) -> None:
+        name = Cursor(body).string()
+        offset = self.f.tell()
+        rec = record(OP_METADATA, body)
+        self.f.write(rec)
+        self.metadata_indexes.append(struct.pack("<QQ", offset, len(rec)) + _str(name))
+        self.n_metadata += 1
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        self.add_metadata_body(_str(name) + _map_str(data))
+
+    # -- messages
+    def _note_times(self, log_time: np.ndarray, channel_ids: np.ndarray) -> None:
+        if log_time.size == 0:
+            return
+        lo, hi = int(log_time.min()), int(log_time.max())
+        self.t_min = lo if self.t_min is None else min(self.t_min, lo)
+        self.t_max = hi if self.t_max is None else max(self.t_max, hi)
+        ids, n = np.unique(channel_ids, return_counts=True)
+        for cid, k in zip(ids.tolist(), n.tolist(), strict=True):
+            self.counts[int(cid)] += int(k)
+        self.n_messages += int(log_time.size)
+
+    def write_messages(self, groups: Sequence[Messages]) -> None:
+        """Write all messages of these channels, merged by log time (stable), in chunks."""
+        groups = [g for g in groups if len(g.log_time)]
+        if not groups:
+            return
+        sizes = []
+        for g in groups:
+            if isinstance(g.payload, np.ndarray):
+                sizes.append(np.full(len(g.log_time), g.payload.shape[1], np.int64))
+            else:
+                sizes.append(np.fromiter((len(p) for p in g.payload), np.int64, len(g.payload)))
+        src = np.concatenate([np.full(len(g.log_time), i, np.int32) for i, g in enumerate(groups)])
+        row = np.concatenate([np.arange(len(g.log_time), dtype=np.int64) for g in groups])
+        log = np.concatenate([np.asarray(g.log_time, np.int64) for g in groups])
+        order = np.argsort(log, kind="stable")
+        src, row, log = src[order], row[order], log[order]
+        size = np.concatenate(sizes)[order] + MESSAGE_HEADER.itemsize
+        ends = np.cumsum(size)
+        # Chunk boundaries: close a chunk once it has passed chunk_size bytes.
+        cuts = [0]
+        while cuts[-1] < len(size):
+            base = ends[cuts[-1] - 1] if cuts[-1] else 0
+            nxt = int(np.searchsorted(ends, base + self.chunk_size, side="left")) + 1
+            cuts.append(min(max(nxt, cuts[-1] + 1), len(size)))
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            self._write_chunk(groups, src[a:b], row[a:b], log[a:b], size[a:b])
+
+    def _write_chunk(
+        self,
+        groups: Sequence[Messages],
+        src: np.ndarray,
+        row: np.ndarray,
+        log: np.ndarray,
+        size: np.ndarray,
+    ) -> None:
+        n = len(src)
+        off = np.zeros(n, np.int64)
+        off[1:] = np.cumsum(size)[:-1]
+        total = int(off[-1] + size[-1])
+        buf = np.empty(total, np.uint8)
+        hdr = np.empty(n, MESSAGE_HEADER)
+        hdr["op"] = OP_MESSAGE
+        hdr["len"] = size - 9
+        channel_ids = np.empty(n, np.int64)
+        for i, g in enumerate(groups):
+            sel = np.nonzero(src == i)[0]
+            if not len(sel):
+                continue
+            rows = row[sel]
+            channel_ids[sel] = g.channel_id
+            hdr["pub"][sel] = (g.publish_time if g.publish_time is not None else g.log_time)[rows]
+            hdr["seq"][sel] = 0 if g.sequence is None else g.sequence[rows]
+            start = off[sel] + MESSAGE_HEADER.itemsize
+            if isinstance(g.payload, np.ndarray):
+                width = g.payload.shape[1]
+                buf[start[:, None] + np.arange(width)] = g.payload[rows]
+            else:
+                for s, r in zip(start.tolist(), rows.tolist(), strict=True):
+                    p = g.payload[r]
+                    buf[s : s + len(p)] = np.frombuffer(p, np.uint8)
+        hdr["ch"] = channel_ids
+        hdr["log"] = log
+        buf[off[:, None] + np.arange(MESSAGE_HEADER.itemsize)] = hdr.view(np.uint8).reshape(n, -1)
+        indexes = {}
+        for cid in np.unique(channel_ids).tolist():
+            sel = channel_ids == cid
+            pairs = np.empty((int(sel.sum()), 2), "<u8")
+            pairs[:, 0] = log[sel]
+            pairs[:, 1] = off[sel]
+            indexes[int(cid)] = pairs.tobytes()
+        self._note_times(log, channel_ids)
+        self._emit_chunk(buf.tobytes(), int(log.min()), int(log.max()), indexes)
+
+    def _emit_chunk(
+        self, data: bytes, t_start: int, t_end: int, indexes: Mapping[int, bytes]
+    ) -> None:
+        crc = zlib.crc32(data)
+        packed = data if self._compress is None else self._compress(data)
+        body = (
+            struct.pack("<QQQI", t_start, t_end, len(data), crc)
+            + _str(self.compression)
+            + struct.pack("<Q", len(packed))
+        )
+        self.copy_chunk(body, packed, t_start, t_end, len(data), self.compression, indexes)
+
+    def copy_chunk(
+        self,
+        head: bytes,
+        packed: bytes | memoryview,
+        t_start: int,
+        t_end: int,
+        uncompressed_size: int,
+        compression: str,
+        indexes: Mapping[int, bytes],
+    ) -> None:
+        """Write a Chunk record (head = its fields up to the records length) and message indexes.
+
+        indexes: channel id -> the (log_time, offset) uint64 pairs as bytes. Statistics of copied
+        chunks are the caller's business (`count_copied`).
+        """
+        start = self.f.tell()
+        self.f.write(struct.pack("<BQ", OP_CHUNK, len(head) + len(packed)))
+        self.f.write(head)
+        self.f.write(packed)
+        chunk_len = self.f.tell() - start
+        mi_start = self.f.tell()
+        offsets = []
+        for cid, pairs in indexes.items():
+            offsets.append(struct.pack("<HQ", cid, self.f.tell()))
+            self.f.write(record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(pairs)) + pairs))
+        mi_len = self.f.tell() - mi_start
+        offs = b"".join(offsets)
+        self.chunk_indexes.append(
+            struct.pack("<QQQQ", t_start, t_end, start, chunk_len)
+            + struct.pack("<I", len(offs))
+            + offs
+            + struct.pack("<Q", mi_len)
+            + _str(compression)
+            + struct.pack("<QQ", len(packed), uncompressed_size)
+        )
+
+    def count_copied(self, log_time: np.ndarray, channel_ids: np.ndarray) -> None:
+        """Account for copied messages in the statistics."""
+        self._note_times(np.asarray(log_time, np.int64), np.asarray(channel_ids, np.int64))
+
+    def copy_message_body(self, body: bytes) -> None:
+        """Write an unchunked Message record verbatim."""
+        cid, _seq, log = struct.unpack_from("<HIQ", body)
+        self.f.write(record(OP_MESSAGE, body))
+        self._note_times(np.array([log], np.int64), np.array([cid], np.int64))
+
+    # -- end
+    def finish(self) -> None:
+        """Data end, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
+        self.f.write(record(OP_DATA_END, struct.pack("<I", 0)))
+        summary_start = self.f.tell()
+        summary = bytearray()
+        groups: list[tuple[int, int, int]] = []
+
+        def group(op: int, bodies: Sequence[bytes]) -> None:
+            if not bodies:
+                return
+            start = summary_start + len(summary)
+            for b in bodies:
+                summary.extend(record(op, b))
+            groups.append((op, start, summary_start + len(summary) - start))
+
+        counts = dict(sorted(self.counts.items()))
+        stats = struct.pack(
+            "<QHIIIIQQ",
+            self.n_messages,
+            len(self.schemas),
+            len(self.channels),
+            self.n_attachments,
+            self.n_metadata,
+            len(self.chunk_indexes),
+            self.t_min or 0,
+            self.t_max or 0,
+        )
+        cm = b"".join(struct.pack("<HQ", k, v) for k, v in counts.items())
+        stats += struct.pack("<I", len(cm)) + cm
+        group(OP_SCHEMA, list(self.schemas.values()))
+        group(OP_CHANNEL, list(self.channels.values()))
+        group(OP_STATISTICS, [stats])
+        group(OP_CHUNK_INDEX, self.chunk_indexes)
+        group(OP_ATTACHMENT_INDEX, self.attachment_indexes)
+        group(OP_METADATA_INDEX, self.metadata_indexes)
+        offset_start = summary_start + len(summary)
+        for op, start, length in groups:
+            summary.extend(record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, start, length)))
+        footer_head = struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(bytes(summary)))
+        self.f.write(bytes(summary))
+        self.f.write(footer_head + struct.pack("<I", crc))
+        self.f.write(MAGIC)
