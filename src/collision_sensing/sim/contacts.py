@@ -1,5 +1,5 @@
-"""Simulated collisions: a point force on a link's surface with ramp-up, hold and ramp-down, fixed on
-the link or sliding along it. Times are int64 ns on the F/T clock; vectors in the link's frame.
+"""Simulated collisions: a point force on a link's surface with ramp-up, hold and ramp-down,
+fixed on the link or sliding along it. Times: int64 ns, F/T clock; vectors: the link's frame.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from .physics import Contact
 class ContactSpec:
     """One collision on `link`.
 
-    point_start, point_end (3,) m: the contact point in the link frame at the start and the end of
-    the hold (equal unless the contact slides; it moves linearly during the hold and rests during the
-    ramps). normal (3,): the outward surface normal there (the same along a slide). direction (3,)
-    unit: the force's direction in the link frame (direction · normal < 0: it pushes).
+    point_start, point_end (3,) m: the contact point in the link frame at the start and the end
+    of the hold (equal unless the contact slides; it moves linearly during the hold and rests
+    during the ramps). normal (3,): the outward surface normal there (the same along a slide).
+    direction (3,) unit: the force's direction in the link frame (direction · normal < 0).
     force_n: the size during the hold, N. t_start_ns: the force starts rising (it is zero at that
     instant); then ramp_up_ns, hold_ns, ramp_down_ns.
     """
@@ -61,7 +61,7 @@ class ContactSpec:
         return float(np.linalg.norm(self.point_end - self.point_start))
 
     def size(self, t_ns: Array) -> Array:
-        """Force size (T,) N at stamps t_ns (T,) int64: 0 outside (t_start, t_stop), linear ramps."""
+        """Force size (T,) N at stamps t_ns (T,): 0 outside (t_start, t_stop), linear ramps."""
         t = np.asarray(t_ns, dtype=np.int64)
         up = (t - self.t_start_ns) / self.ramp_up_ns
         down = (self.t_stop_ns - t) / self.ramp_down_ns
@@ -71,7 +71,9 @@ class ContactSpec:
         """Contact point (T, 3) m in the link frame at stamps t_ns (T,)."""
         t = np.asarray(t_ns, dtype=np.int64)
         s = np.clip((t - self.t_hold_start_ns) / max(self.hold_ns, 1), 0.0, 1.0)
-        return np.asarray(self.point_start[None] + s[:, None] * (self.point_end - self.point_start)[None])
+        return np.asarray(
+            self.point_start[None] + s[:, None] * (self.point_end - self.point_start)[None]
+        )
 
     def sampled(self, t_ns: Array) -> Contact:
         """The contact as the physics takes it, at stamps t_ns (T,)."""
@@ -79,7 +81,7 @@ class ContactSpec:
 
 
 def push_direction(normal: Array, rng: np.random.Generator, max_angle_deg: float) -> Array:
-    """A random unit force direction within `max_angle_deg` of -normal (uniform in angle and azimuth)."""
+    """A random unit force direction within `max_angle_deg` of -normal (uniform angle, azimuth)."""
     n = np.asarray(normal, float) / np.linalg.norm(normal)
     a = rng.normal(size=3)
     u = a - (a @ n) * n

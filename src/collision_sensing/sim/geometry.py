@@ -37,7 +37,7 @@ def _to_prim(prim: Primitive, x_link: Array) -> Array:
 
 
 def inside(prim: Primitive, x_prim: Array, tol: float = INSIDE_TOL) -> Array:
-    """Whether points (..., 3), in the primitive's frame, are strictly inside its solid (bool (...)).
+    """Whether points (..., 3) in the primitive's frame are strictly inside its solid: bool (...).
 
     A hemisphere primitive's solid is the half ball z >= 0; a cylinder's is the full solid cylinder
     whether or not its caps are contact surface.
@@ -72,8 +72,9 @@ def _patches(prim: Primitive) -> list[tuple[str, float]]:
     return [(f"face{s}{a}", areas[a]) for a in range(3) for s in "+-"]
 
 
-def _sample_patch(prim: Primitive, patch: str, rng: np.random.Generator,
-                  margin: float) -> tuple[Array, Array]:
+def _sample_patch(
+    prim: Primitive, patch: str, rng: np.random.Generator, margin: float
+) -> tuple[Array, Array]:
     """One uniform point (and outward normal) on a patch, at least `margin` m from its edges."""
     r, L = prim.radius, prim.length
     if patch == "sphere":
@@ -105,8 +106,9 @@ def _sample_patch(prim: Primitive, patch: str, rng: np.random.Generator,
     return x, n
 
 
-def sample_surface_point(arm: Arm, link: str, rng: np.random.Generator, *, margin: float = 0.005,
-                         max_tries: int = 1000) -> SurfacePoint:
+def sample_surface_point(
+    arm: Arm, link: str, rng: np.random.Generator, *, margin: float = 0.005, max_tries: int = 1000
+) -> SurfacePoint:
     """A random point of `link`'s contact surface, uniform by area, `margin` m from patch edges and
     not inside another primitive of the same link (the union rule of METHOD.md section 3)."""
     prims = arm.model.links[link].collisions
@@ -120,9 +122,7 @@ def sample_surface_point(arm: Arm, link: str, rng: np.random.Generator, *, margi
         x, n = _sample_patch(prim, patch, rng, margin)
         R, t = prim.T_link_prim[:3, :3], prim.T_link_prim[:3, 3]
         x_link, n_link = R @ x + t, R @ n
-        if any(
-            inside(o, _to_prim(o, x_link), tol=-margin) for i, o in enumerate(prims) if i != k
-        ):
+        if any(inside(o, _to_prim(o, x_link), tol=-margin) for i, o in enumerate(prims) if i != k):
             continue
         return SurfacePoint(link, x_link, n_link, k)
     raise ValueError(f"no surface point found on link '{link}' outside its other primitives")
@@ -155,8 +155,9 @@ def _line_entries(prim: Primitive, a: Array, d: Array) -> list[tuple[float, Arra
                 out.append((lam, n))
         return out
     if prim.kind == "cylinder":
-        for lam in _roots(d[0] ** 2 + d[1] ** 2, 2 * (a[0] * d[0] + a[1] * d[1]),
-                          a[0] ** 2 + a[1] ** 2 - r * r):
+        for lam in _roots(
+            d[0] ** 2 + d[1] ** 2, 2 * (a[0] * d[0] + a[1] * d[1]), a[0] ** 2 + a[1] ** 2 - r * r
+        ):
             x = a + lam * d
             n = np.array([x[0], x[1], 0.0]) / r
             if d @ n < 0 and abs(x[2]) <= L / 2:
@@ -183,8 +184,9 @@ def _line_entries(prim: Primitive, a: Array, d: Array) -> list[tuple[float, Arra
     return out
 
 
-def line_entries(arm: Arm, link: str, R_S_link: Array, p_S_link: Array, c_S: Array,
-                 f_S: Array) -> list[SurfacePoint]:
+def line_entries(
+    arm: Arm, link: str, R_S_link: Array, p_S_link: Array, c_S: Array, f_S: Array
+) -> list[SurfacePoint]:
     """Where the line of action c + λ f (in S) enters `link`'s contact surface with f · n < 0,
     honouring the union rule. R_S_link (3, 3), p_S_link (3,): the link's pose in S."""
     prims = arm.model.links[link].collisions

@@ -1,9 +1,9 @@
-"""Rigid-body physics of the simulator, on Pinocchio: the wrench on the base F/T sensor and the joint
-torques of an arm following a trajectory while point forces push on it.
+"""Rigid-body physics of the simulator, on Pinocchio: the wrench on the base F/T sensor and the
+joint torques of an arm following a trajectory while point forces push on it.
 
 Independent of the estimator's compensation (`core/dynamics.py` is never used here), so that tests
 comparing the two are not circular. Pinocchio has no batched RNEA in Python, so the samples are
-looped over in C++ calls: about 5-10 µs per sample, i.e. well under a second for a 30 s log at 1 kHz.
+looped over in C++ calls: about 15 µs per sample, i.e. about a second for a 30 s log at 1 kHz.
 """
 
 from __future__ import annotations
@@ -84,8 +84,8 @@ class Contact:
 @dataclass(frozen=True, eq=False)
 class PhysicsResult:
     """Physics at T instants. wrench_on_sensor (T, 6) N, N m in S (CONTRACT.md sign, no noise);
-    tau (T, n) N m motor torques of `Arm.joint_names`; points (K, T, 3) m and forces (K, T, 3) N: each
-    contact's point and force in S."""
+    tau (T, n) N m motor torques of `Arm.joint_names`; points (K, T, 3) m and forces (K, T, 3) N:
+    each contact's point and force in S."""
 
     wrench_on_sensor: Array
     tau: Array
@@ -141,7 +141,7 @@ class ArmPhysics:
         return out
 
     def link_poses(self, q: Array, links: list[str]) -> tuple[Array, Array]:
-        """R_S_link (T, L, 3, 3) and p_S_link (T, L, 3) m of the named links at joint values q (T, n)."""
+        """R_S_link (T, L, 3, 3) and p_S_link (T, L, 3) m of the named links at joints q (T, n)."""
         pin, model, data = self.pin, self.model, self.data
         fids = [model.getFrameId(name) for name in links]
         qs = self._configuration(np.atleast_2d(q))
@@ -154,12 +154,15 @@ class ArmPhysics:
                 p[t, i] = data.oMf[f].translation
         return R, p
 
-    def compute(self, q: Array, qd: Array, qdd: Array, contacts: tuple[Contact, ...] = ()) -> PhysicsResult:
+    def compute(
+        self, q: Array, qd: Array, qdd: Array, contacts: tuple[Contact, ...] = ()
+    ) -> PhysicsResult:
         """Wrench on the sensor, joint torques and contact points/forces in S at T instants.
 
-        q (T, n) rad or m, qd (T, n), qdd (T, n): the arm's exact state; contacts sampled at the same
-        instants. The contact forces are external forces in the RNEA, so the root's torque is the
-        support wrench needed against gravity, inertia and the contacts; the sensor reads its negative.
+        q (T, n) rad or m, qd (T, n), qdd (T, n): the arm's exact state; contacts sampled at the
+        same instants. The contact forces are external forces in the RNEA, so the root's torque is
+        the support wrench needed against gravity, inertia and the contacts; the sensor reads its
+        negative. tau is the motor torque: inverse dynamics minus J^T of the contact forces.
         """
         pin, model, data = self.pin, self.model, self.data
         n_t = q.shape[0]

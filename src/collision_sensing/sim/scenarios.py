@@ -50,7 +50,7 @@ class Scenario:
 
 
 def home_pose(arm: Arm, rng: np.random.Generator, spread: float = 0.0) -> Array:
-    """A starting pose: the robot's home (HOME) or mid-range, plus a uniform ±spread rad, in limits."""
+    """A starting pose: the robot's HOME or mid-range, plus a uniform ±spread rad, in limits."""
     if arm.model.name in HOME and len(HOME[arm.model.name]) == arm.n_joints:
         q = np.array(HOME[arm.model.name], float)
     else:
@@ -61,8 +61,12 @@ def home_pose(arm: Arm, rng: np.random.Generator, spread: float = 0.0) -> Array:
     return np.asarray(np.clip(q, arm.joint_lower, arm.joint_upper))
 
 
-def _schedule(rng: np.random.Generator, duration_s: float, t0_ns: int,
-              hold_ms: tuple[float, float] = (100.0, 300.0)) -> list[tuple[int, int, int, int]]:
+def _schedule(
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    hold_ms: tuple[float, float] = (100.0, 300.0),
+) -> list[tuple[int, int, int, int]]:
     """(t_start, ramp_up, hold, ramp_down) ns of the contacts that fit, one per 1.2 s slot."""
     out = []
     k = 0
@@ -73,12 +77,13 @@ def _schedule(rng: np.random.Generator, duration_s: float, t0_ns: int,
         up = int(rng.uniform(20, 50) * MS)
         hold = int(rng.uniform(*hold_ms) * MS)
         down = int(rng.uniform(20, 50) * MS)
-        out.append((t0_ns + int(round(start_s * 1e9)), up, hold, down))
+        out.append((t0_ns + round(start_s * 1e9), up, hold, down))
         k += 1
 
 
-def _clear_of_other_links(arm: Arm, physics: ArmPhysics, link: str, points_link: Array,
-                          q: Array) -> bool:
+def _clear_of_other_links(
+    arm: Arm, physics: ArmPhysics, link: str, points_link: Array, q: Array
+) -> bool:
     """Whether contact points (K, 3) on `link` (its frame) stay out of every other link's solid."""
     links = [n for n in contact_links(arm) if n != link]
     R, p = physics.link_poses(q[None], [link, *links])
@@ -91,8 +96,14 @@ def _clear_of_other_links(arm: Arm, physics: ArmPhysics, link: str, points_link:
     return True
 
 
-def _point_contacts(arm: Arm, physics: ArmPhysics, traj: SineTrajectory,
-                    rng: np.random.Generator, duration_s: float, t0_ns: int) -> tuple[ContactSpec, ...]:
+def _point_contacts(
+    arm: Arm,
+    physics: ArmPhysics,
+    traj: SineTrajectory,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+) -> tuple[ContactSpec, ...]:
     links = contact_links(arm)
     if not links:
         raise ModelError(f"URDF '{arm.model.name}' has no <collision> primitives above the sensor.")
@@ -111,23 +122,37 @@ def _point_contacts(arm: Arm, physics: ArmPhysics, traj: SineTrajectory,
     return tuple(out)
 
 
-def _static(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-            t0_ns: int) -> Scenario:
+def _static(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = still(home_pose(arm, rng, 0.2))
-    return Scenario("static", "the arm at rest; collisions on each link in turn", duration_s,
-                    t0_ns, traj, _point_contacts(arm, physics, traj, rng, duration_s, t0_ns))
+    return Scenario(
+        "static",
+        "the arm at rest; collisions on each link in turn",
+        duration_s,
+        t0_ns,
+        traj,
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+    )
 
 
-def _moving(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-            t0_ns: int) -> Scenario:
+def _moving(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
-    return Scenario("moving", "smooth motion up to 0.5 rad/s; collisions on each link in turn",
-                    duration_s, t0_ns, traj,
-                    _point_contacts(arm, physics, traj, rng, duration_s, t0_ns))
+    return Scenario(
+        "moving",
+        "smooth motion up to 0.5 rad/s; collisions on each link in turn",
+        duration_s,
+        t0_ns,
+        traj,
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+    )
 
 
-def _async(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-           t0_ns: int) -> Scenario:
+def _async(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
     sensors = SensorModel(
         ft=ChannelTiming(1000.0, 0.0, 10e-6),
@@ -136,20 +161,29 @@ def _async(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: 
         ft_drift_force_n_per_s=0.02,
         ft_drift_torque_nm_per_s=0.001,
     )
-    return Scenario("async", "moving; joints at 125 Hz and currents at 200 Hz, offset and "
-                    "jittered; F/T offset drifting", duration_s, t0_ns, traj,
-                    _point_contacts(arm, physics, traj, rng, duration_s, t0_ns), sensors)
+    return Scenario(
+        "async",
+        "moving; joints at 125 Hz and currents at 200 Hz, offset and jittered; F/T offset drifting",
+        duration_s,
+        t0_ns,
+        traj,
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+        sensors,
+    )
 
 
-def _no_collision(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-                  t0_ns: int) -> Scenario:
+def _no_collision(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
-    return Scenario("no-collision", "smooth motion only, nothing touches the arm", duration_s,
-                    t0_ns, traj, ())
+    return Scenario(
+        "no-collision", "smooth motion only, nothing touches the arm", duration_s, t0_ns, traj, ()
+    )
 
 
-def _ambiguous(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-               t0_ns: int) -> Scenario:
+def _ambiguous(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = still(home_pose(arm, rng, 0.1))
     q = traj.q0
     links = contact_links(arm)
@@ -180,23 +214,48 @@ def _ambiguous(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration
             tb = physics.compute(q[None], zero, zero, (f_b,)).tau
             if np.linalg.norm(ta - tb) < RESOLVABLE_TORQUE_NM:
                 continue
-            out.append(ContactSpec(links[ia], a.point, a.point, a.normal, R[0, ia].T @ d_s, size,
-                                   start, up, hold, down))
+            out.append(
+                ContactSpec(
+                    links[ia],
+                    a.point,
+                    a.point,
+                    a.normal,
+                    R[0, ia].T @ d_s,
+                    size,
+                    start,
+                    up,
+                    hold,
+                    down,
+                )
+            )
             break
         else:
             raise ModelError(f"no ambiguous contact found on URDF '{arm.model.name}'.")
-    return Scenario("ambiguous", "the arm at rest; each force's line of action enters a second "
-                    "link's surface, the currents tell which", duration_s, t0_ns, traj, tuple(out))
+    return Scenario(
+        "ambiguous",
+        "the arm at rest; each force's line of action enters a second "
+        "link's surface, the currents tell which",
+        duration_s,
+        t0_ns,
+        traj,
+        tuple(out),
+    )
 
 
-def _sliding(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-             t0_ns: int) -> Scenario:
+def _sliding(
+    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+) -> Scenario:
     traj = still(home_pose(arm, rng, 0.2))
-    cyl = [(name, k, prim) for name in contact_links(arm)
-           for k, prim in enumerate(arm.model.links[name].collisions)
-           if prim.kind == "cylinder" and prim.length > 0.04]
+    cyl = [
+        (name, k, prim)
+        for name in contact_links(arm)
+        for k, prim in enumerate(arm.model.links[name].collisions)
+        if prim.kind == "cylinder" and prim.length > 0.04
+    ]
     if not cyl:
-        raise ModelError(f"the sliding scenario needs a cylinder primitive (URDF '{arm.model.name}').")
+        raise ModelError(
+            f"the sliding scenario needs a cylinder primitive (URDF '{arm.model.name}')."
+        )
     out = []
     margin = 0.005
     for start, up, hold, down in _schedule(rng, duration_s, t0_ns, hold_ms=(250.0, 300.0)):
@@ -210,8 +269,16 @@ def _sliding(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s
             th = rng.uniform(0, 2 * np.pi)
             n_p = np.array([np.cos(th), np.sin(th), 0.0])
             Rp, tp = prim.T_link_prim[:3, :3], prim.T_link_prim[:3, 3]
-            path = np.array([[prim.radius * n_p[0], prim.radius * n_p[1], z]
-                             for z in np.linspace(z_a, z_b, 11)]) @ Rp.T + tp
+            path = (
+                np.array(
+                    [
+                        [prim.radius * n_p[0], prim.radius * n_p[1], z]
+                        for z in np.linspace(z_a, z_b, 11)
+                    ]
+                )
+                @ Rp.T
+                + tp
+            )
             others = [o for i, o in enumerate(arm.model.links[name].collisions) if i != k]
             if any(np.any(inside(o, _to_prim(o, path), tol=-margin)) for o in others):
                 continue
@@ -222,8 +289,14 @@ def _sliding(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s
             size = float(rng.uniform(*FORCE_RANGE_N))
             out.append(ContactSpec(name, path[0], path[-1], normal, d, size, start, up, hold, down))
             break
-    return Scenario("sliding", "the arm at rest; each contact slides 35-50 mm along a cylinder "
-                    "during its hold", duration_s, t0_ns, traj, tuple(out))
+    return Scenario(
+        "sliding",
+        "the arm at rest; each contact slides 35-50 mm along a cylinder during its hold",
+        duration_s,
+        t0_ns,
+        traj,
+        tuple(out),
+    )
 
 
 Builder = Callable[[Arm, ArmPhysics, np.random.Generator, float, int], Scenario]
@@ -239,8 +312,14 @@ SCENARIOS: dict[str, tuple[Builder, float]] = {
 }
 
 
-def build_scenario(name: str, arm: Arm, physics: ArmPhysics, rng: np.random.Generator,
-                   duration_s: float | None = None, t0_ns: int = T0_NS) -> Scenario:
+def build_scenario(
+    name: str,
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float | None = None,
+    t0_ns: int = T0_NS,
+) -> Scenario:
     """The named scenario for `arm`, drawn from `rng`; duration defaults per scenario."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS)}")

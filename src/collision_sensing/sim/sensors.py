@@ -1,5 +1,5 @@
-"""The simulated sensors: sampling instants per channel (rate, offset, jitter), and the F/T, joint and
-current noise, offset and drift models. Stamps are int64 ns; a stamp is the instant sampled.
+"""The simulated sensors: sampling instants per channel (rate, offset, jitter), and the F/T,
+joint and current noise, offset and drift models. Stamps are int64 ns, the instants sampled.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class ChannelTiming:
         if jit > 0:
             base = base + rng.uniform(-jit, jit, size=n)
         t = t0_ns + np.round(base).astype(np.int64)
-        end = t0_ns + int(round(duration_s * 1e9))
+        end = t0_ns + round(duration_s * 1e9)
         return np.asarray(t[(t >= t0_ns) & (t < end)])
 
 
@@ -39,8 +39,8 @@ class SensorModel:
 
     F/T: Gaussian noise per axis (N, N m, 1-sigma); an unknown constant offset drawn uniformly with
     each axis's size in [offset/3, offset]; a linear drift (per second) drawn the same way.
-    Joints: position and velocity noise (rad, rad/s). Currents: noise (A); torque constants drawn per
-    joint in `torque_constant_nm_per_a` (N m at the joint per A of motor current).
+    Joints: position and velocity noise (rad, rad/s). Currents: noise (A); torque constants drawn
+    per joint in `torque_constant_nm_per_a` (N m at the joint per A of motor current).
     """
 
     ft: ChannelTiming = field(default_factory=lambda: ChannelTiming(1000.0))

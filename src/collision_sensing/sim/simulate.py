@@ -66,9 +66,16 @@ class Simulation:
     torque_constants: dict[str, float] = field(default_factory=dict)
 
 
-def simulate(scenario: str = "static", *, urdf: str, sensor_link: str, seed: int = 0,
-             duration_s: float | None = None, t0_ns: int = T0_NS,
-             with_noise: bool = True) -> Simulation:
+def simulate(
+    scenario: str = "static",
+    *,
+    urdf: str,
+    sensor_link: str,
+    seed: int = 0,
+    duration_s: float | None = None,
+    t0_ns: int = T0_NS,
+    with_noise: bool = True,
+) -> Simulation:
     """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
 
     Every random draw comes from one generator seeded with `seed`, in a fixed order: same arguments,
@@ -80,8 +87,15 @@ def simulate(scenario: str = "static", *, urdf: str, sensor_link: str, seed: int
     return run_scenario(scen0, arm, urdf, rng, seed=seed, with_noise=with_noise)
 
 
-def run_scenario(scen: Scenario, arm: Arm, urdf: str, rng: np.random.Generator, *, seed: int = 0,
-                 with_noise: bool = True) -> Simulation:
+def run_scenario(
+    scen: Scenario,
+    arm: Arm,
+    urdf: str,
+    rng: np.random.Generator,
+    *,
+    seed: int = 0,
+    with_noise: bool = True,
+) -> Simulation:
     """Simulate a built scenario (see `simulate`)."""
     physics = ArmPhysics(arm, urdf, scen.gravity_root)
     sm = scen.sensors
@@ -99,10 +113,15 @@ def run_scenario(scen: Scenario, arm: Arm, urdf: str, rng: np.random.Generator, 
     n = arm.n_joints
     kt_lo, kt_hi = sm.torque_constant_nm_per_a
     kt = rng.uniform(kt_lo, kt_hi, size=n)
-    offset = np.concatenate([signed_sizes(rng, sm.ft_offset_force_n, 3),
-                             signed_sizes(rng, sm.ft_offset_torque_nm, 3)])
-    drift = np.concatenate([signed_sizes(rng, sm.ft_drift_force_n_per_s, 3),
-                            signed_sizes(rng, sm.ft_drift_torque_nm_per_s, 3)])
+    offset = np.concatenate(
+        [signed_sizes(rng, sm.ft_offset_force_n, 3), signed_sizes(rng, sm.ft_offset_torque_nm, 3)]
+    )
+    drift = np.concatenate(
+        [
+            signed_sizes(rng, sm.ft_drift_force_n_per_s, 3),
+            signed_sizes(rng, sm.ft_drift_torque_nm_per_s, 3),
+        ]
+    )
     ft_noise = rng.normal(size=(t_ft.shape[0], 6)) * sm.ft_sigma
     qj, qdj, _ = state(t_j)
     qj_noise = rng.normal(size=qj.shape) * sm.joint_position_sigma_rad
@@ -135,15 +154,26 @@ def run_scenario(scen: Scenario, arm: Arm, urdf: str, rng: np.random.Generator, 
     )
     truth = _truth(scen, arm, physics, t_ft, q, ft)
     return Simulation(
-        scenario=scen, seed=seed, arm=arm, recording=rec, truth=truth,
-        wrench_clean=ft.wrench_on_sensor, wrench_contact=ft.wrench_on_sensor - free.wrench_on_sensor,
-        ft_offset=offset, ft_drift_per_s=drift, q=q, qd=qd, qdd=qdd, tau_current=tau_c,
+        scenario=scen,
+        seed=seed,
+        arm=arm,
+        recording=rec,
+        truth=truth,
+        wrench_clean=ft.wrench_on_sensor,
+        wrench_contact=ft.wrench_on_sensor - free.wrench_on_sensor,
+        ft_offset=offset,
+        ft_drift_per_s=drift,
+        q=q,
+        qd=qd,
+        qdd=qdd,
+        tau_current=tau_c,
         torque_constants={name: float(k) for name, k in zip(arm.joint_names, kt, strict=True)},
     )
 
 
-def _truth(scen: Scenario, arm: Arm, physics: ArmPhysics, t_ft: Array, q: Array,
-           ft: PhysicsResult) -> tuple[TruthEvent, ...]:
+def _truth(
+    scen: Scenario, arm: Arm, physics: ArmPhysics, t_ft: Array, q: Array, ft: PhysicsResult
+) -> tuple[TruthEvent, ...]:
     out = []
     links = contact_links(arm)
     for k, c in enumerate(scen.contacts):
@@ -156,15 +186,26 @@ def _truth(scen: Scenario, arm: Arm, physics: ArmPhysics, t_ft: Array, q: Array,
         R, p = physics.link_poses(q[i_peak][None], [c.link, *links])
         normal = R[0, 0] @ c.normal
         cands = [
-            other for i, other in enumerate(links, start=1)
+            other
+            for i, other in enumerate(links, start=1)
             if other != c.link and line_entries(arm, other, R[0, i], p[0, i], point, force)
         ]
         ev = Event(
-            event=k + 1, log="", t_onset_ns=int(t_ft[on[0]]), t_end_ns=int(t_ft[on[-1]]),
-            t_peak_ns=int(t_ft[i_peak]), link=c.link, frame=arm.sensor_link,
-            point=_tup(point), force=_tup(force), normal=_tup(normal),
-            link_point=_tup(c.point(t_ft[i_peak : i_peak + 1])[0]), point_std_mm=0.0,
-            ambiguous=bool(cands), direction_std_deg=0.0, candidates=tuple(cands),
+            event=k + 1,
+            log="",
+            t_onset_ns=int(t_ft[on[0]]),
+            t_end_ns=int(t_ft[on[-1]]),
+            t_peak_ns=int(t_ft[i_peak]),
+            link=c.link,
+            frame=arm.sensor_link,
+            point=_tup(point),
+            force=_tup(force),
+            normal=_tup(normal),
+            link_point=_tup(c.point(t_ft[i_peak : i_peak + 1])[0]),
+            point_std_mm=0.0,
+            ambiguous=bool(cands),
+            direction_std_deg=0.0,
+            candidates=tuple(cands),
         )
         out.append(TruthEvent(ev, c.t_hold_start_ns, c.t_hold_end_ns, c.slide_m * 1000.0))
     return tuple(out)
@@ -192,15 +233,28 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
     w.writerow((*EVENT_COLUMNS, *TRUTH_EXTRA_COLUMNS))
     for te in sim.truth:
         e = te.event
-        w.writerow((
-            e.event, log_name, ns_to_s_text(e.t_onset_ns), ns_to_s_text(e.t_end_ns),
-            ns_to_s_text(e.t_peak_ns), e.link, e.frame,
-            *map(_num, e.point), *map(_num, e.force), _num(e.force_norm),
-            *map(_num, e.normal), *map(_num, e.link_point), _num(e.point_std_mm),
-            "true" if e.ambiguous else "false",
-            ns_to_s_text(te.t_hold_start_ns), ns_to_s_text(te.t_hold_end_ns),
-            ";".join(e.candidates), _num(te.slide_mm),
-        ))
+        w.writerow(
+            (
+                e.event,
+                log_name,
+                ns_to_s_text(e.t_onset_ns),
+                ns_to_s_text(e.t_end_ns),
+                ns_to_s_text(e.t_peak_ns),
+                e.link,
+                e.frame,
+                *map(_num, e.point),
+                *map(_num, e.force),
+                _num(e.force_norm),
+                *map(_num, e.normal),
+                *map(_num, e.link_point),
+                _num(e.point_std_mm),
+                "true" if e.ambiguous else "false",
+                ns_to_s_text(te.t_hold_start_ns),
+                ns_to_s_text(te.t_hold_end_ns),
+                ";".join(e.candidates),
+                _num(te.slide_mm),
+            )
+        )
     return buf.getvalue()
 
 
@@ -273,14 +327,25 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
     truth_path, toml_path = companion_paths(out)
     r = sim.recording
     write_log(
-        out, fmt_io, ft_t_ns=r.ft_t_ns, wrench=r.wrench, ft_frame=r.ft_frame,
-        joint_t_ns=r.joint_t_ns, joint_names=r.joint_names, joint_position=r.joint_position,
-        joint_velocity=r.joint_velocity, current_t_ns=r.current_t_ns,
-        current_names=r.current_names, current=r.current, urdf=r.urdf,
+        out,
+        fmt_io,
+        ft_t_ns=r.ft_t_ns,
+        wrench=r.wrench,
+        ft_frame=r.ft_frame,
+        joint_t_ns=r.joint_t_ns,
+        joint_names=r.joint_names,
+        joint_position=r.joint_position,
+        joint_velocity=r.joint_velocity,
+        current_t_ns=r.current_t_ns,
+        current_names=r.current_names,
+        current=r.current,
+        urdf=r.urdf,
     )
     try:
         truth_path.write_text(truth_csv_text(sim, out.name), encoding="utf-8")
         toml_path.write_text(settings_toml_text(sim, out.name), encoding="utf-8")
     except OSError as err:
-        raise OutputError(f"{truth_path.parent}: cannot write the truth and settings: {err}.") from None
+        raise OutputError(
+            f"{truth_path.parent}: cannot write the truth and settings: {err}."
+        ) from None
     return out, truth_path, toml_path

@@ -48,9 +48,16 @@ def still(q0: Array) -> SineTrajectory:
     return SineTrajectory(q0, z, np.ones_like(z), z.copy())
 
 
-def random_sines(arm: Arm, q0: Array, rng: np.random.Generator, *, max_speed: float = 0.5,
-                 n_terms: int = 3, period_s: tuple[float, float] = (2.0, 8.0),
-                 max_amplitude: float = 0.6) -> SineTrajectory:
+def random_sines(
+    arm: Arm,
+    q0: Array,
+    rng: np.random.Generator,
+    *,
+    max_speed: float = 0.5,
+    n_terms: int = 3,
+    period_s: tuple[float, float] = (2.0, 8.0),
+    max_amplitude: float = 0.6,
+) -> SineTrajectory:
     """A random smooth motion about q0 (n,) whose every joint speed stays below `max_speed` rad/s
     and whose excursion stays within `max_amplitude` rad and inside the joint limits."""
     n = arm.n_joints
