@@ -2,4 +2,5 @@
 
 from __future__ import annotations
 
+from . import evaluate  # noqa: F401
 from . import simulate  # noqa: F401

@@ -1,0 +1,298 @@
+"""Score detected events against the truth (METHOD.md section 6): match by time, per-event errors
+(size %, direction °, position % and mm, link, onset ms) and a summary with medians and 95th
+percentiles. Both inputs are events CSVs (CONTRACT.md); extra columns are ignored.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from decimal import Decimal, InvalidOperation
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .core.metrics import errors
+from .core.types import EVENT_COLUMNS
+from .errors import DataError
+
+#: Columns evaluation needs from both files.
+NEEDED: tuple[str, ...] = (
+    "event", "log", "t_onset", "t_end", "t_peak", "link",
+    "point_x", "point_y", "point_z", "force_x", "force_y", "force_z",
+)  # fmt: skip
+#: Default slack on the time-overlap test, ms.
+TOLERANCE_MS = 50.0
+
+
+@dataclass(frozen=True, eq=False)
+class EventRow:
+    """One row of an events or truth CSV. Times int ns (parsed exactly from the decimal text);
+    point (3,) m and force (3,) N in the sensor frame (NaN when empty)."""
+
+    event: str
+    log: str
+    t_onset_ns: int
+    t_end_ns: int
+    t_peak_ns: int
+    link: str
+    point: np.ndarray
+    force: np.ndarray
+    ambiguous: bool | None
+
+
+@dataclass(frozen=True, eq=False)
+class Match:
+    """A detected event paired with a true one, and its errors (NaN when not computable)."""
+
+    truth: EventRow
+    found: EventRow
+    size_pct: float
+    direction_deg: float
+    position_pct: float
+    position_mm: float
+    onset_ms: float
+    end_ms: float
+    peak_ms: float
+
+    @property
+    def link_correct(self) -> bool:
+        """The detected link is the true one."""
+        return self.found.link == self.truth.link
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Matches, missed true events and invented detections, with the tolerance used (ms)."""
+
+    matches: tuple[Match, ...]
+    missed: tuple[EventRow, ...]
+    invented: tuple[EventRow, ...]
+    tolerance_ms: float
+
+    def summary(self) -> dict[str, Any]:
+        """Counts, rates and the median and 95th percentile of each |error|."""
+        n_truth = len(self.matches) + len(self.missed)
+        n_found = len(self.matches) + len(self.invented)
+        out: dict[str, Any] = {
+            "truth": n_truth,
+            "detected": n_found,
+            "found": len(self.matches),
+            "missed": len(self.missed),
+            "invented": len(self.invented),
+            "recall": _ratio(len(self.matches), n_truth),
+            "precision": _ratio(len(self.matches), n_found),
+            "link_correct": sum(m.link_correct for m in self.matches),
+            "link_accuracy": _ratio(sum(m.link_correct for m in self.matches), len(self.matches)),
+        }
+        for key in ("size_pct", "direction_deg", "position_pct", "position_mm", "onset_ms"):
+            vals = np.abs(np.array([getattr(m, key) for m in self.matches], dtype=float))
+            vals = vals[np.isfinite(vals)]
+            out[f"{key}_median"] = float(np.median(vals)) if vals.size else math.nan
+            out[f"{key}_p95"] = float(np.percentile(vals, 95)) if vals.size else math.nan
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything, JSON-ready (NaN as None)."""
+        matches = [
+            {
+                "log": m.truth.log,
+                "truth_event": m.truth.event,
+                "event": m.found.event,
+                "link_truth": m.truth.link,
+                "link": m.found.link,
+                "link_correct": m.link_correct,
+                "size_pct": m.size_pct,
+                "direction_deg": m.direction_deg,
+                "position_pct": m.position_pct,
+                "position_mm": m.position_mm,
+                "onset_ms": m.onset_ms,
+                "end_ms": m.end_ms,
+                "peak_ms": m.peak_ms,
+                "ambiguous_truth": m.truth.ambiguous,
+                "ambiguous": m.found.ambiguous,
+            }
+            for m in self.matches
+        ]
+        out: dict[str, Any] = _jsonable(
+            {
+                "tolerance_ms": self.tolerance_ms,
+                "summary": self.summary(),
+                "matches": matches,
+                "missed": [_brief(r) for r in self.missed],
+                "invented": [_brief(r) for r in self.invented],
+            }
+        )
+        return out
+
+
+def _ratio(a: int, b: int) -> float:
+    return a / b if b else math.nan
+
+
+def _brief(r: EventRow) -> dict[str, Any]:
+    return {"log": r.log, "event": r.event, "t_onset": r.t_onset_ns * 1e-9, "link": r.link}
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _time_ns(text: str, where: str) -> int:
+    try:
+        return int((Decimal(text.strip()) * 1_000_000_000).to_integral_value())
+    except (InvalidOperation, ValueError):
+        raise DataError(f"{where} = '{text}' is not a time in seconds.") from None
+
+
+def _float(text: str, where: str) -> float:
+    if text.strip() == "":
+        return math.nan
+    try:
+        return float(text)
+    except ValueError:
+        raise DataError(f"{where} = '{text}' is not a number.") from None
+
+
+def read_events_csv(path: str | Path) -> list[EventRow]:
+    """The rows of an events (or truth) CSV; a DataError naming file, line, column if unusable."""
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            missing = [c for c in NEEDED if c not in header]
+            if missing:
+                raise DataError(
+                    f"{path}: not an events CSV, columns {', '.join(missing)} are missing "
+                    f"(expected at least: {','.join(EVENT_COLUMNS)})."
+                )
+            rows = []
+            for k, r in enumerate(reader, start=2):
+                where = f"{path} line {k}"
+                amb = (r.get("ambiguous") or "").strip().lower()
+                rows.append(
+                    EventRow(
+                        event=r["event"],
+                        log=r["log"] or "",
+                        t_onset_ns=_time_ns(r["t_onset"], f"{where} t_onset"),
+                        t_end_ns=_time_ns(r["t_end"], f"{where} t_end"),
+                        t_peak_ns=_time_ns(r["t_peak"], f"{where} t_peak"),
+                        link=r["link"] or "",
+                        point=np.array(
+                            [_float(r[f"point_{a}"], f"{where} point_{a}") for a in "xyz"]
+                        ),
+                        force=np.array(
+                            [_float(r[f"force_{a}"], f"{where} force_{a}") for a in "xyz"]
+                        ),
+                        ambiguous={"true": True, "false": False}.get(amb),
+                    )
+                )
+            return rows
+    except OSError as err:
+        raise DataError(f"{path}: cannot read the events CSV: {err}.") from None
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not a text CSV file.") from None
+
+
+def _log_key(log: str) -> str:
+    return Path(log.rstrip("/\\")).name
+
+
+def _match_group(
+    truth: list[EventRow], found: list[EventRow], tol_ns: int
+) -> tuple[list[tuple[EventRow, EventRow]], list[EventRow], list[EventRow]]:
+    """One-to-one matching of intervals that overlap (within tol), closest onsets first."""
+    if not truth or not found:
+        return [], list(truth), list(found)
+    big = 1e30
+    cost = np.full((len(truth), len(found)), big)
+    for i, t in enumerate(truth):
+        for j, f in enumerate(found):
+            if f.t_onset_ns <= t.t_end_ns + tol_ns and f.t_end_ns >= t.t_onset_ns - tol_ns:
+                cost[i, j] = abs(f.t_onset_ns - t.t_onset_ns) * 1e-9
+    rows, cols = linear_sum_assignment(cost)
+    pairs = [(truth[i], found[j]) for i, j in zip(rows, cols, strict=True) if cost[i, j] < big]
+    used_t = {id(t) for t, _ in pairs}
+    used_f = {id(f) for _, f in pairs}
+    return (
+        pairs,
+        [t for t in truth if id(t) not in used_t],
+        [f for f in found if id(f) not in used_f],
+    )
+
+
+def evaluate(
+    found: list[EventRow], truth: list[EventRow], *, tolerance_ms: float = TOLERANCE_MS
+) -> Evaluation:
+    """Match detections to the truth by time and compute each match's errors.
+
+    A detection and a true event can match when their [t_onset, t_end] intervals overlap, widened
+    by `tolerance_ms`; among those, one-to-one pairs minimising the onset differences are kept.
+    When each file names one log (or none), logs are not compared; otherwise matching is per log
+    (by file name, so a path and a bare name agree).
+    """
+    tol_ns = round(tolerance_ms * 1e6)
+    logs_t = {_log_key(r.log) for r in truth}
+    logs_f = {_log_key(r.log) for r in found}
+    if len(logs_t) <= 1 and len(logs_f) <= 1:
+        groups = {"": (truth, found)}
+    else:
+        groups = {
+            k: (
+                [r for r in truth if _log_key(r.log) == k],
+                [r for r in found if _log_key(r.log) == k],
+            )
+            for k in sorted(logs_t | logs_f)
+        }
+    pairs: list[tuple[EventRow, EventRow]] = []
+    missed: list[EventRow] = []
+    invented: list[EventRow] = []
+    for t_rows, f_rows in groups.values():
+        p, m, i = _match_group(t_rows, f_rows, tol_ns)
+        pairs += p
+        missed += m
+        invented += i
+    pairs.sort(key=lambda tf: (tf[0].log, tf[0].t_onset_ns))
+    matches: list[Match] = []
+    if pairs:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            e = errors(
+                np.array([f.force for _, f in pairs]),
+                np.array([t.force for t, _ in pairs]),
+                np.array([f.point for _, f in pairs]),
+                np.array([t.point for t, _ in pairs]),
+            )
+        for k, (t, f) in enumerate(pairs):
+            matches.append(
+                Match(
+                    truth=t,
+                    found=f,
+                    size_pct=float(e.size_pct[k]),
+                    direction_deg=float(e.direction_deg[k]),
+                    position_pct=float(e.position_pct[k]),
+                    position_mm=float(e.position_mm[k]),
+                    onset_ms=(f.t_onset_ns - t.t_onset_ns) * 1e-6,
+                    end_ms=(f.t_end_ns - t.t_end_ns) * 1e-6,
+                    peak_ms=(f.t_peak_ns - t.t_peak_ns) * 1e-6,
+                )
+            )
+    return Evaluation(tuple(matches), tuple(missed), tuple(invented), float(tolerance_ms))
+
+
+def evaluate_files(
+    events_csv: str | Path, truth_csv: str | Path, *, tolerance_ms: float = TOLERANCE_MS
+) -> Evaluation:
+    """`evaluate` on two CSV files."""
+    return evaluate(
+        read_events_csv(events_csv), read_events_csv(truth_csv), tolerance_ms=tolerance_ms
+    )
