@@ -14,6 +14,7 @@ import numpy as np
 
 from ..core.model import Arm, Primitive
 from ..core.transforms import Array
+from ..errors import ModelError
 
 #: A point closer than this to another primitive's inside does not count as inside it, m.
 INSIDE_TOL = 1e-9
@@ -113,7 +114,7 @@ def sample_surface_point(
     not inside another primitive of the same link (the union rule of METHOD.md section 3)."""
     prims = arm.model.links[link].collisions
     if not prims:
-        raise ValueError(f"link '{link}' has no collision primitives to push on")
+        raise ModelError(f"URDF link '{link}' has no <collision> primitives to push on.")
     pieces = [(k, patch, area) for k, p in enumerate(prims) for patch, area in _patches(p)]
     w = np.array([a for _, _, a in pieces])
     for _ in range(max_tries):
@@ -125,7 +126,7 @@ def sample_surface_point(
         if any(inside(o, _to_prim(o, x_link), tol=-margin) for i, o in enumerate(prims) if i != k):
             continue
         return SurfacePoint(link, x_link, n_link, k)
-    raise ValueError(f"no surface point found on link '{link}' outside its other primitives")
+    raise ModelError(f"URDF link '{link}': no surface point found outside its other primitives.")
 
 
 def contact_links(arm: Arm) -> list[str]:
@@ -148,7 +149,7 @@ def _line_entries(prim: Primitive, a: Array, d: Array) -> list[tuple[float, Arra
     out: list[tuple[float, Array]] = []
     r, L = prim.radius, prim.length
     if prim.kind == "sphere":
-        for lam in _roots(d @ d, 2 * a @ d, a @ a - r * r):
+        for lam in _roots(float(d @ d), float(2 * a @ d), float(a @ a - r * r)):
             x = a + lam * d
             n = x / r
             if d @ n < 0 and (not prim.hemisphere or x[2] >= 0):

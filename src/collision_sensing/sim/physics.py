@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from typing import Any
 
 import defusedxml.ElementTree as SafeET
 import numpy as np
@@ -22,7 +23,7 @@ from ..errors import ModelError
 GRAVITY_ROOT = np.array([0.0, 0.0, -9.81])
 
 
-def _import_pinocchio():  # type: ignore[no-untyped-def]
+def _import_pinocchio() -> Any:
     try:
         import pinocchio as pin
     except ImportError as err:  # pragma: no cover - depends on the environment

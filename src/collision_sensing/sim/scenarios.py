@@ -68,7 +68,7 @@ def _schedule(
     hold_ms: tuple[float, float] = (100.0, 300.0),
 ) -> list[tuple[int, int, int, int]]:
     """(t_start, ramp_up, hold, ramp_down) ns of the contacts that fit, one per 1.2 s slot."""
-    out = []
+    out: list[tuple[int, int, int, int]] = []
     k = 0
     while True:
         start_s = 0.8 + 1.2 * k + rng.uniform(0.0, 0.1)
@@ -116,6 +116,10 @@ def _point_contacts(
             sp = sample_surface_point(arm, link, rng)
             if _clear_of_other_links(arm, physics, link, sp.point[None], q_mid[0]):
                 break
+        else:
+            raise ModelError(
+                f"no point of link '{link}' is clear of the other links at the simulated pose."
+            )
         d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
         size = float(rng.uniform(*FORCE_RANGE_N))
         out.append(ContactSpec(link, sp.point, sp.point, sp.normal, d, size, start, up, hold, down))
