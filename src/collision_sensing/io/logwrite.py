@@ -79,7 +79,8 @@ def write_log(
     pos = _as_2d("joint_position", joint_position, len(j_t), len(names))
     vel = _as_2d("joint_velocity", joint_velocity, len(j_t), len(names))
     eff = _as_2d("joint_effort", joint_effort, len(j_t), len(names))
-    assert w is not None and pos is not None
+    assert w is not None
+    assert pos is not None
 
     # (topic, msgtype, log times, payload block or list of bytes)
     streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]] = []

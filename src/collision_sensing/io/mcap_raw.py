@@ -9,6 +9,7 @@ statistics, repeated schemas/channels and summary offsets.
 
 from __future__ import annotations
 
+import itertools
 import struct
 import zlib
 from collections import defaultdict
@@ -325,7 +326,7 @@ class McapWriter:
             base = ends[cuts[-1] - 1] if cuts[-1] else 0
             nxt = int(np.searchsorted(ends, base + self.chunk_size, side="left")) + 1
             cuts.append(min(max(nxt, cuts[-1] + 1), len(size)))
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        for a, b in itertools.pairwise(cuts):
             self._write_chunk(groups, src[a:b], row[a:b], log[a:b], size[a:b])
 
     def _write_chunk(

@@ -289,29 +289,81 @@ def layout_of(payload: bytes, msgtype: str, encoding: str) -> Layout | None:
 
 
 def gather(buf: np.ndarray, starts: np.ndarray, width: int, offset: int = 0) -> np.ndarray:
-    """Rows buf[starts[i] + offset : ... + width] as a contiguous (n, width) uint8 array."""
-    idx = (np.asarray(starts, np.int64) + offset)[:, None] + np.arange(width, dtype=np.int64)
-    return buf[idx]
+    """Rows buf[starts[i] + offset : ... + width] as a contiguous (n, width) uint8 array.
+
+    Indexes a strided (len, width) window view by row, so numpy copies whole rows instead of
+    building an index per byte. Every row must lie inside buf.
+    """
+    buf = np.asarray(buf, np.uint8).reshape(-1)
+    rows = max(buf.shape[0] - width + 1, 0)
+    win = np.lib.stride_tricks.as_strided(buf, (rows, width), (1, 1), writeable=False)
+    return win[np.asarray(starts, np.int64) + offset]
 
 
-def matches(buf: np.ndarray, starts: np.ndarray, layout: Layout) -> np.ndarray:
-    """(n,) bool: the constant bytes of each payload equal the layout's."""
-    idx = np.asarray(starts, np.int64)[:, None] + layout.fixed[None, :]
-    return np.all(buf[idx] == layout.template[layout.fixed][None, :], axis=1)
+def _checks(layout: Layout) -> list[tuple[int, int, str, Any]]:
+    """The constant bytes as (start, end, dtype, expected) words: runs split into 8/4/2/1-byte
+    pieces so that checking a block touches few, wide elements."""
+    checks = layout.extra.get("_checks")
+    if checks is not None:
+        return checks  # type: ignore[no-any-return]
+    runs: list[list[int]] = []
+    for i in layout.fixed.tolist():
+        if runs and runs[-1][1] == i:
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    checks = []
+    t = layout.template
+    for a, b in runs:
+        pos = a
+        for width, dt in ((8, "<u8"), (4, "<u4"), (2, "<u2"), (1, "u1")):
+            k = (b - pos) // width
+            if k:
+                end = pos + k * width
+                checks.append((pos, end, dt, t[pos:end].copy().view(dt)))
+                pos = end
+    layout.extra["_checks"] = checks
+    return checks
 
 
-def read_field(buf: np.ndarray, starts: np.ndarray, layout: Layout, name: str) -> np.ndarray:
-    """(n, count) values of field `name` (native-endian copy)."""
-    off, dtype, count = layout.fields[name]
-    dt = np.dtype(dtype)
-    raw = gather(buf, starts, dt.itemsize * count, off)
-    return raw.view(dt).reshape(raw.shape[0], count).astype(dt.newbyteorder("="))
+def block_matches(block: np.ndarray, layout: Layout) -> np.ndarray:
+    """(n,) bool: each row of an (n, size) payload block has the layout's constant bytes."""
+    ok = np.ones(block.shape[0], bool)
+    for a, b, dt, expect in _checks(layout):
+        words = block[:, a:b].view(dt)
+        if words.shape[1] == 1:
+            ok &= words[:, 0] == expect[0]
+        else:
+            ok &= (words == expect).all(axis=1)
+    return ok
 
 
-def read_stamps(buf: np.ndarray, starts: np.ndarray, layout: Layout) -> np.ndarray:
-    """(n,) int64 ns from header.stamp."""
-    sec = read_field(buf, starts, layout, "sec")[:, 0].astype(np.int64)
-    nsec = read_field(buf, starts, layout, "nsec")[:, 0].astype(np.int64)
+def _struct(layout: Layout) -> np.dtype:
+    dt = layout.extra.get("_dtype")
+    if dt is None:
+        names = list(layout.fields)
+        dt = np.dtype(
+            {
+                "names": names,
+                "formats": [(layout.fields[k][1], (layout.fields[k][2],)) for k in names],
+                "offsets": [layout.fields[k][0] for k in names],
+                "itemsize": layout.size,
+            }
+        )
+        layout.extra["_dtype"] = dt
+    return dt  # type: ignore[no-any-return]
+
+
+def block_field(block: np.ndarray, layout: Layout, name: str) -> np.ndarray:
+    """(n, count) values of field `name` from a C-contiguous (n, size) block (a strided view)."""
+    rec = block.view(_struct(layout))[:, 0]
+    return rec[name]
+
+
+def block_stamps(block: np.ndarray, layout: Layout) -> np.ndarray:
+    """(n,) int64 ns from header.stamp of an (n, size) payload block."""
+    sec = block_field(block, layout, "sec")[:, 0].astype(np.int64)
+    nsec = block_field(block, layout, "nsec")[:, 0].astype(np.int64)
     return sec * 1_000_000_000 + nsec
 
 

@@ -1,0 +1,244 @@
+"""ROS 2 sqlite3 storage and ROS 1 bags: list channels, and feed payload batches to decoders.
+
+sqlite3 rows are fetched a few thousand at a time and joined into one buffer per batch, so the
+fixed-layout decoders work on them as on an MCAP chunk. ROS 1 bags go through rosbags' reader
+(raw bytes only; no per-message deserialisation unless a payload needs the fallback).
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import LogReadError
+from .channels import ChannelInfo
+from .decode import Decoder
+
+BATCH = 8192
+
+
+def _join(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lens = np.fromiter((len(p) for p in payloads), np.int64, len(payloads))
+    starts = np.zeros(len(lens), np.int64)
+    if len(lens) > 1:
+        starts[1:] = np.cumsum(lens)[:-1]
+    return np.frombuffer(b"".join(payloads), np.uint8), starts, lens
+
+
+# --------------------------------------------------------------------------- sqlite3
+
+
+def _connect(db: Path) -> sqlite3.Connection:
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        con.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
+    except sqlite3.Error as err:
+        raise LogReadError(f"Could not open {db} as a ROS 2 sqlite3 bag: {err}.") from err
+    return con
+
+
+def sqlite_channels(db: Path) -> list[ChannelInfo]:
+    """Topics of a rosbag2 sqlite3 file, with counts and time spans (received times)."""
+    con = _connect(db)
+    try:
+        topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
+        stats = {
+            r[0]: r[1:]
+            for r in con.execute(
+                "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages "
+                "GROUP BY topic_id"
+            )
+        }
+    except sqlite3.Error as err:
+        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {err}.") from err
+    finally:
+        con.close()
+    out = []
+    for tid, name, msgtype, fmt in topics:
+        info = ChannelInfo(str(name), str(msgtype), str(fmt or "cdr"), "", ids={int(tid)})
+        if tid in stats:
+            n, lo, hi = stats[tid]
+            info.note_times(int(n), int(lo), int(hi))
+        out.append(info)
+    return out
+
+
+def sqlite_decode(
+    db: Path,
+    decoders: Mapping[str, Decoder],
+    compression: str = "",
+) -> list[str]:
+    """Feed every message of the decoders' topics to them; returns notes on damage."""
+    notes: list[str] = []
+    con = _connect(db)
+    decompress = None
+    if compression == "zstd":
+        import zstandard
+
+        dctx = zstandard.ZstdDecompressor()
+
+        def decompress(b: bytes) -> bytes:
+            return dctx.decompress(b, max_output_size=1 << 30)
+
+    try:
+        ids = {str(r[1]): int(r[0]) for r in con.execute("SELECT id, name FROM topics")}
+        for topic, dec in decoders.items():
+            if topic not in ids:
+                continue
+            cur = con.execute(
+                "SELECT data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (ids[topic],)
+            )
+            n = 0
+            try:
+                while rows := cur.fetchmany(BATCH):
+                    payloads = [r[0] for r in rows]
+                    if decompress is not None:
+                        payloads = [decompress(p) for p in payloads]
+                    dec.add(*_join(payloads))
+                    n += len(rows)
+            except sqlite3.DatabaseError as err:
+                notes.append(f"{db}: {topic} is damaged after {n} messages ({err}); used those.")
+    except sqlite3.Error as err:
+        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {err}.") from err
+    except Exception as err:  # zstandard errors on damaged per-message compression
+        raise LogReadError(f"Could not read {db}: {err}.") from err
+    finally:
+        con.close()
+    return notes
+
+
+# --------------------------------------------------------------------------- ROS 2 bag directory
+
+
+def bag2_metadata(bag: Path) -> dict[str, Any]:
+    """The rosbag2_bagfile_information mapping of `bag/metadata.yaml`."""
+    import yaml
+
+    meta = bag / "metadata.yaml"
+    try:
+        doc = yaml.safe_load(meta.read_text())
+        info = doc["rosbag2_bagfile_information"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise LogReadError(f"Could not read {meta}: {err}.") from err
+    if not isinstance(info, dict):
+        raise LogReadError(f"{meta} has no rosbag2_bagfile_information mapping.")
+    return info
+
+
+def bag2_files(bag: Path) -> tuple[list[Path], str, str]:
+    """(storage files in order, storage id, per-message compression or "") of a ROS 2 bag dir."""
+    info = bag2_metadata(bag)
+    rel = info.get("relative_file_paths") or []
+    files = [bag / str(r) for r in rel]
+    if info.get("compression_mode", "") == "FILE" and info.get("compression_format"):
+        raise LogReadError(
+            f"{bag} is compressed per file ({info['compression_format']}); decompress it first "
+            "(ros2 bag convert)."
+        )
+    comp = (
+        str(info.get("compression_format") or "")
+        if info.get("compression_mode") == "MESSAGE"
+        else ""
+    )
+    if not files:
+        files = sorted(bag.glob("*.db3")) or sorted(bag.glob("*.mcap"))
+    missing = [str(f.name) for f in files if not f.exists()]
+    if missing:
+        raise LogReadError(
+            f"{bag}: storage file(s) listed in metadata.yaml are missing: {', '.join(missing)}."
+        )
+    return files, str(info.get("storage_identifier", "")), comp
+
+
+# --------------------------------------------------------------------------- ROS 1
+
+
+def _ros1_reader(path: Path) -> Any:
+    from rosbags.rosbag1 import Reader
+    from rosbags.rosbag1.reader import ReaderError
+
+    reader = Reader(path)
+    try:
+        reader.open()
+    except ReaderError as err:
+        hint = (
+            " (a recording cut off before its index? run `rosbag reindex`)"
+            if "index" in str(err).lower()
+            else ""
+        )
+        raise LogReadError(f"Could not read ROS 1 bag {path}: {err}{hint}") from err
+    except Exception as err:  # struct.error, KeyError, lz4/bz2 errors on a damaged bag
+        raise LogReadError(
+            f"Could not read ROS 1 bag {path}: {type(err).__name__}: {err}."
+        ) from err
+    return reader
+
+
+def ros1_channels(path: Path) -> list[ChannelInfo]:
+    """Connections of a ROS 1 bag as channels (counts and spans from its index)."""
+    reader = _ros1_reader(path)
+    try:
+        out = []
+        for conn in reader.connections:
+            idx = reader.indexes.get(conn.id, [])
+            info = ChannelInfo(conn.topic, conn.msgtype, "ros1", "ros1msg", ids={conn.id})
+            if idx:
+                info.note_times(len(idx), int(idx[0].time), int(idx[-1].time))
+            out.append(info)
+        return out
+    finally:
+        reader.close()
+
+
+def ros1_decode(path: Path, decoders: Mapping[str, Decoder]) -> list[str]:
+    """Feed the decoders' topics of a ROS 1 bag to them; returns notes on damage."""
+    from rosbags.rosbag1.reader import ReaderError
+
+    notes: list[str] = []
+    reader = _ros1_reader(path)
+    try:
+        conns = [c for c in reader.connections if c.topic in decoders]
+        for dec in decoders.values():
+            dec.expected = max(
+                dec.expected,
+                sum(len(reader.indexes.get(c.id, [])) for c in conns if c.topic == dec.topic),
+            )
+        batches: dict[str, list[bytes]] = {t: [] for t in decoders}
+        n = 0
+        try:
+            for conn, _t, data in reader.messages(connections=conns):
+                b = batches[conn.topic]
+                b.append(data)
+                n += 1
+                if len(b) >= BATCH:
+                    decoders[conn.topic].add(*_join(b))
+                    b.clear()
+        except (ReaderError, AssertionError, OSError, EOFError, ValueError) as err:
+            notes.append(f"{path} is damaged after {n} messages ({err}); used those.")
+        except Exception as err:  # lz4 / bz2 errors inside a damaged chunk
+            notes.append(
+                f"{path} is damaged after {n} messages ({type(err).__name__}); used those."
+            )
+        for topic, b in batches.items():
+            if b:
+                decoders[topic].add(*_join(b))
+    finally:
+        reader.close()
+    return notes
+
+
+def is_ros1(head: bytes) -> bool:
+    return head.startswith(b"#ROSBAG V2.0")
+
+
+def is_sqlite(head: bytes) -> bool:
+    return head.startswith(b"SQLite format 3\x00")
+
+
+def existing(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    return [Path(p) for p in paths if Path(p).exists()]

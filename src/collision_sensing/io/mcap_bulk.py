@@ -1,0 +1,452 @@
+"""Fast MCAP reading: stream the file record by record, decompress each chunk once, and hand each
+channel's payloads to its decoder as (buffer, starts, lengths) found from the message indexes.
+
+No Python loop runs per message when a chunk has message indexes (the common case): record
+offsets come from the index as a numpy array, are checked against the chunk bytes, and the gaps
+between indexed messages are walked for Schema/Channel records. Without indexes a chunk is walked
+record by record. A file cut off or damaged part-way is read up to the damage, with a note.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import BinaryIO
+
+import numpy as np
+
+from ..errors import LogReadError
+from . import mcap_raw as raw
+from .channels import ChannelInfo
+from .decode import Decoder
+from .rosmsg import gather
+
+#: Check each chunk's CRC (when the writer stored one): catches damage the layout checks miss.
+VERIFY_CRC = True
+#: Unchunked messages are decoded in batches of this many.
+TOP_LEVEL_BATCH = 4096
+
+DecoderFactory = Callable[[ChannelInfo], "Decoder | None"]
+
+
+@dataclass
+class McapScan:
+    """What a scan found: channels by id (with counts and log-time spans), notes on damage."""
+
+    path: str
+    channels: dict[int, ChannelInfo] = field(default_factory=dict)
+    decoders: dict[int, Decoder] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    n_chunks: int = 0
+    n_messages: int = 0
+    bytes_used: int = 0
+    size: int = 0
+    complete: bool = False
+
+
+@dataclass
+class McapSummary:
+    schemas: dict[int, raw.SchemaRec]
+    channels: dict[int, raw.ChannelRec]
+    counts: dict[int, int]
+
+
+def is_mcap(head: bytes) -> bool:
+    return head[:8] == raw.MAGIC
+
+
+def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
+    """Schemas, channels and message counts from the summary section, or None if there is none."""
+    tail = 8 + 29
+    if size < 8 + tail:
+        return None
+    f.seek(size - tail)
+    foot = f.read(tail)
+    if foot[-8:] != raw.MAGIC or foot[0] != raw.OP_FOOTER:
+        return None
+    _op, _ln, summary_start, _ofs, _crc = struct.unpack_from("<BQQQI", foot)
+    if summary_start == 0 or summary_start >= size - tail:
+        return None
+    f.seek(summary_start)
+    data = f.read(size - tail - summary_start)
+    out = McapSummary({}, {}, {})
+    pos = 0
+    try:
+        while pos + 9 <= len(data):
+            op, ln = struct.unpack_from("<BQ", data, pos)
+            body = memoryview(data)[pos + 9 : pos + 9 + ln]
+            if len(body) != ln:
+                return None
+            if op == raw.OP_SCHEMA:
+                s = raw.parse_schema(body)
+                out.schemas.setdefault(s.id, s)
+            elif op == raw.OP_CHANNEL:
+                c = raw.parse_channel(body)
+                out.channels.setdefault(c.id, c)
+            elif op == raw.OP_STATISTICS:
+                cur = raw.Cursor(body, 8 + 2 + 4 * 4 + 8 + 8)
+                end = cur.u32() + cur.pos
+                while cur.pos < end:
+                    cid = cur.u16()
+                    out.counts[cid] = cur.u64()
+            pos += 9 + ln
+    except (ValueError, struct.error, UnicodeDecodeError):
+        return None
+    return out
+
+
+def channel_info(ch: raw.ChannelRec, schema: raw.SchemaRec | None) -> ChannelInfo:
+    return ChannelInfo(
+        topic=ch.topic,
+        msgtype=schema.name if schema else "",
+        encoding=ch.message_encoding,
+        schema_encoding=schema.encoding if schema else "",
+        ids={ch.id},
+    )
+
+
+class _Scanner:
+    def __init__(self, path: str, make_decoder: DecoderFactory | None, decode: bool) -> None:
+        self.path = path
+        self.make_decoder = make_decoder
+        self.decode = decode
+        self.schemas: dict[int, raw.SchemaRec] = {}
+        self.out = McapScan(path)
+        self.top: dict[int, list[tuple[int, bytes]]] = {}
+        self._zstd = None
+
+    # -- definitions
+    def on_schema(self, body: bytes | memoryview) -> None:
+        s = raw.parse_schema(body)
+        self.schemas.setdefault(s.id, s)
+
+    def on_channel(self, body: bytes | memoryview) -> None:
+        c = raw.parse_channel(body)
+        if c.id in self.out.channels:
+            return
+        info = channel_info(c, self.schemas.get(c.schema_id))
+        self.out.channels[c.id] = info
+        if self.make_decoder is not None:
+            dec = self.make_decoder(info)
+            if dec is not None:
+                self.out.decoders[c.id] = dec
+
+    def on_definition(self, op: int, body: bytes | memoryview) -> None:
+        try:
+            if op == raw.OP_SCHEMA:
+                self.on_schema(body)
+            elif op == raw.OP_CHANNEL:
+                self.on_channel(body)
+        except (ValueError, struct.error, UnicodeDecodeError) as err:
+            self.out.notes.append(f"{self.path}: skipped a malformed record ({err}).")
+
+    # -- chunks
+    def decompress(self, compression: str, data: memoryview, size: int) -> bytes | memoryview:
+        if compression == "":
+            return data
+        if compression == "zstd":
+            if self._zstd is None:
+                import zstandard
+
+                self._zstd = zstandard.ZstdDecompressor()
+            return self._zstd.decompress(data, max_output_size=size)  # type: ignore[union-attr]
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(data)  # type: ignore[no-any-return]
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+
+    def chunk(self, body: bytes, indexes: list[tuple[int, np.ndarray]], at: int) -> bool:
+        """Process one chunk; False when it is damaged (reading stops there)."""
+        mv = memoryview(body)
+        try:
+            _t0, _t1, usize, crc = struct.unpack_from("<QQQI", mv)
+            cur = raw.Cursor(mv, 28)
+            compression = cur.string()
+            rlen = cur.u64()
+            packed = mv[cur.pos : cur.pos + rlen]
+            if len(packed) != rlen:
+                raise ValueError("records run past the chunk")
+        except (ValueError, struct.error, UnicodeDecodeError) as err:
+            self.out.notes.append(f"{self.path}: chunk at byte {at} is malformed ({err}).")
+            return False
+        known = all(cid in self.out.channels for cid, _ in indexes)
+        if not self.decode and indexes and known:
+            for cid, pairs in indexes:
+                if len(pairs):
+                    self.out.channels[cid].note_times(
+                        len(pairs), int(pairs[:, 0].min()), int(pairs[:, 0].max())
+                    )
+                self.out.n_messages += len(pairs)
+            return True
+        try:
+            data = self.decompress(compression, packed, usize)
+        except ValueError as err:
+            if "unsupported" in str(err):
+                self.out.notes.append(f"{self.path}: chunk at byte {at} skipped: {err}.")
+                return True
+            self.out.notes.append(f"{self.path}: chunk at byte {at} does not decompress ({err}).")
+            return False
+        except Exception as err:  # zstandard.ZstdError, lz4's RuntimeError: damaged data
+            self.out.notes.append(f"{self.path}: chunk at byte {at} does not decompress ({err}).")
+            return False
+        if len(data) != usize or (VERIFY_CRC and crc and zlib.crc32(data) != crc):
+            self.out.notes.append(f"{self.path}: chunk at byte {at} fails its size/CRC check.")
+            return False
+        buf = np.frombuffer(data, np.uint8)
+        groups = self._from_indexes(buf, indexes) if indexes else None
+        if groups is None:
+            found = self._walk(buf, 0, len(buf))
+            if found is None:
+                self.out.notes.append(
+                    f"{self.path}: records inside chunk at byte {at} are damaged."
+                )
+                return False
+            groups = _by_channel(buf, *found)
+        for cid, offs, lens, log in groups:
+            self._deliver(buf, cid, offs, lens, log)
+        return True
+
+    def _from_indexes(
+        self, buf: np.ndarray, indexes: list[tuple[int, np.ndarray]]
+    ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] | None:
+        """Per channel (id, record offsets, record lengths, log times), checked against the
+        chunk bytes; None when the indexes do not describe this chunk."""
+        n = len(buf)
+        groups = []
+        for cid, pairs in indexes:
+            if not len(pairs):
+                continue
+            offs = pairs[:, 1].astype(np.int64)
+            if offs.min() < 0 or offs.max() + raw.MESSAGE_HEADER.itemsize > n:
+                return None
+            head = gather(buf, offs, 11)
+            lens = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
+            ids = head[:, 9:11].copy().view("<u2")[:, 0]
+            if np.any(head[:, 0] != raw.OP_MESSAGE) or np.any(ids != cid) or np.any(lens < 22):
+                return None
+            groups.append((cid, offs, lens, pairs[:, 0].astype(np.int64)))
+        if not groups:
+            return None
+        starts = np.concatenate([g[1] for g in groups])
+        ends = np.concatenate([g[1] + 9 + g[2] for g in groups])
+        order = np.argsort(starts, kind="stable")
+        starts, ends = starts[order], ends[order]
+        if ends[-1] > n or np.any(ends[:-1] > starts[1:]):
+            return None
+        # Walk what lies between indexed messages: Schema/Channel records, unindexed messages.
+        gap_starts = np.concatenate([[0], ends])
+        gap_ends = np.concatenate([starts, [n]])
+        for g in np.nonzero(gap_ends > gap_starts)[0].tolist():
+            found = self._walk(buf, int(gap_starts[g]), int(gap_ends[g]))
+            if found is None:
+                return None
+            if len(found[0]):
+                groups.extend(_by_channel(buf, *found))
+        return groups
+
+    def _walk(
+        self, buf: np.ndarray, start: int, end: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        mv = memoryview(buf)
+        offs: list[int] = []
+        chans: list[int] = []
+        lens: list[int] = []
+        pos = start
+        unpack = struct.unpack_from
+        while pos + 9 <= end:
+            op, ln = unpack("<BQ", mv, pos)
+            if pos + 9 + ln > end:
+                return None
+            if op == raw.OP_MESSAGE:
+                if ln < 22:
+                    return None
+                offs.append(pos)
+                chans.append(unpack("<H", mv, pos + 9)[0])
+                lens.append(ln)
+            elif op in (raw.OP_SCHEMA, raw.OP_CHANNEL):
+                self.on_definition(op, mv[pos + 9 : pos + 9 + ln])
+            pos += 9 + ln
+        if pos != end:
+            return None
+        return np.asarray(offs, np.int64), np.asarray(chans, np.int64), np.asarray(lens, np.int64)
+
+    def _deliver(
+        self, buf: np.ndarray, cid: int, offs: np.ndarray, lens: np.ndarray, log: np.ndarray
+    ) -> None:
+        self.out.n_messages += len(offs)
+        info = self.out.channels.get(cid)
+        if info is None:
+            return  # a message on an undefined channel: nothing can decode it
+        info.note_times(len(log), int(log.min()), int(log.max()))
+        dec = self.out.decoders.get(cid)
+        if dec is not None:
+            dec.add(buf, offs + raw.MESSAGE_HEADER.itemsize, lens - 22)
+
+    # -- unchunked messages
+    def message(self, body: bytes) -> None:
+        cid, _seq, log = struct.unpack_from("<HIQ", body)
+        info = self.out.channels.get(cid)
+        self.out.n_messages += 1
+        if info is None:
+            return
+        info.note_times(1, log, log)
+        if cid in self.out.decoders:
+            batch = self.top.setdefault(cid, [])
+            batch.append((log, body[22:]))
+            if len(batch) >= TOP_LEVEL_BATCH:
+                self.flush_top(cid)
+
+    def flush_top(self, cid: int | None = None) -> None:
+        for c in [cid] if cid is not None else list(self.top):
+            batch = self.top.pop(c, [])
+            if not batch:
+                continue
+            payloads = [p for _, p in batch]
+            lens = np.fromiter((len(p) for p in payloads), np.int64, len(payloads))
+            starts = np.zeros(len(lens), np.int64)
+            starts[1:] = np.cumsum(lens)[:-1]
+            buf = np.frombuffer(b"".join(payloads), np.uint8)
+            self.out.decoders[c].add(buf, starts, lens)
+
+
+def _by_channel(
+    buf: np.ndarray, offs: np.ndarray, chans: np.ndarray, lens: np.ndarray
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    if not len(offs):
+        return []
+    log = _u64(buf, offs + 15)
+    return [
+        (int(c), offs[sel], lens[sel], log[sel])
+        for c in np.unique(chans).tolist()
+        for sel in [chans == c]
+    ]
+
+
+def _u64(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
+    return gather(buf, at, 8).view("<u8").reshape(-1).astype(np.int64)
+
+
+def scan_mcap(
+    path: str | os.PathLike[str],
+    make_decoder: DecoderFactory | None = None,
+    *,
+    decode: bool = True,
+    preload: McapSummary | None = None,
+) -> McapScan:
+    """Stream an MCAP file once.
+
+    make_decoder(info) gives the decoder for a channel (None: count only). decode=False skips
+    decompressing chunks whose message indexes say everything needed (listing channels). preload:
+    a summary read beforehand, so that channels are known before the first chunk.
+    Raises LogReadError when the file is not MCAP at all or cannot be opened.
+    """
+    p = os.fspath(path)
+    sc = _Scanner(p, make_decoder, decode)
+    try:
+        f = open(p, "rb")  # noqa: SIM115 - closed below; the loop is long
+    except OSError as err:
+        raise LogReadError(f"Could not open {p}: {err.strerror or err}.") from err
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        sc.out.size = size
+        if preload is not None:
+            for s in preload.schemas.values():
+                sc.schemas.setdefault(s.id, s)
+            for c in preload.channels.values():
+                if c.id not in sc.out.channels:
+                    info = channel_info(c, sc.schemas.get(c.schema_id))
+                    sc.out.channels[c.id] = info
+                    if make_decoder is not None:
+                        dec = make_decoder(info)
+                        if dec is not None:
+                            dec.expected = max(dec.expected, int(preload.counts.get(c.id, 0)))
+                            sc.out.decoders[c.id] = dec
+        f.seek(0)
+        if not is_mcap(f.read(8)):
+            raise LogReadError(f"{p} is not an MCAP file (no MCAP magic at its start).")
+        pos = 8
+        pending: tuple[bytes, int] | None = None
+        indexes: list[tuple[int, np.ndarray]] = []
+        damaged = False
+        cut_at: int | None = None
+
+        def flush_chunk() -> bool:
+            nonlocal pending, indexes
+            if pending is None:
+                return True
+            body, at = pending
+            pending = None
+            ok = sc.chunk(body, indexes, at)
+            indexes = []
+            if ok:
+                sc.out.n_chunks += 1
+            return ok
+
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                if len(head):
+                    cut_at = pos
+                break
+            op, ln = struct.unpack("<BQ", head)
+            if op == raw.OP_MESSAGE_INDEX and pending is not None:
+                body = f.read(ln)
+                if len(body) != ln:
+                    cut_at = pos
+                    break
+                try:
+                    cid, nbytes = struct.unpack_from("<HI", body)
+                    pairs = np.frombuffer(body, "<u8", count=2 * (nbytes // 16), offset=6).reshape(
+                        -1, 2
+                    )
+                    indexes.append((cid, pairs))
+                except (ValueError, struct.error):
+                    indexes = []  # an unreadable index: walk the chunk instead
+                pos += 9 + ln
+                continue
+            if not flush_chunk():
+                damaged = True
+                break
+            sc.out.bytes_used = pos
+            if op in (raw.OP_DATA_END, raw.OP_FOOTER):
+                sc.out.complete = True
+                break
+            if ln > size - pos - 9:
+                cut_at = pos
+                break
+            if op in (raw.OP_CHUNK, raw.OP_SCHEMA, raw.OP_CHANNEL, raw.OP_MESSAGE):
+                body = f.read(ln)
+                if len(body) != ln:
+                    cut_at = pos
+                    break
+                if op == raw.OP_CHUNK:
+                    pending = (body, pos)
+                elif op == raw.OP_MESSAGE:
+                    if ln < 22:
+                        damaged = True
+                        break
+                    sc.message(body)
+                else:
+                    sc.on_definition(op, body)
+            else:
+                f.seek(ln, os.SEEK_CUR)  # attachments, metadata, indexes: not needed to read
+            pos += 9 + ln
+        if pending is not None and not flush_chunk():
+            damaged = True
+        if not damaged and cut_at is None:
+            sc.out.bytes_used = pos
+        sc.flush_top()
+    out = sc.out
+    if not out.complete:
+        used = out.bytes_used
+        pct = 100.0 * used / size if size else 0.0
+        why = "is damaged" if damaged else "is cut off" if cut_at is not None else "has no footer"
+        out.notes.append(
+            f"{p} {why} after byte {used} of {size}: read {out.n_chunks} complete chunk(s) and "
+            f"{out.n_messages} message(s) ({pct:.1f}% of the file); the rest was dropped."
+        )
+    return out
