@@ -15,6 +15,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from collision_sensing.core.types import EVENT_COLUMNS
+from collision_sensing.io.open import open_log
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import SCENARIOS, TRUTH_EXTRA_COLUMNS, simulate, write_simulation
 
@@ -73,12 +74,8 @@ def _check_messages(msgs: dict[str, list[object]], sim) -> None:
     np.testing.assert_array_equal(np.array([m.effort for m in cs]), rec.current)
 
 
-def _check_project_reader(path: Path, sim) -> bool:
-    """Read back with the project's `open_log` when the io layer has it; True if it was checked."""
-    try:
-        from collision_sensing.io.open import open_log
-    except ImportError:
-        return False
+def _check_project_reader(path: Path, sim) -> None:
+    """Read back with the project's own reader, `open_log`."""
     got, rec = open_log(path), sim.recording
     np.testing.assert_array_equal(got.ft_t_ns, rec.ft_t_ns)
     np.testing.assert_array_equal(got.wrench, rec.wrench)
@@ -89,8 +86,10 @@ def _check_project_reader(path: Path, sim) -> bool:
     ccols = [got.current_names.index(n) for n in rec.current_names]
     np.testing.assert_array_equal(got.current_t_ns, rec.current_t_ns)
     np.testing.assert_array_equal(got.current[:, ccols], rec.current)
+    np.testing.assert_array_equal(got.joint_velocity[:, cols], rec.joint_velocity)
     assert got.urdf == URDF
-    return True
+    assert got.topics["ft"] == "/ft_sensor"
+    assert got.topics["currents"] == "/motor_currents"
 
 
 @pytest.fixture(scope="module", params=sorted(SCENARIOS))
