@@ -119,7 +119,7 @@ def test_every_scenario_writes_every_format_and_reads_back(
     for row, te in zip(rows, sim.truth, strict=True):
         assert row["log"] == log.name
         assert int(row["t_onset"].replace(".", "")) == te.event.t_onset_ns
-        assert float(row["force_norm"]) == te.event.force_norm
+        assert float(row["force_norm"]) == pytest.approx(te.event.force_norm, rel=1e-9)
     settings = tomllib.loads(toml.read_text())
     assert settings["torque_constants"] == sim.torque_constants
     assert settings["noise"]["ft_force_n"] == sim.scenario.sensors.ft_force_sigma_n

@@ -41,6 +41,9 @@ class SensorModel:
     each axis's size in [offset/3, offset]; a linear drift (per second) drawn the same way.
     Joints: position and velocity noise (rad, rad/s). Currents: noise (A); torque constants drawn
     per joint in `torque_constant_nm_per_a` (N m at the joint per A of motor current).
+    Every logged value is rounded to its channel's `*_resolution` (as an ADC or encoder does): far
+    below the noise, and it keeps the logged bytes independent of last-bit differences between
+    CPUs' floating-point kernels, so that a seed gives the same files on any machine.
     """
 
     ft: ChannelTiming = field(default_factory=lambda: ChannelTiming(1000.0))
@@ -56,11 +59,21 @@ class SensorModel:
     joint_velocity_sigma_rad_s: float = 2e-3
     current_sigma_a: float = 0.01
     torque_constant_nm_per_a: tuple[float, float] = (4.0, 10.0)
+    ft_force_resolution_n: float = 1e-5
+    ft_torque_resolution_nm: float = 1e-6
+    joint_position_resolution_rad: float = 1e-7
+    joint_velocity_resolution_rad_s: float = 1e-6
+    current_resolution_a: float = 1e-5
 
     @property
     def ft_sigma(self) -> Array:
         """Per-axis F/T noise (6,): N, N, N, N m, N m, N m."""
         return np.array([self.ft_force_sigma_n] * 3 + [self.ft_torque_sigma_nm] * 3)
+
+
+def quantize(x: Array, step: float | Array) -> Array:
+    """x rounded to multiples of step (per column when step is an array)."""
+    return np.asarray(np.round(np.asarray(x) / step) * step)
 
 
 def signed_sizes(rng: np.random.Generator, size: float, n: int) -> Array:

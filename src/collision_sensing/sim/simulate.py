@@ -19,7 +19,7 @@ from ..errors import OutputError
 from .geometry import contact_links, line_entries
 from .physics import ArmPhysics, PhysicsResult
 from .scenarios import T0_NS, Scenario, build_scenario
-from .sensors import signed_sizes
+from .sensors import quantize, signed_sizes
 
 #: Columns the truth CSV has after EVENT_COLUMNS: the hold's exact limits (s), the other links whose
 #: surface the true line of action enters (';'-separated), how far the contact slid (mm).
@@ -138,17 +138,24 @@ def run_scenario(
         cur_noise[:] = 0.0
     elapsed = ((t_ft - scen.t0_ns) * 1e-9)[:, None]
     wrench = ft.wrench_on_sensor + offset + drift * elapsed + ft_noise
+    position, velocity, current = qj + qj_noise, qdj + qdj_noise, tau_c / kt + cur_noise
+    if with_noise:
+        res = np.array([sm.ft_force_resolution_n] * 3 + [sm.ft_torque_resolution_nm] * 3)
+        wrench = quantize(wrench, res)
+        position = quantize(position, sm.joint_position_resolution_rad)
+        velocity = quantize(velocity, sm.joint_velocity_resolution_rad_s)
+        current = quantize(current, sm.current_resolution_a)
     rec = Recording(
         ft_t_ns=t_ft,
         wrench=wrench,
         ft_frame=arm.sensor_link,
         joint_t_ns=t_j,
         joint_names=arm.joint_names,
-        joint_position=qj + qj_noise,
-        joint_velocity=qdj + qdj_noise,
+        joint_position=position,
+        joint_velocity=velocity,
         current_t_ns=t_c,
         current_names=arm.joint_names,
-        current=tau_c / kt + cur_noise,
+        current=current,
         urdf=urdf,
         source=f"cs simulate --scenario {scen.name} --seed {seed}",
     )
@@ -223,7 +230,18 @@ def ns_to_s_text(t_ns: int) -> str:
 
 
 def _num(x: float) -> str:
+    """Exact text of a float computed without transcendental functions (same on every CPU)."""
     return repr(float(x))
+
+
+#: Significant digits of the physics values in the truth CSV: far beyond any estimate's accuracy,
+#: and short enough that last-bit differences between CPUs' sin/cos/BLAS never show in the text.
+TRUTH_DIGITS = 10
+
+
+def _sig(x: float) -> str:
+    text = f"{float(x):.{TRUTH_DIGITS}g}"
+    return "0" if text == "-0" else text
 
 
 def truth_csv_text(sim: Simulation, log_name: str) -> str:
@@ -242,17 +260,17 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
                 ns_to_s_text(e.t_peak_ns),
                 e.link,
                 e.frame,
-                *map(_num, e.point),
-                *map(_num, e.force),
-                _num(e.force_norm),
-                *map(_num, e.normal),
-                *map(_num, e.link_point),
-                _num(e.point_std_mm),
+                *map(_sig, e.point),
+                *map(_sig, e.force),
+                _sig(e.force_norm),
+                *map(_sig, e.normal),
+                *map(_sig, e.link_point),
+                _sig(e.point_std_mm),
                 "true" if e.ambiguous else "false",
                 ns_to_s_text(te.t_hold_start_ns),
                 ns_to_s_text(te.t_hold_end_ns),
                 ";".join(e.candidates),
-                _num(te.slide_mm),
+                _sig(te.slide_mm),
             )
         )
     return buf.getvalue()
@@ -290,6 +308,12 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
         f"ft_drift_per_s = [{', '.join(map(_num, sim.ft_drift_per_s))}]",
         f"gravity_root = [{', '.join(map(_num, sim.scenario.gravity_root))}]",
     ]
+    lines.append(
+        "resolution = [" + ", ".join(map(_num, (
+            sm.ft_force_resolution_n, sm.ft_torque_resolution_nm, sm.joint_position_resolution_rad,
+            sm.joint_velocity_resolution_rad_s, sm.current_resolution_a))) + "]  "
+        "# logged values rounded to: F/T N, N m; joint rad, rad/s; current A"
+    )  # fmt: skip
     for role, ch in (("ft", sm.ft), ("joints", sm.joints), ("currents", sm.currents)):
         lines.append(f"{role}_rate_hz = {_num(ch.rate_hz)}")
         lines.append(f"{role}_offset_s = {_num(ch.offset_s)}")
