@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -52,3 +55,25 @@ def test_sample_log_regenerates_identically(
             f"{a.relative_to(REPO)} differs from a fresh `cs {shlex.join(args)}`; if the change is "
             "deliberate, regenerate the sample logs as sample_logs/README.md says."
         )
+
+
+def test_same_bytes_with_other_cpu_kernels(tmp_path: Path) -> None:
+    """Forcing numpy's SIMD kernels and OpenBLAS down to baseline changes last bits of sin, cos
+    and matrix products; the logged bytes must not change (values are rounded to resolutions)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    found = [k for k in __cpu_dispatch__ if __cpu_features__.get(k)]
+    args = next(a for a in _commands() if a[1].endswith("paper_moving.mcap"))
+    env = {
+        **os.environ,
+        "NPY_DISABLE_CPU_FEATURES": " ".join(found),
+        "OPENBLAS_CORETYPE": "Sandybridge",
+        "PYTHONPATH": str(REPO / "src"),
+    }
+    code = "import sys; from collision_sensing.cli.app import main; main(sys.argv[1:])"
+    subprocess.run([sys.executable, "-c", code, *args], cwd=tmp_path, env=env, check=True,
+                   capture_output=True)  # fmt: skip
+    for a, b in zip(_files(REPO / args[1]), _files(tmp_path / args[1]), strict=True):
+        assert a.read_bytes() == b.read_bytes(), f"{a.name} depends on the CPU's kernels"
