@@ -83,6 +83,18 @@ def channel_body(
     )
 
 
+def attachment_body(
+    log_time: int, create_time: int, name: str, media_type: str, data: bytes
+) -> bytes:
+    head = struct.pack("<QQ", log_time, create_time) + _str(name) + _str(media_type)
+    rec = head + struct.pack("<Q", len(data)) + data
+    return rec + struct.pack("<I", zlib.crc32(rec))
+
+
+def metadata_body(name: str, metadata: Mapping[str, str]) -> bytes:
+    return _str(name) + _map_str(metadata)
+
+
 # --------------------------------------------------------------------------- decoders
 
 
@@ -262,6 +274,16 @@ class McapWriter:
         if cid not in self.channels:
             self.channels[cid] = bytes(body)
             self.f.write(record(OP_CHANNEL, body))
+
+    def note_schema_body(self, body: bytes | memoryview) -> None:
+        """Register a Schema for the summary only (it is already inside a copied chunk)."""
+        sid = struct.unpack_from("<H", body)[0]
+        self.schemas.setdefault(sid, bytes(body))
+
+    def note_channel_body(self, body: bytes | memoryview) -> None:
+        """Register a Channel for the summary only (it is already inside a copied chunk)."""
+        cid = struct.unpack_from("<H", body)[0]
+        self.channels.setdefault(cid, bytes(body))
 
     # -- attachments and metadata
     def add_attachment_body(self, body: bytes) -> None:

@@ -33,6 +33,7 @@ FORMAT_NAMES = {
 
 _FLAGS = {"ft": "--ft-topic", "joints": "--joint-topic", "currents": "--current-topic"}
 _TYPE_SHORT = {"ft": "WrenchStamped", "joints": "JointState", "currents": "JointState"}
+_ROLE_NAME = {"ft": "F/T sensor", "joints": "joint states", "currents": "motor currents"}
 
 
 @dataclass
@@ -139,7 +140,7 @@ def _listing(channels: list[ChannelInfo]) -> str:
     return ", ".join(f"{c.topic} ({c.ros_type or c.msgtype or '?'})" for c in channels)
 
 
-def _role_error(
+def role_error(
     role: str, path: str, channels: list[ChannelInfo], flag: str | None
 ) -> MissingChannelError:
     opt = _FLAGS[role]
@@ -148,7 +149,7 @@ def _role_error(
             f"no channel {flag} in {path}; it has: {_listing(channels)}; check {opt}."
         )
     return MissingChannelError(
-        f"no {_TYPE_SHORT[role]} channel for the {role} role in {path}; it has: "
+        f"no {_TYPE_SHORT[role]} channel ({_ROLE_NAME[role]}) in {path}; it has: "
         f"{_listing(channels)}; pass {opt}."
     )
 
@@ -266,7 +267,7 @@ def open_log(
     for role in ("ft", "joints"):
         topic = roles[role]
         if topic is None or not any(c.topic == topic for c in channels):
-            raise _role_error(role, src, channels, overrides.get(role))
+            raise role_error(role, src, channels, overrides.get(role))
         _check_type(role, topic, src, channels)
     if roles["currents"] and current_topic:
         _check_type("currents", roles["currents"], src, channels)

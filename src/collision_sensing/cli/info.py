@@ -1,0 +1,121 @@
+"""`cs info LOG`: the channels of a log and which of them fill the roles (F/T, joints, currents,
+robot model), with a hint for each missing role."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from ..errors import CollisionSensingError, LogReadError
+from .app import app
+
+_ROLE_LABEL = {
+    "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
+    "joints": ("joints", "JointState", "--joint-topic", True),
+    "currents": (
+        "motor currents",
+        "JointState (name containing 'current')",
+        "--current-topic",
+        False,
+    ),
+    "robot_description": (
+        "robot model",
+        "std_msgs/String on /robot_description",
+        "--urdf FILE",
+        False,
+    ),
+}
+
+
+def _fmt_rate(hz: float | None) -> str:
+    return "" if hz is None else f"{hz:.1f}" if hz < 1000 else f"{hz:.0f}"
+
+
+@app.command()
+def info(
+    log: Annotated[
+        Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
+    ],
+    ft_topic: Annotated[
+        str | None, typer.Option("--ft-topic", help="Topic of the F/T sensor (WrenchStamped).")
+    ] = None,
+    joint_topic: Annotated[
+        str | None, typer.Option("--joint-topic", help="Topic of the joint states (JointState).")
+    ] = None,
+    current_topic: Annotated[
+        str | None,
+        typer.Option("--current-topic", help="Topic of the motor currents (JointState effort, A)."),
+    ] = None,
+    check: Annotated[
+        bool,
+        typer.Option(
+            "--check",
+            help="Exit 1 unless the log has the F/T and joint channels cs localize needs.",
+        ),
+    ] = False,
+) -> None:
+    """List the channels of LOG (type, encoding, count, rate, span) and the roles found."""
+    from ..io.open import FORMAT_NAMES, inspect_log
+
+    overrides = {"ft": ft_topic, "joints": joint_topic, "currents": current_topic}
+    try:
+        li = inspect_log(log, overrides)
+    except CollisionSensingError:
+        raise
+    except Exception as err:  # whatever a dependency raises on a broken file: one line, exit 1
+        raise LogReadError(f"Could not read {log}: {type(err).__name__}: {err}.") from err
+
+    console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    console.print(f"[bold]{li.path}[/bold]  {FORMAT_NAMES.get(li.format, li.format)}", markup=True)
+    if len(li.files) > 1 or li.files[0] != str(log):
+        console.print("storage: " + ", ".join(Path(f).name for f in li.files), markup=False)
+    role_of: dict[str, list[str]] = {}
+    for role, topic in li.roles.items():
+        if topic:
+            role_of.setdefault(topic, []).append(_ROLE_LABEL[role][0])
+    table = Table(show_edge=False, pad_edge=False)
+    for col, justify in (("topic", "left"), ("type", "left"), ("encoding", "left"),
+                         ("messages", "right"), ("rate [Hz]", "right"), ("span s", "right"),
+                         ("role", "left")):  # fmt: skip
+        table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    for c in li.channels:
+        table.add_row(
+            c.topic, c.ros_type or c.msgtype or "?", c.encoding, str(c.count), _fmt_rate(c.rate_hz),
+            f"{c.span_s:.3f}" if c.count else "", ", ".join(role_of.get(c.topic, [])),
+        )  # fmt: skip
+    if li.channels:
+        console.print(table)
+    else:
+        console.print("no channels", markup=False)
+    listing = (
+        ", ".join(f"{c.topic} ({c.ros_type or c.msgtype or '?'})" for c in li.channels) or "none"
+    )
+    present = {c.topic for c in li.channels}
+    missing = []
+    for role, (label, kind, flag, required) in _ROLE_LABEL.items():
+        topic = li.roles.get(role)
+        if topic and topic in present:
+            console.print(f"{label}: {topic}", markup=False)
+            continue
+        if required:
+            missing.append(role)
+        if topic:
+            console.print(f"{label}: {topic} is not in the log; check {flag}", markup=False)
+        elif required:
+            console.print(
+                f"{label}: missing: no {kind} channel; the log has {listing}; pass {flag}",
+                markup=False,
+            )
+        else:
+            console.print(f"{label}: none (optional; no {kind} channel; pass {flag})", markup=False)
+    for note in li.notes:
+        console.print(f"warning: {note}", markup=False)
+    if check and missing:
+        from ..io.open import role_error
+
+        raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))

@@ -1,0 +1,644 @@
+"""The annotated MCAP of CONTRACT.md: a streaming copy of the input log plus three new channels.
+
+MCAP inputs are copied record by record: chunks and their message indexes byte-for-byte (only
+chunk indexes and the summary are rebuilt, with the new offsets), so copying costs about as much
+as reading the file. ROS 2 sqlite3 and ROS 1 bags are copied message by message (payload bytes
+unchanged) into an MCAP with the ros2 resp. ros1 profile. The new channels use the input's
+encoding: CDR for ROS 2 inputs, ROS 1 serialisation for ROS 1 inputs (copied bytes stay unchanged
+that way). The output is written under a temporary name beside the target and renamed at the end.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+import warnings
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.types import Event
+from ..errors import CollisionSensingError, LogReadError, OutputError
+from . import bags, mcap_bulk, rosmsg
+from . import mcap_raw as raw
+from .mcap_raw import McapWriter, Messages
+
+TOPIC_WRENCH = "/collision/external_wrench"
+TOPIC_EVENTS = "/collision/events"
+TOPIC_MARKERS = "/collision/markers"
+EVENT_TYPE = "collision_sensing/msg/CollisionEvent"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+
+#: The CollisionEvent definition embedded as the schema of /collision/events (fields of the CSV).
+COLLISION_EVENT_MSG = """\
+# One collision found by collision-sensing (the fields of the events CSV).
+# header.stamp = t_peak; header.frame_id = the sensor frame. Vectors in that frame at t_peak.
+std_msgs/Header header
+uint32 event
+string log
+builtin_interfaces/Time t_onset
+builtin_interfaces/Time t_end
+builtin_interfaces/Time t_peak
+string link
+string frame
+geometry_msgs/Point point
+geometry_msgs/Vector3 force
+float64 force_norm
+geometry_msgs/Vector3 normal
+geometry_msgs/Point link_point
+float64 point_std_mm
+bool ambiguous
+float64 direction_std_deg
+string[] candidates
+"""
+
+#: Marker sizes: sphere diameter [m]; arrow length per newton [m/N], clipped to [min, max] m.
+SPHERE_DIAMETER_M = 0.03
+ARROW_M_PER_N = 0.01
+ARROW_LENGTH_M = (0.05, 0.5)
+COPY_BATCH = 65536
+
+
+class AnnotationWarning(UserWarning):
+    """The input was damaged; the annotated copy holds what could be read."""
+
+
+# --------------------------------------------------------------------------- messages
+
+
+def _store(encoding: str) -> Any:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
+    store.register(get_types_from_msg(COLLISION_EVENT_MSG, EVENT_TYPE))
+    return store
+
+
+_NUMERIC = {
+    "bool": bool, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+    "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
+    "int64": np.int64, "uint64": np.uint64, "float32": np.float32, "float64": np.float64,
+}  # fmt: skip
+
+
+def build(store: Any, typename: str, values: dict[str, Any] | None = None) -> Any:
+    """A message of `typename` with fields from `values` (nested dicts allowed), the rest zero."""
+    from rosbags.interfaces import Nodetype
+
+    values = values or {}
+    _consts, fields = store.fielddefs[typename]
+    kw: dict[str, Any] = {}
+    for name, (node, detail) in fields:
+        v = values.get(name)
+        if node == Nodetype.NAME:
+            kw[name] = v if v is not None and not isinstance(v, dict) else build(store, detail, v)
+        elif node == Nodetype.BASE:
+            base = detail[0]
+            if v is None:
+                v = "" if base == "string" else (False if base == "bool" else 0)
+            kw[name] = v
+        else:  # ARRAY or SEQUENCE
+            (sub_node, sub), length = detail
+            if sub_node == Nodetype.NAME:
+                items = list(v or [])
+                kw[name] = [x if not isinstance(x, dict) else build(store, sub, x) for x in items]
+                while node == Nodetype.ARRAY and len(kw[name]) < length:
+                    kw[name].append(build(store, sub))
+            elif sub[0] == "string":
+                kw[name] = list(v or ([""] * length if node == Nodetype.ARRAY else []))
+            else:
+                dt = _NUMERIC[sub[0]]
+                arr = np.asarray(v if v is not None else [], dtype=dt)
+                if node == Nodetype.ARRAY and arr.size == 0:
+                    arr = np.zeros(length, dt)
+                kw[name] = arr
+    return store.types[typename](**kw)
+
+
+def _time(t_ns: int) -> dict[str, int]:
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return {"sec": sec, "nanosec": nsec}
+
+
+def _xyz(v: Sequence[float]) -> dict[str, float]:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+def _serialize(store: Any, msg: Any, typename: str, encoding: str) -> bytes:
+    if encoding == "ros1":
+        return bytes(store.serialize_ros1(msg, typename))
+    return bytes(store.serialize_cdr(msg, typename))
+
+
+def event_message(store: Any, ev: Event, frame: str) -> Any:
+    """The CollisionEvent message of one Event."""
+    fr = ev.frame or frame
+    return build(
+        store,
+        EVENT_TYPE,
+        {
+            "header": {"stamp": _time(ev.t_peak_ns), "frame_id": fr},
+            "event": int(ev.event),
+            "log": ev.log,
+            "t_onset": _time(ev.t_onset_ns),
+            "t_end": _time(ev.t_end_ns),
+            "t_peak": _time(ev.t_peak_ns),
+            "link": ev.link,
+            "frame": fr,
+            "point": _xyz(ev.point),
+            "force": _xyz(ev.force),
+            "force_norm": ev.force_norm,
+            "normal": _xyz(ev.normal),
+            "link_point": _xyz(ev.link_point),
+            "point_std_mm": float(ev.point_std_mm),
+            "ambiguous": bool(ev.ambiguous),
+            "direction_std_deg": float(ev.direction_std_deg),
+            "candidates": list(ev.candidates),
+        },
+    )
+
+
+def marker_message(store: Any, ev: Event, frame: str) -> Any:
+    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
+    ending at the point (the force acts on the robot there), in the sensor frame."""
+    fr = ev.frame or frame
+    p = np.asarray(ev.point, float)
+    f = np.asarray(ev.force, float)
+    norm = float(np.linalg.norm(f))
+    length = float(np.clip(norm * ARROW_M_PER_N, *ARROW_LENGTH_M))
+    tail = p - (f / norm) * length if norm > 0 and np.all(np.isfinite(f)) else p
+    life = max(int(ev.t_end_ns) - int(ev.t_peak_ns), 0) + 1_000_000_000
+    header = {"stamp": _time(ev.t_peak_ns), "frame_id": fr}
+    color = {"r": 1.0, "g": 0.55 if ev.ambiguous else 0.1, "b": 0.1, "a": 0.9}
+    common = {
+        "header": header,
+        "ns": "collision",
+        "action": 0,
+        "lifetime": _time(life),
+        "color": color,
+        "pose": {"orientation": {"w": 1.0}},
+    }
+    sphere = {
+        **common,
+        "id": 2 * int(ev.event),
+        "type": 2,
+        "pose": {"position": _xyz(p), "orientation": {"w": 1.0}},
+        "scale": _xyz((SPHERE_DIAMETER_M,) * 3),
+    }
+    arrow = {
+        **common,
+        "id": 2 * int(ev.event) + 1,
+        "type": 0,
+        "points": [_xyz(tail), _xyz(p)],
+        "scale": {"x": 0.01, "y": 0.02, "z": 0.03},
+    }
+    return build(store, MARKER_ARRAY, {"markers": [sphere, arrow]})
+
+
+def _schema_name(typename: str, encoding: str) -> str:
+    return typename.replace("/msg/", "/") if encoding == "ros1" else typename
+
+
+def _add_new_channels(
+    w: McapWriter,
+    encoding: str,
+    ext_t_ns: np.ndarray,
+    ext_wrench: np.ndarray,
+    frame: str,
+    events: Sequence[Event],
+) -> None:
+    store = _store(encoding)
+    version = 1 if encoding == "ros1" else 2
+    schema_enc = "ros1msg" if encoding == "ros1" else "ros2msg"
+    sid0 = max(w.schemas, default=0) + 1
+    cid0 = max(w.channels, default=0) + 1
+    groups = []
+    t = np.asarray(ext_t_ns, np.int64).reshape(-1)
+    wr = np.asarray(ext_wrench, np.float64).reshape(-1, 6)
+    if wr.shape[0] != t.shape[0]:
+        raise OutputError(f"ext_wrench has {wr.shape[0]} rows but ext_t_ns has {t.shape[0]}.")
+    specs = [
+        (TOPIC_WRENCH, rosmsg.WRENCH),
+        (TOPIC_EVENTS, EVENT_TYPE),
+        (TOPIC_MARKERS, MARKER_ARRAY),
+    ]
+    ids = {}
+    for k, (topic, typename) in enumerate(specs):
+        text = store.generate_msgdef(typename, ros_version=version)[0]
+        sid = w.add_schema(_schema_name(typename, encoding), schema_enc, text.encode(), sid0 + k)
+        meta = {}
+        if encoding == "ros1":
+            meta = {"md5sum": store.generate_msgdef(typename, ros_version=1)[1], "callerid": "/cs"}
+        ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
+    groups.append(Messages(ids[TOPIC_WRENCH], t, rosmsg.serialize_wrench(t, wr, frame, encoding)))
+    if events:
+        t_ev = np.array([int(ev.t_peak_ns) for ev in events], np.int64)
+        groups.append(
+            Messages(
+                ids[TOPIC_EVENTS],
+                t_ev,
+                [
+                    _serialize(store, event_message(store, ev, frame), EVENT_TYPE, encoding)
+                    for ev in events
+                ],
+            )
+        )
+        groups.append(
+            Messages(
+                ids[TOPIC_MARKERS],
+                t_ev,
+                [
+                    _serialize(store, marker_message(store, ev, frame), MARKER_ARRAY, encoding)
+                    for ev in events
+                ],
+            )
+        )
+    w.write_messages(groups)
+
+
+# --------------------------------------------------------------------------- copying
+
+
+class _Batch:
+    """Messages gathered for a message-level copy, written in time-merged batches."""
+
+    def __init__(self, w: McapWriter) -> None:
+        self.w = w
+        self.items: dict[int, tuple[list[int], list[bytes]]] = {}
+        self.n = 0
+
+    def add(self, cid: int, t: int, data: bytes) -> None:
+        ts, ps = self.items.setdefault(cid, ([], []))
+        ts.append(t)
+        ps.append(data)
+        self.n += 1
+        if self.n >= COPY_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        groups = [
+            Messages(cid, np.asarray(ts, np.int64), ps) for cid, (ts, ps) in self.items.items()
+        ]
+        self.w.write_messages(groups)
+        self.items.clear()
+        self.n = 0
+
+
+def _defs_conflict(w: McapWriter, summ: mcap_bulk.McapSummary | None) -> bool:
+    if summ is None:
+        return bool(w.channels)  # unknown ids in a second file: do not trust them
+    for s in summ.schemas.values():
+        body = raw.schema_body(s.id, s.name, s.encoding, s.data)
+        if s.id in w.schemas and w.schemas[s.id] != body:
+            return True
+    for c in summ.channels.values():
+        body = raw.channel_body(c.id, c.schema_id, c.topic, c.message_encoding, c.metadata)
+        if c.id in w.channels and w.channels[c.id] != body:
+            return True
+    return False
+
+
+def _walk_chunk(
+    records: bytes | memoryview, w: McapWriter
+) -> tuple[dict[int, bytes], np.ndarray, np.ndarray]:
+    """Definitions found in a chunk go to the summary; returns rebuilt message indexes."""
+    mv = memoryview(records)
+    pos, end = 0, len(mv)
+    per: dict[int, list[tuple[int, int]]] = {}
+    while pos + 9 <= end:
+        op, ln = struct.unpack_from("<BQ", mv, pos)
+        if pos + 9 + ln > end:
+            raise ValueError("a record runs past the end of its chunk")
+        body = mv[pos + 9 : pos + 9 + ln]
+        if op == raw.OP_MESSAGE:
+            cid, _seq, log = struct.unpack_from("<HIQ", body)
+            per.setdefault(cid, []).append((log, pos))
+        elif op == raw.OP_SCHEMA:
+            w.note_schema_body(body)
+        elif op == raw.OP_CHANNEL:
+            w.note_channel_body(body)
+        pos += 9 + ln
+    indexes = {cid: np.asarray(v, "<u8").tobytes() for cid, v in per.items()}
+    logs = (
+        np.concatenate([np.asarray([x[0] for x in v], np.int64) for v in per.values()])
+        if per
+        else np.zeros(0, np.int64)
+    )
+    cids = (
+        np.concatenate([np.full(len(v), c, np.int64) for c, v in per.items()])
+        if per
+        else np.zeros(0, np.int64)
+    )
+    return indexes, logs, cids
+
+
+def _copy_chunk(
+    body: bytes, mis: list[tuple[int, bytes]], w: McapWriter, dec: mcap_bulk._Scanner
+) -> None:
+    mv = memoryview(body)
+    t0, t1, usize, _crc = struct.unpack_from("<QQQI", mv)
+    cur = raw.Cursor(mv, 28)
+    compression = cur.string()
+    rlen = cur.u64()
+    head, packed = mv[: cur.pos], mv[cur.pos : cur.pos + rlen]
+    if len(packed) != rlen:
+        raise ValueError("chunk records run past the chunk")
+    known = bool(mis) and all(cid in w.channels for cid, _ in mis)
+    if known:
+        indexes = dict(mis)
+        arrs = [np.frombuffer(p, "<u8").reshape(-1, 2) for _, p in mis]
+        logs = np.concatenate([a[:, 0] for a in arrs]).astype(np.int64)
+        cids = np.concatenate(
+            [np.full(len(a), c, np.int64) for (c, _), a in zip(mis, arrs, strict=True)]
+        )
+    else:
+        records = dec.decompress(compression, packed, usize)
+        if len(records) != usize:
+            raise ValueError("chunk does not decompress to its stated size")
+        indexes, logs, cids = _walk_chunk(records, w)
+    w.copy_chunk(bytes(head), packed, t0, t1, usize, compression, indexes)
+    w.count_copied(logs, cids)
+
+
+def _copy_mcap(path: Path, w: McapWriter, notes: list[str]) -> str:
+    """Copy one MCAP file into `w`; returns its header profile."""
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        summ = mcap_bulk.read_summary(f, size)
+        if _defs_conflict(w, summ):
+            return _copy_mcap_remap(path, w, notes)
+        if summ is not None:
+            for s in summ.schemas.values():
+                w.note_schema_body(raw.schema_body(s.id, s.name, s.encoding, s.data))
+            for c in summ.channels.values():
+                w.note_channel_body(
+                    raw.channel_body(c.id, c.schema_id, c.topic, c.message_encoding, c.metadata)
+                )
+        f.seek(0)
+        if f.read(8) != raw.MAGIC:
+            raise LogReadError(f"{path} is not an MCAP file (no MCAP magic at its start).")
+        dec = mcap_bulk._Scanner(str(path), None, False)
+        profile = ""
+        pos = 8
+        pending: bytes | None = None
+        mis: list[tuple[int, bytes]] = []
+        complete = False
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                break
+            op, ln = struct.unpack("<BQ", head)
+            if ln > size - pos - 9:
+                break
+            body = f.read(ln)
+            if op == raw.OP_MESSAGE_INDEX and pending is not None:
+                cid, nbytes = struct.unpack_from("<HI", body)
+                mis.append((cid, body[6 : 6 + nbytes]))
+                pos += 9 + ln
+                continue
+            if pending is not None:
+                try:
+                    _copy_chunk(pending, mis, w, dec)
+                except Exception as err:  # damaged chunk: stop copying here
+                    notes.append(
+                        f"{path}: chunk before byte {pos} is damaged ({err}); copied up to it."
+                    )
+                    pending = None
+                    break
+                pending, mis = None, []
+            if op == raw.OP_HEADER:
+                profile = raw.Cursor(body).string()
+            elif op == raw.OP_SCHEMA:
+                w.add_schema_body(body)
+            elif op == raw.OP_CHANNEL:
+                w.add_channel_body(body)
+            elif op == raw.OP_MESSAGE:
+                w.copy_message_body(body)
+            elif op == raw.OP_CHUNK:
+                pending = body
+            elif op == raw.OP_ATTACHMENT:
+                w.add_attachment_body(body)
+            elif op == raw.OP_METADATA:
+                w.add_metadata_body(body)
+            elif op in (raw.OP_DATA_END, raw.OP_FOOTER):
+                complete = True
+                break
+            pos += 9 + ln
+        if pending is not None:
+            try:
+                _copy_chunk(pending, mis, w, dec)
+            except Exception as err:
+                notes.append(f"{path}: its last chunk is damaged ({err}); copied up to it.")
+        if not complete:
+            notes.append(
+                f"{path} is cut off after byte {pos} of {size}; copied what precedes the damage."
+            )
+    return profile
+
+
+def _copy_mcap_remap(path: Path, w: McapWriter, notes: list[str]) -> str:
+    """Message-level copy with new schema/channel ids (for a split bag file whose ids clash)."""
+    from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    sid_map: dict[int, int] = {}
+    cid_map: dict[int, int] = {}
+    by_schema = {v: k for k, v in w.schemas.items()}
+    by_channel = {v: k for k, v in w.channels.items()}
+    batch = _Batch(w)
+    profile = ""
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Header):
+                    profile = rec.profile
+                elif isinstance(rec, Schema):
+                    sid = max(w.schemas, default=0) + 1
+                    body = raw.schema_body(sid, rec.name, rec.encoding, rec.data)
+                    key = raw.schema_body(0, rec.name, rec.encoding, rec.data)
+                    found = next((k for b, k in by_schema.items() if b[2:] == key[2:]), None)
+                    if found is None:
+                        w.add_schema_body(body)
+                        by_schema[body] = sid
+                        found = sid
+                    sid_map[rec.id] = found
+                elif isinstance(rec, Channel):
+                    cid = max(w.channels, default=0) + 1
+                    sid = sid_map.get(rec.schema_id, 0)
+                    body = raw.channel_body(cid, sid, rec.topic, rec.message_encoding, rec.metadata)
+                    found = next((k for b, k in by_channel.items() if b[2:] == body[2:]), None)
+                    if found is None:
+                        w.add_channel_body(body)
+                        by_channel[body] = cid
+                        found = cid
+                    cid_map[rec.id] = found
+                elif isinstance(rec, Message) and rec.channel_id in cid_map:
+                    batch.add(cid_map[rec.channel_id], rec.log_time, bytes(rec.data))
+                elif isinstance(rec, Attachment):
+                    batch.flush()
+                    w.add_attachment_body(
+                        raw.attachment_body(
+                            rec.log_time, rec.create_time, rec.name, rec.media_type, rec.data
+                        )
+                    )
+                elif isinstance(rec, Metadata):
+                    batch.flush()
+                    w.add_metadata_body(raw.metadata_body(rec.name, rec.metadata))
+        except Exception as err:  # a cut-off split file: keep what came before the damage
+            notes.append(f"{path} is damaged ({type(err).__name__}); copied what precedes it.")
+    batch.flush()
+    return profile
+
+
+def _copy_sqlite(db: Path, w: McapWriter, compression: str) -> None:
+    import sqlite3
+
+    store = rosmsg.typestore("cdr")
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        cols = {r[1] for r in con.execute("PRAGMA table_info(topics)")}
+        qos_col = "offered_qos_profiles" if "offered_qos_profiles" in cols else "''"
+        topics = con.execute(
+            f"SELECT id, name, type, serialization_format, {qos_col} FROM topics"
+        ).fetchall()
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        defs: dict[str, tuple[str, str]] = {}
+        if "message_definitions" in tables:
+            for typ, enc, text in con.execute(
+                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+            ):
+                defs[str(typ)] = (str(enc), str(text))
+        cmap: dict[int, int] = {}
+        for tid, name, typ, fmt, qos in topics:
+            enc, text = defs.get(str(typ), ("", ""))
+            if not text:
+                try:
+                    text, enc = store.generate_msgdef(str(typ), ros_version=2)[0], "ros2msg"
+                except (
+                    Exception
+                ):  # a type rosbags does not know: keep the channel without definition
+                    text, enc = "", ""
+            sid = w.add_schema(str(typ), enc or "ros2msg", text.encode()) if text else 0
+            meta = {"offered_qos_profiles": str(qos)} if qos else {}
+            cmap[int(tid)] = w.add_channel(str(name), str(fmt or "cdr"), sid, meta)
+        dctx = None
+        if compression == "zstd":
+            import zstandard
+
+            dctx = zstandard.ZstdDecompressor()
+        batch = _Batch(w)
+        cur = con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id")
+        while rows := cur.fetchmany(8192):
+            for tid, t, data in rows:
+                if int(tid) in cmap:
+                    blob = dctx.decompress(data, max_output_size=1 << 30) if dctx else bytes(data)
+                    batch.add(cmap[int(tid)], int(t), blob)
+        batch.flush()
+    finally:
+        con.close()
+
+
+def _copy_ros1(path: Path, w: McapWriter) -> None:
+    reader = bags._ros1_reader(path)
+    try:
+        cmap: dict[int, int] = {}
+        for conn in reader.connections:
+            name = _schema_name(conn.msgtype, "ros1")
+            sid = w.add_schema(name, "ros1msg", conn.msgdef.data.encode())
+            meta = {"md5sum": str(conn.digest)}
+            ext = conn.ext
+            if getattr(ext, "callerid", None):
+                meta["callerid"] = str(ext.callerid)
+            if getattr(ext, "latching", None) is not None:
+                meta["latching"] = str(int(ext.latching))
+            cmap[conn.id] = w.add_channel(conn.topic, "ros1", sid, meta)
+        batch = _Batch(w)
+        for conn, t, data in reader.messages():
+            batch.add(cmap[conn.id], int(t), bytes(data))
+        batch.flush()
+    finally:
+        reader.close()
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def write_annotated(
+    input_path: str | os.PathLike[str],
+    output_path: str | os.PathLike[str],
+    *,
+    ext_t_ns: np.ndarray,
+    ext_wrench: np.ndarray,
+    frame: str,
+    events: Iterable[Event],
+    chunk_size: int = 1 << 20,
+    compression: str = "zstd",
+) -> Path:
+    """Write the annotated MCAP: every record of `input_path` plus the collision channels.
+
+    ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
+    wrench, one message per F/T sample on /collision/external_wrench); events: one
+    CollisionEvent and one MarkerArray (sphere + arrow, in the sensor frame) each, at t_peak.
+    Raises LogReadError for an unreadable input, OutputError when the output cannot be written.
+    """
+    from .open import detect
+
+    fmt, sources, comp = detect(input_path)
+    target = Path(output_path)
+    src_paths = {Path(p).resolve() for _, p in sources} | {Path(input_path).resolve()}
+    if target.resolve() in src_paths:
+        raise OutputError(f"Refusing to overwrite the input {target}; choose another output path.")
+    evs = list(events)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as err:
+        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
+    notes: list[str] = []
+    try:
+        with os.fdopen(fd, "wb") as f:
+            encoding = "ros1" if fmt == "ros1" else "cdr"
+            profile = "ros1" if fmt == "ros1" else "ros2"
+            if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
+                with open(sources[0][1], "rb") as fh:
+                    fh.read(8)
+                    try:
+                        op, ln = struct.unpack("<BQ", fh.read(9))
+                        profile = (
+                            raw.Cursor(fh.read(min(ln, 1 << 16))).string()
+                            if op == raw.OP_HEADER
+                            else ""
+                        )
+                    except (struct.error, ValueError, UnicodeDecodeError):
+                        profile = ""
+                encoding = "ros1" if profile == "ros1" else "cdr"
+            w = McapWriter(
+                f, profile=profile or "ros2", chunk_size=chunk_size, compression=compression
+            )
+            for kind, p in sources:
+                if kind == "mcap":
+                    _copy_mcap(p, w, notes)
+                elif kind == "sqlite":
+                    _copy_sqlite(p, w, comp)
+                else:
+                    _copy_ros1(p, w)
+            _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
+            w.finish()
+        os.replace(tmp, target)
+    except CollisionSensingError:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
+    except Exception as err:  # sqlite3 / rosbags / struct errors while copying the input
+        Path(tmp).unlink(missing_ok=True)
+        raise LogReadError(
+            f"Could not copy {input_path} into {target}: {type(err).__name__}: {err}."
+        ) from err
+    for note in notes:
+        warnings.warn(note, AnnotationWarning, stacklevel=2)
+    return target
