@@ -2,5 +2,6 @@
 
 from __future__ import annotations
 
-from . import evaluate  # noqa: F401
+from . import info  # noqa: F401
 from . import simulate  # noqa: F401
+from . import evaluate  # noqa: F401
