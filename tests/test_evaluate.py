@@ -15,7 +15,8 @@ from typer.testing import CliRunner
 from collision_sensing.cli import app as app_module
 from collision_sensing.cli.app import main
 from collision_sensing.errors import DataError
-from collision_sensing.evaluate import evaluate_files, read_events_csv
+from collision_sensing.evaluate import evaluate_files
+from collision_sensing.io.tables import read_events_csv
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import simulate, truth_csv_text
 
@@ -97,8 +98,8 @@ def test_perturbed_copy_reports_the_perturbation(truth_rows, tmp_path: Path) -> 
     s = ev.summary()
     assert (s["truth"], s["found"], s["missed"], s["invented"]) == (6, 5, 1, 1)
     assert s["link_correct"] == 4
-    assert ev.missed[0].event == "6"
-    by = {m.truth.event: m for m in ev.matches}
+    assert ev.missed[0].event == 6
+    by = {str(m.truth.event): m for m in ev.matches}
     assert by["1"].size_pct == pytest.approx(10.0, abs=1e-9)
     assert by["1"].direction_deg == pytest.approx(0.0, abs=1e-6)
     assert by["2"].direction_deg == pytest.approx(5.0, abs=1e-9)
@@ -149,11 +150,13 @@ def test_unusable_csv_names_the_file_and_column(
 ) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("event,log,t_onset\n1,x,0.5\n")
-    with pytest.raises(DataError, match=r"bad\.csv: not an events CSV, columns t_end"):
+    with pytest.raises(
+        DataError, match=r"bad\.csv is not an events CSV: missing column\(s\) t_end"
+    ):
         read_events_csv(bad)
     with pytest.raises(SystemExit) as exc:
         main(["evaluate", str(bad), "--truth", str(bad)])
     assert exc.value.code == 1
     err = capsys.readouterr().err
-    assert "bad.csv: not an events CSV" in err
+    assert "bad.csv is not an events CSV" in err
     assert "Traceback" not in err

@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 
 from collision_sensing.core.types import EVENT_COLUMNS
 from collision_sensing.io.open import open_log
+from collision_sensing.io.tables import read_events_csv
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import SCENARIOS, TRUTH_EXTRA_COLUMNS, simulate, write_simulation
 
@@ -120,6 +121,13 @@ def test_every_scenario_writes_every_format_and_reads_back(
         assert row["log"] == log.name
         assert int(row["t_onset"].replace(".", "")) == te.event.t_onset_ns
         assert float(row["force_norm"]) == pytest.approx(te.event.force_norm, rel=1e-9)
+    for got, te in zip(read_events_csv(truth), sim.truth, strict=True):
+        want = te.event
+        assert (got.t_onset_ns, got.t_end_ns, got.t_peak_ns) == (
+            want.t_onset_ns, want.t_end_ns, want.t_peak_ns)  # fmt: skip
+        assert (got.link, got.frame, got.candidates) == (want.link, want.frame, want.candidates)
+        np.testing.assert_allclose(got.point, want.point, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(got.force, want.force, rtol=1e-9)
     settings = tomllib.loads(toml.read_text())
     assert settings["torque_constants"] == sim.torque_constants
     assert settings["noise"]["ft_force_n"] == sim.scenario.sensors.ft_force_sigma_n

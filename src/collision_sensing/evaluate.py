@@ -1,14 +1,12 @@
 """Score detected events against the truth (METHOD.md section 6): match by time, per-event errors
 (size %, direction °, position % and mm, link, onset ms) and a summary with medians and 95th
-percentiles. Both inputs are events CSVs (CONTRACT.md); extra columns are ignored.
+percentiles. Both inputs are events CSVs (CONTRACT.md), read by `io.tables.read_events_csv`.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
-from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
@@ -16,40 +14,19 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .core.metrics import errors
-from .core.types import EVENT_COLUMNS
-from .errors import DataError
+from .core.types import Event
+from .io.tables import read_events_csv
 
-#: Columns evaluation needs from both files.
-NEEDED: tuple[str, ...] = (
-    "event", "log", "t_onset", "t_end", "t_peak", "link",
-    "point_x", "point_y", "point_z", "force_x", "force_y", "force_z",
-)  # fmt: skip
 #: Default slack on the time-overlap test, ms.
 TOLERANCE_MS = 50.0
-
-
-@dataclass(frozen=True, eq=False)
-class EventRow:
-    """One row of an events or truth CSV. Times int ns (parsed exactly from the decimal text);
-    point (3,) m and force (3,) N in the sensor frame (NaN when empty)."""
-
-    event: str
-    log: str
-    t_onset_ns: int
-    t_end_ns: int
-    t_peak_ns: int
-    link: str
-    point: np.ndarray
-    force: np.ndarray
-    ambiguous: bool | None
 
 
 @dataclass(frozen=True, eq=False)
 class Match:
     """A detected event paired with a true one, and its errors (NaN when not computable)."""
 
-    truth: EventRow
-    found: EventRow
+    truth: Event
+    found: Event
     size_pct: float
     direction_deg: float
     position_pct: float
@@ -69,8 +46,8 @@ class Evaluation:
     """Matches, missed true events and invented detections, with the tolerance used (ms)."""
 
     matches: tuple[Match, ...]
-    missed: tuple[EventRow, ...]
-    invented: tuple[EventRow, ...]
+    missed: tuple[Event, ...]
+    invented: tuple[Event, ...]
     tolerance_ms: float
 
     def summary(self) -> dict[str, Any]:
@@ -133,7 +110,8 @@ def _ratio(a: int, b: int) -> float:
     return a / b if b else math.nan
 
 
-def _brief(r: EventRow) -> dict[str, Any]:
+def _brief(r: Event) -> dict[str, Any]:
+    """A missed or invented event, for the JSON."""
     return {"log": r.log, "event": r.event, "t_onset": r.t_onset_ns * 1e-9, "link": r.link}
 
 
@@ -147,70 +125,13 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def _time_ns(text: str, where: str) -> int:
-    try:
-        return int((Decimal(text.strip()) * 1_000_000_000).to_integral_value())
-    except (InvalidOperation, ValueError):
-        raise DataError(f"{where} = '{text}' is not a time in seconds.") from None
-
-
-def _float(text: str, where: str) -> float:
-    if text.strip() == "":
-        return math.nan
-    try:
-        return float(text)
-    except ValueError:
-        raise DataError(f"{where} = '{text}' is not a number.") from None
-
-
-def read_events_csv(path: str | Path) -> list[EventRow]:
-    """The rows of an events (or truth) CSV; a DataError naming file, line, column if unusable."""
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames or []
-            missing = [c for c in NEEDED if c not in header]
-            if missing:
-                raise DataError(
-                    f"{path}: not an events CSV, columns {', '.join(missing)} are missing "
-                    f"(expected at least: {','.join(EVENT_COLUMNS)})."
-                )
-            rows = []
-            for k, r in enumerate(reader, start=2):
-                where = f"{path} line {k}"
-                amb = (r.get("ambiguous") or "").strip().lower()
-                rows.append(
-                    EventRow(
-                        event=r["event"],
-                        log=r["log"] or "",
-                        t_onset_ns=_time_ns(r["t_onset"], f"{where} t_onset"),
-                        t_end_ns=_time_ns(r["t_end"], f"{where} t_end"),
-                        t_peak_ns=_time_ns(r["t_peak"], f"{where} t_peak"),
-                        link=r["link"] or "",
-                        point=np.array(
-                            [_float(r[f"point_{a}"], f"{where} point_{a}") for a in "xyz"]
-                        ),
-                        force=np.array(
-                            [_float(r[f"force_{a}"], f"{where} force_{a}") for a in "xyz"]
-                        ),
-                        ambiguous={"true": True, "false": False}.get(amb),
-                    )
-                )
-            return rows
-    except OSError as err:
-        raise DataError(f"{path}: cannot read the events CSV: {err}.") from None
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a text CSV file.") from None
-
-
 def _log_key(log: str) -> str:
     return Path(log.rstrip("/\\")).name
 
 
 def _match_group(
-    truth: list[EventRow], found: list[EventRow], tol_ns: int
-) -> tuple[list[tuple[EventRow, EventRow]], list[EventRow], list[EventRow]]:
+    truth: list[Event], found: list[Event], tol_ns: int
+) -> tuple[list[tuple[Event, Event]], list[Event], list[Event]]:
     """One-to-one matching of intervals that overlap (within tol), closest onsets first."""
     if not truth or not found:
         return [], list(truth), list(found)
@@ -232,7 +153,7 @@ def _match_group(
 
 
 def evaluate(
-    found: list[EventRow], truth: list[EventRow], *, tolerance_ms: float = TOLERANCE_MS
+    found: list[Event], truth: list[Event], *, tolerance_ms: float = TOLERANCE_MS
 ) -> Evaluation:
     """Match detections to the truth by time and compute each match's errors.
 
@@ -254,9 +175,9 @@ def evaluate(
             )
             for k in sorted(logs_t | logs_f)
         }
-    pairs: list[tuple[EventRow, EventRow]] = []
-    missed: list[EventRow] = []
-    invented: list[EventRow] = []
+    pairs: list[tuple[Event, Event]] = []
+    missed: list[Event] = []
+    invented: list[Event] = []
     for t_rows, f_rows in groups.values():
         p, m, i = _match_group(t_rows, f_rows, tol_ns)
         pairs += p
@@ -267,10 +188,10 @@ def evaluate(
     if pairs:
         with np.errstate(invalid="ignore", divide="ignore"):
             e = errors(
-                np.array([f.force for _, f in pairs]),
-                np.array([t.force for t, _ in pairs]),
-                np.array([f.point for _, f in pairs]),
-                np.array([t.point for t, _ in pairs]),
+                np.array([f.force for _, f in pairs], dtype=float),
+                np.array([t.force for t, _ in pairs], dtype=float),
+                np.array([f.point for _, f in pairs], dtype=float),
+                np.array([t.point for t, _ in pairs], dtype=float),
             )
         for k, (t, f) in enumerate(pairs):
             matches.append(

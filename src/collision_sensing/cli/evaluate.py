@@ -49,8 +49,8 @@ def evaluate(
         table.add_column(col, justify="left" if "link" in col else "right", no_wrap=True)
     for m in ev.matches:
         table.add_row(
-            m.truth.event,
-            m.found.event,
+            str(m.truth.event),
+            str(m.found.event),
             m.truth.link,
             m.found.link if m.link_correct else f"{m.found.link} (wrong)",
             _f(m.size_pct),

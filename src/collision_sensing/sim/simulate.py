@@ -21,9 +21,12 @@ from .physics import ArmPhysics, PhysicsResult
 from .scenarios import T0_NS, Scenario, build_scenario
 from .sensors import quantize, signed_sizes
 
-#: Columns the truth CSV has after EVENT_COLUMNS: the hold's exact limits (s), the other links whose
-#: surface the true line of action enters (';'-separated), how far the contact slid (mm).
-TRUTH_EXTRA_COLUMNS: tuple[str, ...] = ("t_hold_start", "t_hold_end", "candidates", "slide_mm")
+#: Columns the truth CSV has after EVENT_COLUMNS: the first two as in `cs localize`'s events CSV
+#: (direction_std_deg, 0 here; candidates: the other links whose surface the true line of action
+#: enters, ';'-separated), then the hold's exact limits (s) and how far the contact slid (mm).
+TRUTH_EXTRA_COLUMNS: tuple[str, ...] = (
+    "direction_std_deg", "candidates", "t_hold_start", "t_hold_end", "slide_mm"
+)  # fmt: skip
 
 #: Log formats by name (the CLI's --format) -> the io writer's format name.
 FORMATS: dict[str, str] = {"mcap": "mcap", "bag": "ros1", "ros1": "ros1", "ros2": "ros2"}
@@ -267,9 +270,10 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
                 *map(_sig, e.link_point),
                 _sig(e.point_std_mm),
                 "true" if e.ambiguous else "false",
+                _sig(e.direction_std_deg),
+                ";".join(e.candidates),
                 ns_to_s_text(te.t_hold_start_ns),
                 ns_to_s_text(te.t_hold_end_ns),
-                ";".join(e.candidates),
                 _sig(te.slide_mm),
             )
         )
