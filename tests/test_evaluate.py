@@ -160,3 +160,17 @@ def test_unusable_csv_names_the_file_and_column(
     err = capsys.readouterr().err
     assert "bad.csv is not an events CSV" in err
     assert "Traceback" not in err
+
+
+def test_unlocalised_detection_counts_as_found_without_position(truth_rows, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, rows = truth_rows
+    r = dict(rows[0])
+    for key in ("point_x", "point_y", "point_z", "force_x", "force_y", "force_z", "link"):
+        r[key] = ""
+    ev = evaluate_files(_write(tmp_path / "blank.csv", [r]), path)
+    s = ev.summary()
+    assert (s["found"], s["missed"], s["link_correct"]) == (1, 5, 0)
+    assert np.isnan(ev.matches[0].position_mm)
+    assert np.isnan(s["position_mm_median"])
+    assert ev.matches[0].onset_ms == 0.0
+    assert json.loads(json.dumps(ev.to_dict()))["summary"]["position_mm_median"] is None
