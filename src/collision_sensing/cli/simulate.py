@@ -38,7 +38,13 @@ def simulate(
         ),
     ],
     scenario: Annotated[
-        _Scenario, typer.Option(help="What happens in the log.")
+        _Scenario,
+        typer.Option(
+            help="static: at rest, hits on each link; moving: smooth motion <= 0.5 rad/s; async: "
+            "moving, joints 125 Hz and currents 200 Hz offset and jittered, F/T drift; "
+            "no-collision: motion only (30 s); ambiguous: lines of action entering two links; "
+            "sliding: contacts sliding along a link."
+        ),
     ] = _Scenario.static,
     robot: Annotated[
         str, typer.Option(help="Built-in robot model (ignored with --urdf).")
