@@ -1,0 +1,678 @@
+"""Contact localisation from the external wrench: the four constraints and two solvers (METHOD.md 4).
+
+`localize` takes T compensated wrench samples, each with its own arm pose, and returns a
+`ContactEstimate`. The front end is shared: line of action (force constraint), its entry points on
+every link (geometric and normal-vector constraints), and link disambiguation by joint torques or
+joint jumps (current-mutation constraint). The contact is then solved on the chosen link by
+``solver="wls"`` (weighted least squares on the surface, Gauss-Newton vectorised over samples, with
+a Jacobian covariance) or ``solver="paper"`` (the paper's compatibility solution, its Figure 5).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+
+from ..errors import LocalizationError
+from .kinematics import LinkPoses, joint_axes
+from .model import Arm
+from .surfaces import (
+    ArmSurfaces,
+    NearPoints,
+    arm_surfaces,
+    line_hits,
+    nearest_on_link,
+    nearest_to_line,
+    outward_normal,
+    patch_poses,
+    project_to_patch,
+)
+from .transforms import Array, cross
+from .types import ContactEstimate
+
+Solver = Literal["wls", "paper"]
+BoolArray = np.ndarray
+IntArray = np.ndarray
+
+#: Default sensor noise (a small 6-axis F/T sensor): σ_f in N, σ_τ in N m, per axis.
+DEFAULT_SIGMA_FORCE_N = 0.05
+DEFAULT_SIGMA_TORQUE_NM = 0.002
+#: Probability of |x| <= 2σ for a 1-D Gaussian: the coverage that "2 sigma" means here.
+TWO_SIGMA_P = 0.9544997361036416
+
+
+def default_wrench_cov(sigma_force_n: float = DEFAULT_SIGMA_FORCE_N,
+                       sigma_torque_nm: float = DEFAULT_SIGMA_TORQUE_NM) -> Array:
+    """Diagonal sensor noise covariance (6, 6) in N², N² m² for independent per-axis noise."""
+    return np.diag([sigma_force_n**2] * 3 + [sigma_torque_nm**2] * 3)
+
+
+# --- small vectorised helpers --------------------------------------------------------------------
+
+
+def tangent_basis(n: Array) -> tuple[Array, Array]:
+    """Two unit vectors (T, 3) completing the unit normals n (T, 3) to a right-handed frame."""
+    helper = np.zeros_like(n)
+    helper[np.arange(n.shape[0]), np.argmin(np.abs(n), axis=1)] = 1.0
+    t1 = cross(n, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, cross(n, t1)
+
+
+def _sym2_eig(c11: Array, c12: Array, c22: Array) -> tuple[Array, Array]:
+    """Eigenvalues (large, small) of symmetric 2x2 matrices, (T,) each, clipped at 0."""
+    m = 0.5 * (c11 + c22)
+    r = np.sqrt(np.maximum(0.25 * (c11 - c22) ** 2 + c12**2, 0.0))
+    return np.maximum(m + r, 0.0), np.maximum(m - r, 0.0)
+
+
+@lru_cache(maxsize=1)
+def _equiv_table() -> tuple[Array, Array]:
+    """g(ρ): radius, in units of the larger std s1, of the circle holding TWO_SIGMA_P of a 2-D
+    Gaussian with stds s1 and ρ s1, on a grid of ρ in [0, 1] (g(0) = 2, g(1) = 2.486)."""
+    from scipy.special import erf
+
+    rho = np.linspace(0.0, 1.0, 401)
+    xg, wg = np.polynomial.legendre.leggauss(96)
+    theta = xg * np.pi / 2.0
+    wt = wg * np.pi / 2.0
+
+    def prob(radius: Array) -> Array:
+        # P(x² + (ρy)² <= R²), x, y ~ N(0, 1): integrate over x = R sin θ.
+        x = radius[:, None] * np.sin(theta)
+        half = radius[:, None] * np.cos(theta)
+        with np.errstate(divide="ignore"):
+            inner = np.where(rho[:, None] > 0, erf(half / (np.sqrt(2.0) * np.maximum(rho[:, None],
+                                                                                      1e-300))), 1.0)
+        dens = np.exp(-0.5 * x * x) / np.sqrt(2.0 * np.pi)
+        return np.asarray((dens * inner * half * wt).sum(axis=1))
+
+    lo, hi = np.full(rho.shape, 1.9), np.full(rho.shape, 2.6)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        below = prob(mid) < TWO_SIGMA_P
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return rho, 0.5 * (lo + hi)
+
+
+def equivalent_sigma(var_major: Array, var_minor: Array) -> Array:
+    """The "equivalent 1-sigma" of a 2-D Gaussian error with principal variances (T,) each.
+
+    Defined so that the circle of radius 2·σ_eq about the estimate holds the truth with the 1-D
+    two-sigma probability (95.45 %): σ_eq = g(ρ)·s1/2 with s1 = √var_major, ρ = √(var_minor /
+    var_major). It equals the ordinary σ for a 1-D error (ρ = 0) and is 1.243·σ for an isotropic one.
+    """
+    rho_grid, g = _equiv_table()
+    s1 = np.sqrt(var_major)
+    rho = np.sqrt(np.divide(var_minor, var_major, out=np.zeros_like(var_major),
+                            where=var_major > 0))
+    return np.asarray(0.5 * np.interp(np.clip(rho, 0.0, 1.0), rho_grid, g) * s1)
+
+
+def line_of_action(wrench: Array) -> tuple[Array, Array, Array, Array]:
+    """The line of action of wrenches (T, 6) (N, N m, in S): the force constraint (METHOD.md 4.1).
+
+    Returns c0 (T, 3) m, the line's point nearest the origin ``f × τ / |f|²``; d (T, 3) the unit
+    force direction; |f| (T,) N; and the consistency |f·τ|/|f| (T,) N m (0 for one point contact).
+    The line uses the nearest consistent torque τ⊥ = τ − (f·τ/|f|²) f, which gives the same c0.
+    """
+    f, tau = wrench[:, :3], wrench[:, 3:]
+    fn = np.linalg.norm(f, axis=1)
+    safe = np.where(fn > 0, fn, 1.0)
+    c0 = cross(f, tau) / (safe * safe)[:, None]
+    d = f / safe[:, None]
+    return c0, d, fn, np.abs((f * tau).sum(axis=1)) / safe
+
+
+def _whitener(cov: Array) -> Array:
+    """W with Wᵀ W = cov⁻¹ (6, 6) or (T, 6, 6), so that |W r|² is the Mahalanobis norm."""
+    L = np.linalg.cholesky(cov)
+    eye = np.broadcast_to(np.eye(6), L.shape)
+    return np.asarray(np.linalg.solve(L, eye))
+
+
+def _apply_w(W: Array, x: Array) -> Array:
+    """W (6, 6) or (T, 6, 6) applied to rows x (T, 6)."""
+    return np.asarray((W @ x[..., None])[..., 0])
+
+
+def _chi2(W: Array, w: Array, c: Array, p: Array) -> Array:
+    h = np.concatenate([p, cross(c, p)], axis=1)
+    rw = _apply_w(W, w - h)
+    return np.asarray((rw * rw).sum(axis=1))
+
+
+_DIAG = np.arange(5)
+_TRACE: list[int] = []
+
+
+# --- the two solvers -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    point: Array
+    force: Array
+    normal: Array
+    patch: IntArray
+    chi2: Array
+    point_cov: Array
+    point_std_mm: Array
+    direction_std_deg: Array
+    iterations: int
+
+
+def _to_patch(R: Array, p0: Array, c: Array) -> Array:
+    return np.asarray(np.einsum("tji,tj->ti", R, c - p0))
+
+
+def _from_patch(R: Array, p0: Array, x: Array) -> Array:
+    return np.asarray(np.einsum("tij,tj->ti", R, x) + p0)
+
+
+def _chol(N: Array) -> list[list[Array]]:
+    """Cholesky factors of symmetric positive definite (T, n, n), as L[i][j] (T,) arrays (j <= i).
+
+    Written out element by element: for the 5x5 systems here it is several times faster than
+    numpy's batched LAPACK calls, whose per-matrix overhead dominates.
+    """
+    n = N.shape[-1]
+    L: list[list[Array]] = [[np.empty(0)] * n for _ in range(n)]
+    for j in range(n):
+        s = N[:, j, j].copy()
+        for k in range(j):
+            s -= L[j][k] * L[j][k]
+        L[j][j] = np.sqrt(np.maximum(s, 1e-300))
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, n):
+            s = N[:, i, j].copy()
+            for k in range(j):
+                s -= L[i][k] * L[j][k]
+            L[i][j] = s * inv
+    return L
+
+
+def _chol_solve(L: list[list[Array]], g: Array) -> Array:
+    """Solve L Lᵀ x = g for g (T, n)."""
+    n = len(L)
+    y: list[Array] = []
+    for i in range(n):
+        s = g[:, i].copy()
+        for k in range(i):
+            s -= L[i][k] * y[k]
+        y.append(s / L[i][i])
+    x: list[Array] = [np.empty(0)] * n
+    for i in range(n - 1, -1, -1):
+        s = y[i].copy()
+        for k in range(i + 1, n):
+            s -= L[k][i] * x[k]
+        x[i] = s / L[i][i]
+    return np.stack(x, axis=1)
+
+
+def _chol_inverse(L: list[list[Array]]) -> Array:
+    """(L Lᵀ)⁻¹ (T, n, n) from Cholesky factors."""
+    n = len(L)
+    M: list[list[Array]] = [[np.zeros_like(L[0][0])] * n for _ in range(n)]
+    for i in range(n):
+        M[i][i] = 1.0 / L[i][i]
+        for j in range(i):
+            s = np.zeros_like(L[0][0])
+            for k in range(j, i):
+                s += L[i][k] * M[k][j]
+            M[i][j] = -s / L[i][i]
+    out = np.empty((L[0][0].shape[0], n, n))
+    for a in range(n):
+        for b in range(a, n):
+            s = np.zeros_like(L[0][0])
+            for k in range(b, n):
+                s += M[k][a] * M[k][b]
+            out[:, a, b] = out[:, b, a] = s
+    return out
+
+
+def _rows(W: Array, idx: IntArray) -> Array:
+    return W if W.ndim == 2 else W[idx]
+
+
+def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array, patch: IntArray,
+              W: Array, *, max_iter: int = 8, tol_m: float = 1e-10, tol_rel: float = 1e-10,
+              damping: float = 1e-10) -> _Fit:
+    """Weighted least squares on one patch per sample, by Gauss-Newton vectorised over samples.
+
+    Minimises |W (w − h(c, p))|², h = (p, c × p), over the force p and the point c on patch
+    `patch[t]` (T,), from c_start (T, 3) m and p = f. The point moves in the tangent plane (two
+    parameters) and is pulled back onto the bounded patch after each step; samples whose step is
+    below tol_m (point, m) and tol_rel·|p| (force) stop, the others iterate on (at most max_iter
+    steps, all active samples together). The covariance is (JᵀWᵀWJ)⁻¹ at the solution: exact for
+    Gaussian noise of covariance (WᵀW)⁻¹ to first order.
+    """
+    n_t = wrench.shape[0]
+    R, p0 = patch_poses(surf, poses, patch)
+    a, lo, hi, r2 = surf.a[patch], surf.lo[patch], surf.hi[patch], surf.rad2[patch]
+    c = _from_patch(R, p0, project_to_patch(a, lo, hi, r2, _to_patch(R, p0, c_start)))
+    p = wrench[:, :3].copy()
+    N_all = np.empty((n_t, 5, 5))
+    t1_all = np.empty((n_t, 3))
+    t2_all = np.empty((n_t, 3))
+    idx = np.arange(n_t)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007
+        Ri, p0i, ai = R[idx], p0[idx], a[idx]
+        ci, pi = c[idx], p[idx]
+        n = np.einsum("tij,tj->ti", Ri, outward_normal(ai, _to_patch(Ri, p0i, ci)))
+        t1, t2 = tangent_basis(n)
+        m = idx.shape[0]
+        r = wrench[idx] - np.concatenate([pi, cross(ci, pi)], axis=1)
+        J = np.zeros((m, 6, 5))
+        J[:, 0, 2] = J[:, 1, 3] = J[:, 2, 4] = 1.0
+        J[:, 3:, 0] = cross(t1, pi)
+        J[:, 3:, 1] = cross(t2, pi)
+        # d(c × p)/dp = [c]×
+        J[:, 3, 3], J[:, 3, 4] = -ci[:, 2], ci[:, 1]
+        J[:, 4, 2], J[:, 4, 4] = ci[:, 2], -ci[:, 0]
+        J[:, 5, 2], J[:, 5, 3] = -ci[:, 1], ci[:, 0]
+        Wi = _rows(W, idx)
+        Jw = Wi @ J
+        rw = (Wi @ r[..., None])[..., 0]
+        Jt = Jw.transpose(0, 2, 1)
+        N = Jt @ Jw
+        # A whisper of Marquardt damping keeps grazing contacts (force along the surface, where the
+        # point's slide along the line is unobservable) solvable; it changes nothing elsewhere.
+        N[:, _DIAG, _DIAG] *= 1.0 + damping
+        g = (Jt @ rw[..., None])[..., 0]
+        step = _chol_solve(_chol(N), g)
+        N_all[idx], t1_all[idx], t2_all[idx] = N, t1, t2
+        dc = step[:, :1] * t1 + step[:, 1:2] * t2
+        c_new = _from_patch(Ri, p0i, project_to_patch(ai, lo[idx], hi[idx], r2[idx],
+                                                      _to_patch(Ri, p0i, ci + dc)))
+        dc = c_new - ci  # the move after the bounds, so that a point held at an edge stops
+        c[idx] = c_new
+        p[idx] = pi + step[:, 2:]
+        small = (np.sqrt((dc * dc).sum(axis=1)) <= tol_m) & (
+            np.sqrt((step[:, 2:] ** 2).sum(axis=1)) <= tol_rel * np.sqrt((pi * pi).sum(axis=1)))
+        idx = idx[~small]
+        _TRACE.append(idx.size)
+        if idx.size == 0:
+            break
+    cov5 = _chol_inverse(_chol(N_all))
+    # Position: the 2x2 tangent block, in the basis (t1, t2) of the last linearisation.
+    Tb = np.stack([t1_all, t2_all], axis=2)  # (T, 3, 2)
+    cuu = cov5[:, :2, :2]
+    point_cov = Tb @ cuu @ Tb.transpose(0, 2, 1)
+    big, small_v = _sym2_eig(cuu[:, 0, 0], cuu[:, 0, 1], cuu[:, 1, 1])
+    point_std_mm = equivalent_sigma(big, small_v) * 1000.0
+    # Direction: the force covariance across the force, over |p|², in rad².
+    pn = np.linalg.norm(p, axis=1)
+    e1, e2 = tangent_basis(p / pn[:, None])
+    cpp = cov5[:, 2:, 2:]
+    ce1 = (cpp @ e1[..., None])[..., 0]
+    ce2 = (cpp @ e2[..., None])[..., 0]
+    q11 = (e1 * ce1).sum(axis=1) / pn**2
+    q12 = (e2 * ce1).sum(axis=1) / pn**2
+    q22 = (e2 * ce2).sum(axis=1) / pn**2
+    big, small_v = _sym2_eig(q11, q12, q22)
+    dir_std = np.degrees(equivalent_sigma(big, small_v))
+    normal = np.einsum("tij,tj->ti", R, outward_normal(a, _to_patch(R, p0, c)))
+    return _Fit(c, p, normal, patch, _chi2(W, wrench, c, p), point_cov, point_std_mm, dir_std, it)
+
+
+def solve_paper(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, link: IntArray, c_start: Array,
+                patch_start: IntArray, W: Array, *, singular_tol: float = 0.05,
+                rank_tol: float = 1e-12, dev_factor: float = 3.0, dev_floor_m: float = 1e-3,
+                normal_floor_deg: float = 5.0) -> _Fit:
+    """The paper's compatibility solution (section 5.5, Figure 5), vectorised over samples.
+
+    When the wrench is consistent (rank(M) = 5: |f·τ| <= rank_tol·|f||τ|) the entry point c_start
+    is the solution and p = f. Otherwise six solutions, each from five of the six wrench equations
+    plus the surface: leaving out f_j makes τ fix p_j = −Σ_{i≠j} τ_i f_i / τ_j (so that p·τ = 0);
+    leaving out τ_j makes τ_j = −Σ_{i≠j} τ_i f_i / f_j; each consistent pair then gives a line
+    meeting link `link[t]`'s surface at its entry point. A solution is singular when its divisor is
+    below singular_tol of |τ| or |f|, or its line misses the link. Solutions whose position deviates
+    from the median of the others by more than max(dev_factor × the median deviation,
+    dev_floor_m), or whose normal does by more than max(dev_factor × the median, normal_floor_deg),
+    are dropped; the rest are averaged, the nearest point of the link's surface is taken, and the
+    force is the least-squares solution of (25) at that point: p = argmin |f − p|² + |τ − c × p|².
+    """
+    n_t = wrench.shape[0]
+    f, tau = wrench[:, :3], wrench[:, 3:]
+    fn = np.linalg.norm(f, axis=1)
+    tn = np.linalg.norm(tau, axis=1)
+    ft = (f * tau).sum(axis=1)
+    ps, ts, sing = [], [], []
+    for j in range(3):  # leave out the force equation j
+        pj = f.copy()
+        div = tau[:, j]
+        pj[:, j] = -(ft - tau[:, j] * f[:, j]) / np.where(div != 0, div, 1.0)
+        ps.append(pj)
+        ts.append(tau)
+        sing.append(np.abs(div) < singular_tol * tn)
+    for j in range(3):  # leave out the torque equation j
+        tj = tau.copy()
+        div = f[:, j]
+        tj[:, j] = -(ft - tau[:, j] * f[:, j]) / np.where(div != 0, div, 1.0)
+        ps.append(f)
+        ts.append(tj)
+        sing.append(np.abs(div) < singular_tol * fn)
+    P = np.concatenate(ps)
+    Tq = np.concatenate(ts)
+    pn = np.linalg.norm(P, axis=1)
+    c0 = cross(P, Tq) / np.maximum(pn, 1e-300)[:, None] ** 2
+    d = P / np.maximum(pn, 1e-300)[:, None]
+    big = LinkPoses(np.tile(poses.R, (6, 1, 1, 1)), np.tile(poses.p, (6, 1, 1)))
+    hits = line_hits(surf, big, c0, d)
+    rows = np.arange(6 * n_t)
+    link6 = np.tile(link, 6)
+    lam = hits.lam[rows, link6]
+    kk = hits.patch[rows, link6]
+    ok = np.isfinite(lam) & ~np.concatenate(sing)
+    pts = c0 + np.nan_to_num(lam)[:, None] * d
+    Rk, pk = patch_poses(surf, big, np.where(kk >= 0, kk, 0))
+    nrm = np.einsum("tij,tj->ti", Rk, outward_normal(surf.a[np.where(kk >= 0, kk, 0)],
+                                                     _to_patch(Rk, pk, pts)))
+    pts = pts.reshape(6, n_t, 3).transpose(1, 0, 2)
+    nrm = nrm.reshape(6, n_t, 3).transpose(1, 0, 2)
+    ok = ok.reshape(6, n_t).T
+    ptsm = np.where(ok[..., None], pts, np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: every solution singular
+        med = np.nanmedian(ptsm, axis=1)
+        dev = np.linalg.norm(pts - med[:, None], axis=2)
+        dev = np.where(ok, dev, np.nan)
+        thr = np.maximum(dev_factor * np.nanmedian(dev, axis=1), dev_floor_m)
+        nmean = np.nansum(np.where(ok[..., None], nrm, 0.0), axis=1)
+        nmean /= np.maximum(np.linalg.norm(nmean, axis=1, keepdims=True), 1e-300)
+        ang = np.degrees(np.arccos(np.clip((nrm * nmean[:, None]).sum(axis=2), -1.0, 1.0)))
+        ang = np.where(ok, ang, np.nan)
+        athr = np.maximum(dev_factor * np.nanmedian(ang, axis=1), normal_floor_deg)
+    keep = ok & (dev <= thr[:, None]) & (ang <= athr[:, None])
+    nk = keep.sum(axis=1)
+    avg = np.where(keep[..., None], pts, 0.0).sum(axis=1) / np.maximum(nk, 1)[:, None]
+    avg = np.where((nk > 0)[:, None], avg, c_start)
+    c, patch = nearest_on_link(surf, poses, avg, link)
+    patch = np.where(patch >= 0, patch, patch_start)
+    # Least squares of (25) at c: (I(1 + |c|²) − c cᵀ) p = f − c × τ, inverted in closed form.
+    v = f - cross(c, tau)
+    alpha = 1.0 + (c * c).sum(axis=1)
+    p = (v + c * (c * v).sum(axis=1, keepdims=True)) / alpha[:, None]
+    exact = np.abs(ft) <= rank_tol * fn * np.maximum(tn, 1e-300)
+    c = np.where(exact[:, None], c_start, c)
+    patch = np.where(exact, patch_start, patch)
+    p = np.where(exact[:, None], f, p)
+    R, p0 = patch_poses(surf, poses, patch)
+    normal = np.einsum("tij,tj->ti", R, outward_normal(surf.a[patch], _to_patch(R, p0, c)))
+    nan = np.full(n_t, np.nan)
+    return _Fit(c, p, normal, patch, _chi2(W, wrench, c, p), np.full((n_t, 3, 3), np.nan), nan,
+                nan.copy(), 1)
+
+
+# --- the front end -------------------------------------------------------------------------------
+
+
+def predicted_joint_torques(arm: Arm, poses: LinkPoses, wrench: Array) -> tuple[Array, Array]:
+    """Joint torques a contact on the line of action would cause, if every joint supported it.
+
+    m_k = z_kᵀ((c − o_k) × p) = z_kᵀ(τ − o_k × f) (T, n) N m, the same for every point c of the
+    line; the prediction for a candidate on link i is m masked to the joints supporting i. Also
+    returns G (T, n, 6), dm/dw, for the prediction's covariance G Σ Gᵀ.
+    """
+    z, o = joint_axes(arm, poses)
+    f, tau = wrench[:, None, :3], wrench[:, None, 3:]
+    m = (z * (tau - cross(o, f))).sum(axis=2)
+    G = np.concatenate([-cross(z, o), z], axis=2)
+    return m, G
+
+
+def support_mask(arm: Arm) -> BoolArray:
+    """(L, n) bool: joint k supports link i (is on the path from the sensor to it)."""
+    mask = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
+    for i in range(len(arm.link_names)):
+        mask[i, arm.joints_supporting(i)] = True
+    return mask
+
+
+def _check(arm: Arm, poses: LinkPoses, wrench: Array, name: str, cols: int) -> Array:
+    x = np.asarray(wrench, dtype=float)
+    if x.ndim == 1:
+        x = x[None]
+    if x.ndim != 2 or x.shape[1] != cols or x.shape[0] != poses.R.shape[0]:
+        raise LocalizationError(
+            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}), one "
+            f"row per pose of the arm above '{arm.sensor_link}'."
+        )
+    return x
+
+
+def localize(
+    arm: Arm,
+    poses: LinkPoses,
+    wrench_ext: Array,
+    *,
+    cov: Array | None = None,
+    solver: Solver = "wls",
+    joint_torque: Array | None = None,
+    torque_cov: Array | None = None,
+    joint_jump: Array | None = None,
+    torque_margin: float = 9.0,
+    min_force_n: float = 1e-6,
+    miss_sigma: float = 5.0,
+    max_iter: int = 8,
+    chunk_size: int = 32768,
+) -> ContactEstimate:
+    """Localise one point contact per sample from the external wrench (METHOD.md section 4).
+
+    arm, poses: the arm above the sensor and its T poses in S (`forward_kinematics`).
+    wrench_ext (T, 6): external wrench (f N, τ N m about S's origin, in S).
+    cov (6, 6) or (T, 6, 6): sensor noise covariance (default: σ_f = 0.05 N, σ_τ = 0.002 N m).
+    joint_torque (T, n) N m: measured external joint torques (joint effort residuals, or current
+    changes × torque constants), for the model-based current-mutation test; torque_cov (n, n) N² m²
+    its noise (default (0.05 N m)² per joint). joint_jump (T, n) bool: which joints' currents jumped,
+    for the scale-free rule, used when joint_torque is None.
+
+    Candidates are the first entry of the line of action on every link (p·n < 0, union rule); a
+    link the noisy line misses by less than `miss_sigma` line-position sigmas contributes its
+    nearest surface point. With joint torques the candidate with the smallest chi-square
+    (τ_meas − τ_pred)ᵀ S⁻¹ (τ_meas − τ_pred), S = torque_cov + the prediction's covariance from
+    `cov`, wins; it is ambiguous when another candidate link is within `torque_margin`. With jumps,
+    the links whose supporting joints contain every jumping joint qualify, fewest silent
+    supporting joints first. Without either, or on a tie, the first candidate along the force is
+    reported and marked ambiguous when there are several. Two entries on the chosen link are also
+    ambiguous (the wrench cannot tell them apart).
+
+    Uncertainty (wls only; NaN for paper): point_std_mm is the equivalent 1-sigma of the 2-D
+    position error in the tangent plane: the circle of radius 2·point_std_mm about the estimate
+    holds the true point with probability 95.45 % (the 1-D two-sigma probability) under the
+    linearised Gaussian model; direction_std_deg likewise for the force direction.
+    residual: the chi-square of the fit, |W(w − h(c, p))|² (1 degree of freedom for wls).
+    """
+    if solver not in ("wls", "paper"):
+        raise LocalizationError(f"unknown solver '{solver}': use 'wls' or 'paper'.")
+    w = _check(arm, poses, wrench_ext, "wrench_ext", 6)
+    n_t = w.shape[0]
+    covm = default_wrench_cov() if cov is None else np.asarray(cov, dtype=float)
+    if covm.shape not in ((6, 6), (n_t, 6, 6)):
+        raise LocalizationError(f"cov has shape {covm.shape}; localize needs (6, 6) or ({n_t}, 6, 6).")
+    tq = None if joint_torque is None else _check(arm, poses, joint_torque, "joint_torque",
+                                                  arm.n_joints)
+    jj = None
+    if joint_jump is not None:
+        jj = np.asarray(joint_jump, dtype=bool).reshape(n_t, arm.n_joints)
+    qcov = (np.eye(arm.n_joints) * 0.05**2 if torque_cov is None
+            else np.asarray(torque_cov, dtype=float).reshape(arm.n_joints, arm.n_joints))
+    surf = arm_surfaces(arm)
+    if not surf.links:
+        raise LocalizationError(
+            f"no link above '{arm.sensor_link}' has <collision> primitives (sphere, cylinder, box):"
+            " there is no surface to localise on; add collision geometry to the URDF."
+        )
+    parts: list[ContactEstimate] = []
+    for s in range(0, n_t, max(1, chunk_size)):
+        sl = slice(s, min(n_t, s + chunk_size))
+        parts.append(_localize_chunk(
+            surf, LinkPoses(poses.R[sl], poses.p[sl]), w[sl],
+            covm if covm.ndim == 2 else covm[sl], solver,
+            None if tq is None else tq[sl], qcov, None if jj is None else jj[sl],
+            torque_margin, min_force_n, miss_sigma, max_iter))
+    if len(parts) == 1:
+        return parts[0]
+    return _concat(parts, solver)
+
+
+def _concat(parts: list[ContactEstimate], solver: str) -> ContactEstimate:
+    names = ("valid", "link", "point", "force", "normal", "point_std_mm", "direction_std_deg",
+             "residual", "ambiguous", "point_cov", "consistency_nm", "candidate_point",
+             "candidate_score", "near_miss")
+    vals = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+    return ContactEstimate(**vals, solver=solver)
+
+
+def _expand(near: NearPoints, sub: IntArray, n_t: int) -> NearPoints:
+    """NearPoints computed for rows `sub` spread back to n_t rows (NaN / -1 elsewhere)."""
+    point = np.full((n_t, *near.point.shape[1:]), np.nan)
+    patch = np.full((n_t, near.patch.shape[1]), -1, dtype=np.int64)
+    dist = np.full((n_t, near.dist.shape[1]), np.nan)
+    point[sub], patch[sub], dist[sub] = near.point, near.patch, near.dist
+    return NearPoints(point, patch, dist)
+
+
+def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, solver: str,
+                    tq: Array | None, qcov: Array, jj: BoolArray | None, torque_margin: float,
+                    min_force_n: float, miss_sigma: float, max_iter: int) -> ContactEstimate:
+    arm = surf.arm
+    n_t, n_l = w.shape[0], len(arm.link_names)
+    rows = np.arange(n_t)
+    c0, d, fn, consistency = line_of_action(w)
+    valid = fn > min_force_n
+    d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
+    w = np.where(valid[:, None], w, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    has_link = np.zeros(n_l, dtype=bool)
+    has_link[list(surf.links)] = True
+
+    hits = line_hits(surf, poses, c0, d)
+    hit = np.isfinite(hits.lam)
+    cand_pt = c0[:, None, :] + np.nan_to_num(hits.lam)[..., None] * d[:, None, :]
+    cand_patch = hits.patch.copy()
+    along = np.where(hit, hits.lam, np.inf)
+
+    # Links the noisy line just misses: their nearest surface point, if within miss_sigma sigmas of
+    # the line's position noise there (δc⊥ ≈ (δτ − c × δf)/|f|).
+    # Without joint information a missed link only matters when the line meets nothing at all.
+    missed = has_link[None, :] & ~hit
+    if tq is None and jj is None:
+        missed &= ~hit.any(axis=1, keepdims=True)
+    near_miss = np.zeros(n_t, dtype=bool)
+    sub = np.flatnonzero(missed.any(axis=1))
+    if sub.size:
+        near = _expand(nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub],
+                                       d[sub]), sub, n_t)
+        cov2 = covm if covm.ndim == 3 else covm[None]
+        tr_f = np.trace(cov2[:, :3, :3], axis1=1, axis2=2)
+        tr_t = np.trace(cov2[:, 3:, 3:], axis1=1, axis2=2)
+        r2 = (np.nan_to_num(near.point) ** 2).sum(axis=2)
+        sig = np.sqrt(tr_t[:, None] + r2 * tr_f[:, None]) / np.maximum(fn, 1e-300)[:, None]
+        close = missed & np.isfinite(near.dist) & (near.dist <= miss_sigma * sig)
+        cand_pt = np.where(close[..., None], near.point, cand_pt)
+        cand_patch = np.where(close, near.patch, cand_patch)
+        near_along = ((np.nan_to_num(near.point) - c0[:, None]) * d[:, None]).sum(axis=2)
+        along = np.where(close, near_along, along)
+        hit = hit | close
+        none = ~hit.any(axis=1)
+        if none.any():  # nothing near: the nearest surface point of all, in line-noise sigmas
+            score = np.where(has_link[None, :] & np.isfinite(near.dist), near.dist / sig, np.inf)
+            best = np.argmin(score, axis=1)
+            ok = none & np.isfinite(score[rows, best])
+            hit[rows[ok], best[ok]] = True
+            cand_pt[rows[ok], best[ok]] = near.point[rows[ok], best[ok]]
+            cand_patch[rows[ok], best[ok]] = near.patch[rows[ok], best[ok]]
+            along[rows[ok], best[ok]] = 0.0
+            near_miss = ok
+            valid &= ~none | ok
+
+    # Current-mutation constraint: choose among the candidate links.
+    first = np.argmin(np.where(hit, along, np.inf), axis=1)
+    n_cand = hit.sum(axis=1)
+    chosen = first
+    ambiguous = n_cand > 1
+    score = np.full((n_t, n_l), np.nan)
+    if tq is not None and arm.n_joints > 0:
+        mask = support_mask(arm)
+        m, G = predicted_joint_torques(arm, poses, w)
+        cw = covm if covm.ndim == 3 else covm[None]
+        P = np.einsum("tia,tab,tjb->tij", G, cw, G)
+        links = np.array(surf.links)
+        D = mask[links].astype(float)  # (Lc, n)
+        r = tq[:, None, :] - D[None] * m[:, None, :]
+        S = qcov[None, None] + D[None, :, :, None] * P[:, None] * D[None, :, None, :]
+        chi = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=2)
+        score[:, links] = chi
+        score = np.where(hit, score, np.nan)
+        sc = np.where(hit, score, np.inf)
+        chosen = np.argmin(sc, axis=1)
+        best = sc[rows, chosen]
+        sc2 = sc.copy()
+        sc2[rows, chosen] = np.inf
+        ambiguous = np.isfinite(best) & (sc2.min(axis=1) - best < torque_margin)
+    elif jj is not None and arm.n_joints > 0:
+        mask = support_mask(arm)
+        consistent = ~(jj[:, None, :] & ~mask[None]).any(axis=2)
+        silent = (mask[None] & ~jj[:, None, :]).sum(axis=2).astype(float)
+        sc = np.where(hit & consistent, silent, np.inf)
+        score = np.where(hit, np.where(consistent, silent, np.inf), np.nan)
+        best = sc.min(axis=1)
+        ties = (sc == best[:, None]) & np.isfinite(sc)
+        # first along the force among the best-scoring links
+        chosen = np.where(np.isfinite(best),
+                          np.argmin(np.where(ties, along, np.inf), axis=1), first)
+        ambiguous = ~np.isfinite(best) | (ties.sum(axis=1) > 1)
+    ambiguous = ambiguous | (hits.count[rows, chosen] > 1)
+
+    valid &= hit[rows, chosen]
+    patch = np.where(valid, cand_patch[rows, chosen], 0)
+    patch = np.where(patch >= 0, patch, 0)
+    c_start = np.where(valid[:, None], cand_pt[rows, chosen], poses.p[:, surf.patch_link[0]])
+    chosen = np.where(valid, chosen, surf.patch_link[patch])
+    W = _whitener(covm)
+    if solver == "wls":
+        fit = solve_wls(surf, poses, w, c_start, patch, W, max_iter=max_iter)
+    else:
+        fit = solve_paper(surf, poses, w, chosen, c_start, patch, W)
+    v3 = valid[:, None]
+    nan3 = np.nan
+    return ContactEstimate(
+        valid=valid,
+        link=np.where(valid, chosen, -1),
+        point=np.where(v3, fit.point, nan3),
+        force=np.where(v3, fit.force, nan3),
+        normal=np.where(v3, fit.normal, nan3),
+        point_std_mm=np.where(valid, fit.point_std_mm, np.nan),
+        direction_std_deg=np.where(valid, fit.direction_std_deg, np.nan),
+        residual=np.where(valid, fit.chi2, np.nan),
+        ambiguous=valid & ambiguous,
+        point_cov=np.where(valid[:, None, None], fit.point_cov, np.nan),
+        consistency_nm=consistency,
+        candidate_point=np.where(hit[..., None], cand_pt, np.nan),
+        candidate_score=score,
+        near_miss=near_miss & valid,
+        solver=solver,
+    )
+
+
+__all__ = [
+    "DEFAULT_SIGMA_FORCE_N",
+    "DEFAULT_SIGMA_TORQUE_NM",
+    "TWO_SIGMA_P",
+    "default_wrench_cov",
+    "equivalent_sigma",
+    "line_of_action",
+    "localize",
+    "predicted_joint_torques",
+    "solve_paper",
+    "solve_wls",
+    "support_mask",
+    "tangent_basis",
+]
