@@ -22,6 +22,7 @@ from .kinematics import LinkPoses, joint_axes
 from .model import Arm
 from .surfaces import (
     ArmSurfaces,
+    _project3,
     NearPoints,
     arm_surfaces,
     line_hits,
@@ -147,8 +148,6 @@ def _chi2(W: Array, w: Array, c: Array, p: Array) -> Array:
     return np.asarray((rw * rw).sum(axis=1))
 
 
-_DIAG = np.arange(5)
-_TRACE: list[int] = []
 
 
 # --- the two solvers -----------------------------------------------------------------------------
@@ -175,34 +174,36 @@ def _from_patch(R: Array, p0: Array, x: Array) -> Array:
     return np.asarray(np.einsum("tij,tj->ti", R, x) + p0)
 
 
-def _chol(N: Array) -> list[list[Array]]:
-    """Cholesky factors of symmetric positive definite (T, n, n), as L[i][j] (T,) arrays (j <= i).
+# The Gauss-Newton solver works on structure-of-arrays data: every per-sample scalar is a (T,)
+# array, every small matrix a nested list of them. For 5x5 systems over many samples this is
+# several times faster than batched LAPACK or matmul, whose per-matrix overhead dominates.
+Entry = Array | float | None
 
-    Written out element by element: for the 5x5 systems here it is several times faster than
-    numpy's batched LAPACK calls, whose per-matrix overhead dominates.
-    """
-    n = N.shape[-1]
+
+def _chol(N: list[list[Array]]) -> list[list[Array]]:
+    """Cholesky factors L[i][j] (j <= i) of symmetric positive definite N[i][j] (j <= i)."""
+    n = len(N)
     L: list[list[Array]] = [[np.empty(0)] * n for _ in range(n)]
     for j in range(n):
-        s = N[:, j, j].copy()
+        s = N[j][j].copy()
         for k in range(j):
             s -= L[j][k] * L[j][k]
         L[j][j] = np.sqrt(np.maximum(s, 1e-300))
         inv = 1.0 / L[j][j]
         for i in range(j + 1, n):
-            s = N[:, i, j].copy()
+            s = N[i][j].copy()
             for k in range(j):
                 s -= L[i][k] * L[j][k]
             L[i][j] = s * inv
     return L
 
 
-def _chol_solve(L: list[list[Array]], g: Array) -> Array:
-    """Solve L Lᵀ x = g for g (T, n)."""
+def _chol_solve(L: list[list[Array]], g: list[Array]) -> list[Array]:
+    """Solve L Lᵀ x = g."""
     n = len(L)
     y: list[Array] = []
     for i in range(n):
-        s = g[:, i].copy()
+        s = g[i].copy()
         for k in range(i):
             s -= L[i][k] * y[k]
         y.append(s / L[i][i])
@@ -212,32 +213,167 @@ def _chol_solve(L: list[list[Array]], g: Array) -> Array:
         for k in range(i + 1, n):
             s -= L[k][i] * x[k]
         x[i] = s / L[i][i]
-    return np.stack(x, axis=1)
+    return x
 
 
 def _chol_inverse(L: list[list[Array]]) -> Array:
-    """(L Lᵀ)⁻¹ (T, n, n) from Cholesky factors."""
+    """(L Lᵀ)⁻¹ as (T, n, n)."""
     n = len(L)
-    M: list[list[Array]] = [[np.zeros_like(L[0][0])] * n for _ in range(n)]
+    zero = np.zeros_like(L[0][0])
+    M: list[list[Array]] = [[zero] * n for _ in range(n)]
     for i in range(n):
         M[i][i] = 1.0 / L[i][i]
         for j in range(i):
-            s = np.zeros_like(L[0][0])
+            s = zero.copy()
             for k in range(j, i):
                 s += L[i][k] * M[k][j]
             M[i][j] = -s / L[i][i]
-    out = np.empty((L[0][0].shape[0], n, n))
+    out = np.empty((zero.shape[0], n, n))
     for a in range(n):
         for b in range(a, n):
-            s = np.zeros_like(L[0][0])
+            s = zero.copy()
             for k in range(b, n):
                 s += M[k][a] * M[k][b]
             out[:, a, b] = out[:, b, a] = s
     return out
 
 
-def _rows(W: Array, idx: IntArray) -> Array:
-    return W if W.ndim == 2 else W[idx]
+def _mul(x: Entry, y: Entry) -> Entry:
+    if x is None or y is None:
+        return None
+    if isinstance(x, float) and x == 1.0:
+        return y
+    if isinstance(y, float) and y == 1.0:
+        return x
+    return x * y
+
+
+def _add(x: Entry, y: Entry) -> Entry:
+    if x is None:
+        return y
+    if y is None:
+        return x
+    return x + y
+
+
+def _quad_form(Q: list[list[Entry]], cols: list[list[Entry]], r: list[Array]
+               ) -> tuple[list[list[Array]], list[Array]]:
+    """N = Jᵀ Q J (lower triangle) and g = Jᵀ Q r for J given by columns of 6 sparse entries."""
+    n_c = len(cols)
+    QJ = [[_sum6([_mul(Q[i][j], col[j]) for j in range(6)]) for i in range(6)] for col in cols]
+    Qr = [_sum6([_mul(Q[i][j], r[j]) for j in range(6)]) for i in range(6)]
+    zero = np.zeros_like(r[0])
+    N = [[zero] * n_c for _ in range(n_c)]
+    for a in range(n_c):
+        for b in range(a + 1):
+            v = _sum6([_mul(cols[a][i], QJ[b][i]) for i in range(6)])
+            N[a][b] = zero + (0.0 if v is None else v)
+    g = [zero + (0.0 if (v := _sum6([_mul(cols[a][i], Qr[i]) for i in range(6)])) is None else v)
+         for a in range(n_c)]
+    return N, g
+
+
+def _sum6(xs: list[Entry]) -> Entry:
+    out: Entry = None
+    for x in xs:
+        out = _add(out, x)
+    return out
+
+
+def _rows(x: Array, idx: IntArray | None) -> Array:
+    return x if idx is None else x[idx]
+
+
+def _soa_cross(a: Vec, b: Vec) -> Vec:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _soa_tangents(n: Vec) -> tuple[Vec, Vec]:
+    """Unit tangents t1, t2 completing unit normals n (SoA) to a right-handed frame, branch-free
+    (Duff et al., "Building an orthonormal basis, revisited", JCGT 2017)."""
+    sign = np.copysign(1.0, n[2])
+    a = -1.0 / (sign + n[2])
+    b = n[0] * n[1] * a
+    t1 = (1.0 + sign * n[0] * n[0] * a, sign * b, -sign * n[0])
+    t2 = (b, sign + n[1] * n[1] * a, -n[1])
+    return t1, t2
+
+
+Vec = tuple[Array, Array, Array]
+
+
+class _PatchGeom:
+    """One patch's quadric (constants) and its per-sample pose in S (SoA), for Gauss-Newton."""
+
+    def __init__(self, surf: ArmSurfaces, k: int, R: Array, p0: Array) -> None:
+        self.R = [[np.ascontiguousarray(R[:, i, j]) for j in range(3)] for i in range(3)]
+        self.p0 = [np.ascontiguousarray(p0[:, i]) for i in range(3)]
+        self.surf, self.k = surf, k
+        self.a = surf.a[k]
+
+    def sub(self, idx: IntArray) -> _PatchGeom:
+        out = object.__new__(_PatchGeom)
+        out.R = [[x[idx] for x in row] for row in self.R]
+        out.p0 = [x[idx] for x in self.p0]
+        out.surf, out.k, out.a = self.surf, self.k, self.a
+        return out
+
+    def to_patch(self, c: Vec) -> Vec:
+        d = [c[j] - self.p0[j] for j in range(3)]
+        R = self.R
+        return (R[0][0] * d[0] + R[1][0] * d[1] + R[2][0] * d[2],
+                R[0][1] * d[0] + R[1][1] * d[1] + R[2][1] * d[2],
+                R[0][2] * d[0] + R[1][2] * d[1] + R[2][2] * d[2])
+
+    def rotate(self, x: Vec) -> Vec:
+        R = self.R
+        return (R[0][0] * x[0] + R[0][1] * x[1] + R[0][2] * x[2],
+                R[1][0] * x[0] + R[1][1] * x[1] + R[1][2] * x[2],
+                R[2][0] * x[0] + R[2][1] * x[1] + R[2][2] * x[2])
+
+    def from_patch(self, x: Vec) -> Vec:
+        y = self.rotate(x)
+        return (y[0] + self.p0[0], y[1] + self.p0[1], y[2] + self.p0[2])
+
+    def project(self, c: Vec) -> Vec:
+        """Onto the bounded patch (retract, clamp, retract), from S to S."""
+        return self.from_patch(_project3(self.surf, self.k, self.to_patch(c)))
+
+    def normal(self, c: Vec) -> Vec:
+        x = self.to_patch(c)
+        a = self.a
+        g = self.rotate((a[0] * x[0], a[1] * x[1], a[2] * x[2]))
+        inv = 1.0 / np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
+        return (g[0] * inv, g[1] * inv, g[2] * inv)
+
+
+def _gn_system(geo: _PatchGeom, w: list[Array], Q: list[list[Entry]], c: Vec, p: Vec
+               ) -> tuple[list[list[Array]], list[Array], Vec, Vec]:
+    """Normal equations of one Gauss-Newton step at (c, p): N (5x5 lower), g (5), tangents."""
+    t1, t2 = _soa_tangents(geo.normal(c))
+    cp = _soa_cross(c, p)
+    r = [w[0] - p[0], w[1] - p[1], w[2] - p[2], w[3] - cp[0], w[4] - cp[1], w[5] - cp[2]]
+    b1, b2 = _soa_cross(t1, p), _soa_cross(t2, p)
+    cx, cy, cz = c
+    cols: list[list[Entry]] = [
+        [None, None, None, b1[0], b1[1], b1[2]],
+        [None, None, None, b2[0], b2[1], b2[2]],
+        [1.0, None, None, None, cz, -cy],  # d(c × p)/dp = [c]×
+        [None, 1.0, None, -cz, None, cx],
+        [None, None, 1.0, cy, -cx, None],
+    ]
+    N, g = _quad_form(Q, cols, r)
+    return N, g, t1, t2
+
+
+def _q_entries(W: Array, idx: IntArray | None) -> list[list[Entry]]:
+    """Q = WᵀW = Σ⁻¹ as nested entries: floats (None for exact zeros) or per-sample arrays."""
+    if W.ndim == 2:
+        Q = W.T @ W
+        return [[None if Q[i, j] == 0.0 else float(Q[i, j]) for j in range(6)] for i in range(6)]
+    Wi = _rows(W, idx)
+    Q = np.einsum("tki,tkj->tij", Wi, Wi)
+    return [[np.ascontiguousarray(Q[:, i, j]) for j in range(6)] for i in range(6)]
 
 
 def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array, patch: IntArray,
@@ -247,79 +383,101 @@ def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array
 
     Minimises |W (w − h(c, p))|², h = (p, c × p), over the force p and the point c on patch
     `patch[t]` (T,), from c_start (T, 3) m and p = f. The point moves in the tangent plane (two
-    parameters) and is pulled back onto the bounded patch after each step; samples whose step is
+    parameters) and is pulled back onto the bounded patch after each step; samples whose move is
     below tol_m (point, m) and tol_rel·|p| (force) stop, the others iterate on (at most max_iter
-    steps, all active samples together). The covariance is (JᵀWᵀWJ)⁻¹ at the solution: exact for
-    Gaussian noise of covariance (WᵀW)⁻¹ to first order.
+    steps, all active samples of a patch together). The covariance is (JᵀWᵀWJ)⁻¹ at the solution:
+    exact for Gaussian noise of covariance (WᵀW)⁻¹ to first order.
     """
     n_t = wrench.shape[0]
-    R, p0 = patch_poses(surf, poses, patch)
-    a, lo, hi, r2 = surf.a[patch], surf.lo[patch], surf.hi[patch], surf.rad2[patch]
-    c = _from_patch(R, p0, project_to_patch(a, lo, hi, r2, _to_patch(R, p0, c_start)))
-    p = wrench[:, :3].copy()
-    N_all = np.empty((n_t, 5, 5))
-    t1_all = np.empty((n_t, 3))
-    t2_all = np.empty((n_t, 3))
-    idx = np.arange(n_t)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007
-        Ri, p0i, ai = R[idx], p0[idx], a[idx]
-        ci, pi = c[idx], p[idx]
-        n = np.einsum("tij,tj->ti", Ri, outward_normal(ai, _to_patch(Ri, p0i, ci)))
-        t1, t2 = tangent_basis(n)
-        m = idx.shape[0]
-        r = wrench[idx] - np.concatenate([pi, cross(ci, pi)], axis=1)
-        J = np.zeros((m, 6, 5))
-        J[:, 0, 2] = J[:, 1, 3] = J[:, 2, 4] = 1.0
-        J[:, 3:, 0] = cross(t1, pi)
-        J[:, 3:, 1] = cross(t2, pi)
-        # d(c × p)/dp = [c]×
-        J[:, 3, 3], J[:, 3, 4] = -ci[:, 2], ci[:, 1]
-        J[:, 4, 2], J[:, 4, 4] = ci[:, 2], -ci[:, 0]
-        J[:, 5, 2], J[:, 5, 3] = -ci[:, 1], ci[:, 0]
-        Wi = _rows(W, idx)
-        Jw = Wi @ J
-        rw = (Wi @ r[..., None])[..., 0]
-        Jt = Jw.transpose(0, 2, 1)
-        N = Jt @ Jw
-        # A whisper of Marquardt damping keeps grazing contacts (force along the surface, where the
-        # point's slide along the line is unobservable) solvable; it changes nothing elsewhere.
-        N[:, _DIAG, _DIAG] *= 1.0 + damping
-        g = (Jt @ rw[..., None])[..., 0]
-        step = _chol_solve(_chol(N), g)
-        N_all[idx], t1_all[idx], t2_all[idx] = N, t1, t2
-        dc = step[:, :1] * t1 + step[:, 1:2] * t2
-        c_new = _from_patch(Ri, p0i, project_to_patch(ai, lo[idx], hi[idx], r2[idx],
-                                                      _to_patch(Ri, p0i, ci + dc)))
-        dc = c_new - ci  # the move after the bounds, so that a point held at an edge stops
-        c[idx] = c_new
-        p[idx] = pi + step[:, 2:]
-        small = (np.sqrt((dc * dc).sum(axis=1)) <= tol_m) & (
-            np.sqrt((step[:, 2:] ** 2).sum(axis=1)) <= tol_rel * np.sqrt((pi * pi).sum(axis=1)))
-        idx = idx[~small]
-        _TRACE.append(idx.size)
-        if idx.size == 0:
-            break
-    cov5 = _chol_inverse(_chol(N_all))
+    c_out = np.empty((n_t, 3))
+    p_out = np.empty((n_t, 3))
+    N_store = np.empty((15, n_t))
+    t_store = np.empty((6, n_t))
+    iters = 0
+    for k in np.unique(patch):
+        rows = np.flatnonzero(patch == k)
+        R, p0 = patch_poses(surf, LinkPoses(poses.R[rows], poses.p[rows]),
+                            np.full(rows.size, k, dtype=np.int64))
+        geo = _PatchGeom(surf, int(k), R, p0)
+        Wk = W if W.ndim == 2 else W[rows]
+        c, p, Nk, tk, it = _gn_group(geo, wrench[rows], Wk, c_start[rows], max_iter, tol_m,
+                                     tol_rel, damping)
+        c_out[rows], p_out[rows], N_store[:, rows], t_store[:, rows] = c, p, Nk, tk
+        iters = max(iters, it)
+    rows_l = [[N_store[i * (i + 1) // 2 + j] for j in range(i + 1)] for i in range(5)]
+    cov5 = _chol_inverse(_chol(rows_l))
+    t1a, t2a = t_store[:3].T, t_store[3:].T
     # Position: the 2x2 tangent block, in the basis (t1, t2) of the last linearisation.
-    Tb = np.stack([t1_all, t2_all], axis=2)  # (T, 3, 2)
+    Tb = np.stack([t1a, t2a], axis=2)  # (T, 3, 2)
     cuu = cov5[:, :2, :2]
     point_cov = Tb @ cuu @ Tb.transpose(0, 2, 1)
     big, small_v = _sym2_eig(cuu[:, 0, 0], cuu[:, 0, 1], cuu[:, 1, 1])
     point_std_mm = equivalent_sigma(big, small_v) * 1000.0
     # Direction: the force covariance across the force, over |p|², in rad².
-    pn = np.linalg.norm(p, axis=1)
-    e1, e2 = tangent_basis(p / pn[:, None])
+    pn = np.sqrt((p_out * p_out).sum(axis=1))
+    e1, e2 = _soa_tangents(_split3(p_out / pn[:, None]))
     cpp = cov5[:, 2:, 2:]
-    ce1 = (cpp @ e1[..., None])[..., 0]
-    ce2 = (cpp @ e2[..., None])[..., 0]
-    q11 = (e1 * ce1).sum(axis=1) / pn**2
-    q12 = (e2 * ce1).sum(axis=1) / pn**2
-    q22 = (e2 * ce2).sum(axis=1) / pn**2
-    big, small_v = _sym2_eig(q11, q12, q22)
+    q = [[sum(ea[i] * cpp[:, i, j] * eb[j] for i in range(3) for j in range(3)) / pn**2
+          for eb in (e1, e2)] for ea in (e1, e2)]
+    big, small_v = _sym2_eig(q[0][0], q[0][1], q[1][1])
     dir_std = np.degrees(equivalent_sigma(big, small_v))
-    normal = np.einsum("tij,tj->ti", R, outward_normal(a, _to_patch(R, p0, c)))
-    return _Fit(c, p, normal, patch, _chi2(W, wrench, c, p), point_cov, point_std_mm, dir_std, it)
+    R, p0 = patch_poses(surf, poses, patch)
+    nl = outward_normal(surf.a[patch], np.einsum("tji,tj->ti", R, c_out - p0))
+    normal = np.einsum("tij,tj->ti", R, nl)
+    return _Fit(c_out, p_out, normal, patch, _chi2(W, wrench, c_out, p_out), point_cov,
+                point_std_mm, dir_std, iters)
+
+
+def _gn_group(geo: _PatchGeom, wrench: Array, W: Array, c_start: Array, max_iter: int,
+              tol_m: float, tol_rel: float, damping: float
+              ) -> tuple[Array, Array, Array, Array, int]:
+    """Gauss-Newton for the samples of one patch: point (n, 3), force (n, 3), the last normal
+    matrix (15, n) (lower triangle, row-major), the last tangents (6, n), iterations used."""
+    n = wrench.shape[0]
+    w_all = [np.ascontiguousarray(wrench[:, i]) for i in range(6)]
+    c_arr = np.stack(geo.project(_split3(c_start)))  # (3, n)
+    p_arr = np.stack(w_all[:3])
+    N_store = np.empty((15, n))
+    t_store = np.empty((6, n))
+    idx: IntArray | None = None
+    g_cur, w, Q = geo, w_all, _q_entries(W, None)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007
+        c: Vec = (c_arr[0], c_arr[1], c_arr[2]) if idx is None else (
+            c_arr[0, idx], c_arr[1, idx], c_arr[2, idx])
+        p: Vec = (p_arr[0], p_arr[1], p_arr[2]) if idx is None else (
+            p_arr[0, idx], p_arr[1, idx], p_arr[2, idx])
+        N, g, t1, t2 = _gn_system(g_cur, w, Q, c, p)
+        # A whisper of Marquardt damping keeps grazing contacts (force along the surface, where the
+        # point's slide along the line is unobservable) solvable; it changes nothing elsewhere.
+        for i in range(5):
+            N[i][i] = N[i][i] * (1.0 + damping) + 1e-300
+        step = _chol_solve(_chol(N), g)
+        moved = (c[0] + step[0] * t1[0] + step[1] * t2[0], c[1] + step[0] * t1[1] + step[1] * t2[1],
+                 c[2] + step[0] * t1[2] + step[1] * t2[2])
+        c_new = g_cur.project(moved)
+        dc2 = (c_new[0] - c[0]) ** 2 + (c_new[1] - c[1]) ** 2 + (c_new[2] - c[2]) ** 2
+        dp2 = step[2] ** 2 + step[3] ** 2 + step[4] ** 2
+        p2 = p[0] ** 2 + p[1] ** 2 + p[2] ** 2
+        sel = slice(None) if idx is None else idx
+        c_arr[:, sel] = np.stack(c_new)
+        p_arr[:, sel] = np.stack((p[0] + step[2], p[1] + step[3], p[2] + step[4]))
+        N_store[:, sel] = np.stack([N[i][j] for i in range(5) for j in range(i + 1)])
+        t_store[:, sel] = np.stack(t1 + t2)
+        done = (dc2 <= tol_m**2) & (dp2 <= tol_rel**2 * p2)
+        if done.all():
+            break
+        left = np.flatnonzero(~done)
+        idx = left if idx is None else idx[left]
+        g_cur = geo.sub(idx)
+        w = [x[idx] for x in w_all]
+        Q = _q_entries(W, idx)
+    return c_arr.T, p_arr.T, N_store, t_store, it
+
+
+def _split3(v: Array) -> Vec:
+    return (np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]),
+            np.ascontiguousarray(v[:, 2]))
 
 
 def solve_paper(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, link: IntArray, c_start: Array,

@@ -274,42 +274,123 @@ def line_quadric_roots(a: Array, c0: Array, d: Array) -> tuple[Array, Array, Arr
 # --- the arm's surfaces in S ---------------------------------------------------------------------
 
 
-def to_link_frames(poses: LinkPoses, x_S: Array, links: IntArray | None = None) -> Array:
-    """Points x_S (T, 3) m in S expressed in each link's frame: (T, L, 3) (or (T, len(links), 3))."""
-    R = poses.R if links is None else poses.R[:, links]
-    p = poses.p if links is None else poses.p[:, links]
-    return np.einsum("tlji,tlj->tli", R, x_S[:, None, :] - p)
+# Structure-of-arrays helpers: a point set is a tuple of three (T,) arrays, so that the per-patch
+# loops below touch contiguous memory and skip the terms a patch's zero coefficients remove.
+Vec3 = tuple[Array, Array, Array]
 
 
-def dirs_to_link_frames(poses: LinkPoses, v_S: Array, links: IntArray | None = None) -> Array:
-    """Directions v_S (T, 3) in S expressed in each link's frame: (T, L, 3)."""
-    R = poses.R if links is None else poses.R[:, links]
-    return np.einsum("tlji,tj->tli", R, v_S)
+def _split(v: Array) -> Vec3:
+    return (np.ascontiguousarray(v[..., 0]), np.ascontiguousarray(v[..., 1]),
+            np.ascontiguousarray(v[..., 2]))
 
 
-def _patch_frame(surf: ArmSurfaces, x_link: Array) -> Array:
-    """Per-link points x_link (T, L, 3) into every patch frame: (T, K, 3)."""
-    xl = x_link[:, surf.patch_link] - surf.t_lp
-    return np.einsum("tki,kij->tkj", xl, surf.R_lp)
+def _in_link(poses: LinkPoses, li: int, x_S: Array, v_S: Array | None = None
+             ) -> tuple[Vec3, Vec3 | None]:
+    """Points x_S (T, 3) (and directions v_S) of S in link li's frame, as SoA triples."""
+    R = poses.R[:, li]
+    x = _split(np.einsum("tji,tj->ti", R, x_S - poses.p[:, li]))
+    if v_S is None:
+        return x, None
+    return x, _split(np.einsum("tji,tj->ti", R, v_S))
 
 
-def _patch_dirs(surf: ArmSurfaces, v_link: Array) -> Array:
-    return np.einsum("tki,kij->tkj", v_link[:, surf.patch_link], surf.R_lp)
+def _affine(R: Array, t: Array, x: Vec3) -> Vec3:
+    """R x + t for a constant R (3, 3), t (3,) and SoA points x."""
+    return tuple(R[i, 0] * x[0] + R[i, 1] * x[1] + R[i, 2] * x[2] + t[i]  # type: ignore[return-value]
+                 for i in range(3))
 
 
-def inside_other(surf: ArmSurfaces, x_link_k: Array, tol: float = INSIDE_TOL) -> BoolArray:
-    """Union rule: whether points on patch k lie strictly inside another primitive of the same link.
+def _into_patch(surf: ArmSurfaces, k: int, x_link: Vec3, v_link: Vec3 | None = None
+                ) -> tuple[Vec3, Vec3 | None]:
+    RT = surf.R_lp[k].T
+    x = _affine(RT, -RT @ surf.t_lp[k], x_link)
+    return x, None if v_link is None else _affine(RT, np.zeros(3), v_link)
 
-    x_link_k (T, K, ...r, 3): for each patch k, points in that patch's link frame. Returns (T, K, ...r).
-    """
-    out = np.zeros(x_link_k.shape[:-1], dtype=bool)
-    for k, m in surf.pairs:
-        y = (x_link_k[:, k] - surf.t_lm[m]) @ surf.R_lm[m]
-        q = np.einsum("...j,ij->...i", y * y, surf.solid_a[m])
-        inside = (q < 1.0 - tol).all(axis=-1)
-        inside &= ((y > surf.solid_lo[m] + tol) & (y < surf.solid_hi[m] - tol)).all(axis=-1)
-        out[:, k] |= inside
+
+def _qsum(a: Array, x: Vec3, y: Vec3) -> Array:
+    """Σ a_i x_i y_i over the nonzero constant coefficients a (3,)."""
+    out: Array | float = 0.0
+    for i in range(3):
+        if a[i] != 0.0:
+            out = out + a[i] * x[i] * y[i]
+    return np.asarray(out) + np.zeros_like(x[0])
+
+
+def _retract3(a: Array, x: Vec3) -> Vec3:
+    s2 = _qsum(a, x, x)
+    inv = 1.0 / np.sqrt(np.where(s2 > 1e-300, s2, 1.0))
+    return tuple(x[i] * inv if a[i] != 0.0 else x[i] for i in range(3))  # type: ignore[return-value]
+
+
+def _clamp3(lo: Array, hi: Array, rad2: float, x: Vec3) -> Vec3:
+    y = [np.clip(x[i], lo[i], hi[i]) if (np.isfinite(lo[i]) or np.isfinite(hi[i])) else x[i]
+         for i in range(3)]
+    if np.isfinite(rad2):
+        r2 = y[0] * y[0] + y[1] * y[1]
+        sc = np.sqrt(np.minimum(1.0, rad2 / np.maximum(r2, 1e-300)))
+        y[0], y[1] = y[0] * sc, y[1] * sc
+    return y[0], y[1], y[2]
+
+
+def _project3(surf: ArmSurfaces, k: int, x: Vec3) -> Vec3:
+    a = surf.a[k]
+    return _retract3(a, _clamp3(surf.lo[k], surf.hi[k], float(surf.rad2[k]), _retract3(a, x)))
+
+
+def _bounds_ok(surf: ArmSurfaces, k: int, x: Vec3, tol: float = BOUND_TOL_M) -> BoolArray:
+    ok = np.ones(x[0].shape, dtype=bool)
+    for i in range(3):
+        if np.isfinite(surf.lo[k, i]):
+            ok &= x[i] >= surf.lo[k, i] - tol
+        if np.isfinite(surf.hi[k, i]):
+            ok &= x[i] <= surf.hi[k, i] + tol
+    if np.isfinite(surf.rad2[k]):
+        ok &= np.sqrt(x[0] * x[0] + x[1] * x[1]) <= np.sqrt(surf.rad2[k]) + tol
+    return ok
+
+
+def _inside_others(surf: ArmSurfaces, k: int, x: Vec3, tol: float = INSIDE_TOL) -> BoolArray:
+    """Union rule for points x on patch k (patch frame): strictly inside another primitive."""
+    out = np.zeros(x[0].shape, dtype=bool)
+    for kk, m in surf.pairs:
+        if kk != k:
+            continue
+        RT = surf.R_lm[m].T
+        R = RT @ surf.R_lp[k]
+        y = _affine(R, RT @ (surf.t_lp[k] - surf.t_lm[m]), x)
+        inside = np.ones(x[0].shape, dtype=bool)
+        for row in surf.solid_a[m]:
+            if row.any():
+                inside &= _qsum(row, y, y) < 1.0 - tol
+        for i in range(3):
+            if np.isfinite(surf.solid_lo[m, i]):
+                inside &= y[i] > surf.solid_lo[m, i] + tol
+            if np.isfinite(surf.solid_hi[m, i]):
+                inside &= y[i] < surf.solid_hi[m, i] - tol
+        out |= inside
     return out
+
+
+def inside_other(surf: ArmSurfaces, k: int, x_patch: Array, tol: float = INSIDE_TOL) -> BoolArray:
+    """Union rule: whether points x_patch (..., 3) on patch k (in its frame) lie strictly inside
+    another primitive of the same link (and so are not on the link's surface)."""
+    shape = x_patch.shape[:-1]
+    flat = x_patch.reshape(-1, 3)
+    return _inside_others(surf, k, _split(flat), tol).reshape(shape)
+
+
+def _roots3(a: Array, c: Vec3, d: Vec3) -> tuple[Array, Array, Array, Array, Array]:
+    """Roots λ₁ <= λ₂ of Σ a (c + λ d)² = 1, ok, and the quadratic's A and B (SoA, constant a)."""
+    A = _qsum(a, d, d)
+    B = _qsum(a, c, d)
+    C = _qsum(a, c, c) - 1.0
+    disc = B * B - A * C
+    ok = (disc >= 0.0) & (A > 1e-300)
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    q = -(B + np.where(B >= 0.0, sq, -sq))
+    r1 = q / np.where(ok, A, 1.0)
+    r2 = np.where(q != 0.0, C / np.where(q != 0.0, q, 1.0), r1)
+    return np.minimum(r1, r2), np.maximum(r1, r2), ok, A, B
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,53 +398,47 @@ class LineHits:
     """Where T lines c0 + λ d (d unit) enter each link's surface (normal constraint d·n < 0).
 
     lam (T, L) m, the first entry along d on each link (NaN: none); patch (T, L) the patch of that
-    entry (-1: none); count (T, L) the number of entry points on the link; lam_patch (T, K, 2),
-    ok_patch (T, K, 2): every root of every patch and whether it is a valid entry.
+    entry (-1: none); count (T, L) the number of entry points on the link.
     """
 
     lam: Array
     patch: IntArray
     count: IntArray
-    lam_patch: Array
-    ok_patch: BoolArray
 
 
 def line_hits(surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array,
               normal_tol: float = 0.0) -> LineHits:
     """Entry points of lines c0_S + λ d_S (T, 3) m, unit d_S, in S, on every link's surface.
 
-    A root is an entry when it lies within its patch's bounds, not strictly inside another primitive
-    of the same link (the union rule), and the force direction d points into the surface
+    In each patch's frame the line meets the quadric where a quadratic in λ vanishes. A root is an
+    entry when it lies within the patch's bounds, not strictly inside another primitive of the
+    same link (the union rule), and the force direction points into the surface
     (d·n < -normal_tol, the normal-vector constraint p·n < 0 of eq. 28).
     """
     n_t, n_l = c0_S.shape[0], len(surf.arm.link_names)
-    c0_l = to_link_frames(poses, c0_S)
-    d_l = dirs_to_link_frames(poses, d_S)
-    c0_p = _patch_frame(surf, c0_l)
-    d_p = _patch_dirs(surf, d_l)
-    lam1, lam2, ok = line_quadric_roots(surf.a, c0_p, d_p)
-    lam = np.stack([lam1, lam2], axis=-1)  # (T, K, 2)
-    x_p = c0_p[:, :, None, :] + lam[..., None] * d_p[:, :, None, :]
-    good = ok[..., None] & in_bounds(x_p, surf.lo[:, None], surf.hi[:, None], surf.rad2[:, None])
-    dn = (d_p[:, :, None, :] * surf.a[:, None, :] * x_p).sum(axis=-1)
-    gnorm = np.linalg.norm(surf.a[:, None, :] * x_p, axis=-1)
-    good &= dn < -normal_tol * gnorm
-    if surf.pairs:
-        x_l = c0_l[:, surf.patch_link, None, :] + lam[..., None] * d_l[:, surf.patch_link, None, :]
-        good &= ~inside_other(surf, x_l)
-    lam_masked = np.where(good, lam, np.inf)
     best_lam = np.full((n_t, n_l), np.inf)
     best_patch = np.full((n_t, n_l), -1, dtype=np.int64)
     count = np.zeros((n_t, n_l), dtype=np.int64)
-    per_patch = lam_masked.min(axis=-1)  # (T, K)
-    for k in range(surf.n_patches):
-        li = int(surf.patch_link[k])
-        better = per_patch[:, k] < best_lam[:, li]
-        best_lam[:, li] = np.where(better, per_patch[:, k], best_lam[:, li])
-        best_patch[:, li] = np.where(better, k, best_patch[:, li])
-        count[:, li] += good[:, k].sum(axis=-1)
-    best_lam = np.where(np.isfinite(best_lam), best_lam, np.nan)
-    return LineHits(best_lam, best_patch, count, lam, good)
+    for li in surf.links:
+        c_l, d_l = _in_link(poses, li, c0_S, d_S)
+        assert d_l is not None
+        for k in np.flatnonzero(surf.patch_link == li):
+            c, d = _into_patch(surf, int(k), c_l, d_l)
+            assert d is not None
+            a = surf.a[k]
+            lam1, lam2, ok, _, _ = _roots3(a, c, d)
+            for lam in (lam1, lam2):
+                x = (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2])
+                good = ok & _bounds_ok(surf, int(k), x)
+                g2 = _qsum(a * a, x, x)
+                good &= _qsum(a, d, x) < -normal_tol * np.sqrt(g2)
+                if surf.pairs:
+                    good &= ~_inside_others(surf, int(k), x)
+                count[:, li] += good
+                better = good & (lam < best_lam[:, li])
+                best_lam[:, li] = np.where(better, lam, best_lam[:, li])
+                best_patch[:, li] = np.where(better, k, best_patch[:, li])
+    return LineHits(np.where(np.isfinite(best_lam), best_lam, np.nan), best_patch, count)
 
 
 @dataclass(frozen=True, eq=False)
@@ -385,47 +460,40 @@ def nearest_to_line(surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array
     For each patch the candidates are its line roots, or where the line comes closest to the
     quadric's core when it misses (the vertex of the quadratic in λ), each moved onto the bounded
     patch (`project_to_patch`); candidates where the force would pull (d·n > max_cos) are dropped.
-    This is a starting point for the least-squares solver, exact for spheres and for lines
-    crossing a cylinder's axis, close otherwise.
+    This is a starting point for the least-squares solver: exact for spheres and for lines crossing
+    a cylinder's axis, close otherwise.
     """
     n_t, n_l = c0_S.shape[0], len(surf.arm.link_names)
-    c0_l = to_link_frames(poses, c0_S)
-    d_l = dirs_to_link_frames(poses, d_S)
-    c0_p = _patch_frame(surf, c0_l)
-    d_p = _patch_dirs(surf, d_l)
-    lam1, lam2, ok = line_quadric_roots(surf.a, c0_p, d_p)
-    A = (surf.a * d_p * d_p).sum(axis=-1)
-    B = (surf.a * c0_p * d_p).sum(axis=-1)
-    vertex = -B / np.where(A > 1e-300, A, 1.0)
-    lam = np.stack([np.where(ok, lam1, vertex), np.where(ok, lam2, vertex)], axis=-1)
-    x = c0_p[:, :, None, :] + lam[..., None] * d_p[:, :, None, :]
-    a_b, lo_b, hi_b, r_b = surf.a[:, None], surf.lo[:, None], surf.hi[:, None], surf.rad2[:, None]
-    y = project_to_patch(a_b, lo_b, hi_b, r_b, x)
-    rel = y - c0_p[:, :, None, :]
-    along = (rel * d_p[:, :, None, :]).sum(axis=-1, keepdims=True)
-    dist = np.linalg.norm(rel - along * d_p[:, :, None, :], axis=-1)
-    dn = (d_p[:, :, None, :] * outward_normal(a_b, y)).sum(axis=-1)
-    dist = np.where(dn <= max_cos, dist, np.inf)
-    j = np.argmin(dist, axis=-1)  # (T, K)
-    y_best = np.take_along_axis(y, j[..., None, None], axis=2)[:, :, 0]
-    d_best = np.take_along_axis(dist, j[..., None], axis=2)[..., 0]
     best = np.full((n_t, n_l), np.inf)
     patch = np.full((n_t, n_l), -1, dtype=np.int64)
-    ybest_l = np.full((n_t, n_l, 3), np.nan)
-    for k in range(surf.n_patches):
-        li = int(surf.patch_link[k])
-        better = d_best[:, k] < best[:, li]
-        best[:, li] = np.where(better, d_best[:, k], best[:, li])
-        patch[:, li] = np.where(better, k, patch[:, li])
-        ybest_l[:, li] = np.where(better[:, None], y_best[:, k], ybest_l[:, li])
-    links = np.arange(n_l)
     point = np.full((n_t, n_l, 3), np.nan)
-    has = patch >= 0
-    if has.any():
-        kk = np.where(has, patch, 0)
-        y_link = np.einsum("tlj,tlij->tli", ybest_l, surf.R_lp[kk]) + surf.t_lp[kk]
-        y_S = np.einsum("tlij,tlj->tli", poses.R[:, links], y_link) + poses.p[:, links]
-        point = np.where(has[..., None], y_S, np.nan)
+    for li in surf.links:
+        c_l, d_l = _in_link(poses, li, c0_S, d_S)
+        assert d_l is not None
+        y_best = np.full((n_t, 3), np.nan)
+        for k in np.flatnonzero(surf.patch_link == li):
+            kk = int(k)
+            c, d = _into_patch(surf, kk, c_l, d_l)
+            assert d is not None
+            a = surf.a[kk]
+            lam1, lam2, ok, A, B = _roots3(a, c, d)
+            vertex = -B / np.where(A > 1e-300, A, 1.0)
+            for lam in (np.where(ok, lam1, vertex), np.where(ok, lam2, vertex)):
+                y = _project3(surf, kk, (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2]))
+                rel = (y[0] - c[0], y[1] - c[1], y[2] - c[2])
+                al = rel[0] * d[0] + rel[1] * d[1] + rel[2] * d[2]
+                dist = np.sqrt(np.maximum(
+                    rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2 - al * al, 0.0))
+                g2 = _qsum(a * a, y, y)
+                dn = _qsum(a, d, y) / np.sqrt(np.where(g2 > 0, g2, 1.0))
+                dist = np.where(dn <= max_cos, dist, np.inf)
+                better = dist < best[:, li]
+                best[:, li] = np.where(better, dist, best[:, li])
+                patch[:, li] = np.where(better, kk, patch[:, li])
+                y_link = np.stack(_affine(surf.R_lp[kk], surf.t_lp[kk], y), axis=1)
+                y_best = np.where(better[:, None], y_link, y_best)
+        point[:, li] = np.einsum("tij,tj->ti", poses.R[:, li], y_best) + poses.p[:, li]
+    point = np.where((patch >= 0)[..., None], point, np.nan)
     return NearPoints(point, patch, np.where(np.isfinite(best), best, np.nan))
 
 
@@ -446,16 +514,26 @@ def nearest_on_link(surf: ArmSurfaces, poses: LinkPoses, x_S: Array, link: IntAr
     Returns the point (T, 3) m in S and its patch (T,) (-1 and NaN when the link has no surface).
     """
     n_t = x_S.shape[0]
-    x_l = to_link_frames(poses, x_S)
-    x_p = _patch_frame(surf, x_l)
-    y = project_to_patch(surf.a, surf.lo, surf.hi, surf.rad2, x_p)
-    dist = np.linalg.norm(y - x_p, axis=-1)
-    dist = np.where(surf.patch_link[None, :] == link[:, None], dist, np.inf)
-    k = np.argmin(dist, axis=-1)
-    ok = np.isfinite(dist[np.arange(n_t), k])
-    R, p = patch_poses(surf, poses, k)
-    out = np.einsum("tij,tj->ti", R, y[np.arange(n_t), k]) + p
-    return np.where(ok[:, None], out, np.nan), np.where(ok, k, -1)
+    best = np.full(n_t, np.inf)
+    out = np.full((n_t, 3), np.nan)
+    kbest = np.full(n_t, -1, dtype=np.int64)
+    for li in surf.links:
+        mine = link == li
+        if not mine.any():
+            continue
+        x_l, _ = _in_link(poses, li, x_S)
+        for k in np.flatnonzero(surf.patch_link == li):
+            kk = int(k)
+            x, _ = _into_patch(surf, kk, x_l)
+            y = _project3(surf, kk, x)
+            dist = np.sqrt((y[0] - x[0]) ** 2 + (y[1] - x[1]) ** 2 + (y[2] - x[2]) ** 2)
+            better = mine & (dist < best)
+            best = np.where(better, dist, best)
+            kbest = np.where(better, kk, kbest)
+            y_link = np.stack(_affine(surf.R_lp[kk], surf.t_lp[kk], y), axis=1)
+            y_S = np.einsum("tij,tj->ti", poses.R[:, li], y_link) + poses.p[:, li]
+            out = np.where(better[:, None], y_S, out)
+    return out, kbest
 
 
 # --- sampling, for tests and experiments ---------------------------------------------------------
