@@ -723,7 +723,7 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     missed = has_link[None, :] & ~hit
     if tq is None and jj is None:
         missed &= ~hit.any(axis=1, keepdims=True)
-    near_miss = np.zeros(n_t, dtype=bool)
+    near_from = np.zeros((n_t, n_l), dtype=bool)
     sub = np.flatnonzero(missed.any(axis=1))
     if sub.size:
         near = _expand(nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub],
@@ -739,6 +739,7 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
         near_along = ((np.nan_to_num(near.point) - c0[:, None]) * d[:, None]).sum(axis=2)
         along = np.where(close, near_along, along)
         hit = hit | close
+        near_from = close
         none = ~hit.any(axis=1)
         if none.any():  # nothing near: the nearest surface point of all, in line-noise sigmas
             score = np.where(has_link[None, :] & np.isfinite(near.dist), near.dist / sig, np.inf)
@@ -748,7 +749,7 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
             cand_pt[rows[ok], best[ok]] = near.point[rows[ok], best[ok]]
             cand_patch[rows[ok], best[ok]] = near.patch[rows[ok], best[ok]]
             along[rows[ok], best[ok]] = 0.0
-            near_miss = ok
+            near_from[rows[ok], best[ok]] = True
             valid &= ~none | ok
 
     # Current-mutation constraint: choose among the candidate links.
@@ -795,27 +796,37 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     c_start = np.where(valid[:, None], cand_pt[rows, chosen], poses.p[:, surf.patch_link[0]])
     chosen = np.where(valid, chosen, surf.patch_link[patch])
     W = _whitener(covm)
-    if solver == "wls":
-        fit = solve_wls(surf, poses, w, c_start, patch, W, max_iter=max_iter)
-    else:
-        fit = solve_paper(surf, poses, w, chosen, c_start, patch, W)
-    v3 = valid[:, None]
-    nan3 = np.nan
+    point = np.full((n_t, 3), np.nan)
+    force, normal, point_cov = point.copy(), point.copy(), np.full((n_t, 3, 3), np.nan)
+    point_std, dir_std, chi2 = np.full(n_t, np.nan), np.full(n_t, np.nan), np.full(n_t, np.nan)
+    vi = np.flatnonzero(valid)
+    if vi.size:
+        sel = slice(None) if vi.size == n_t else vi
+        pv = poses if vi.size == n_t else LinkPoses(poses.R[vi], poses.p[vi])
+        Wv = W if W.ndim == 2 or vi.size == n_t else W[vi]
+        if solver == "wls":
+            fit = solve_wls(surf, pv, w[sel], c_start[sel], patch[sel], Wv, max_iter=max_iter)
+        else:
+            fit = solve_paper(surf, pv, w[sel], chosen[sel], c_start[sel], patch[sel], Wv)
+        point[sel], force[sel], normal[sel], point_cov[sel] = (fit.point, fit.force, fit.normal,
+                                                               fit.point_cov)
+        point_std[sel], dir_std[sel], chi2[sel] = (fit.point_std_mm, fit.direction_std_deg,
+                                                   fit.chi2)
     return ContactEstimate(
         valid=valid,
         link=np.where(valid, chosen, -1),
-        point=np.where(v3, fit.point, nan3),
-        force=np.where(v3, fit.force, nan3),
-        normal=np.where(v3, fit.normal, nan3),
-        point_std_mm=np.where(valid, fit.point_std_mm, np.nan),
-        direction_std_deg=np.where(valid, fit.direction_std_deg, np.nan),
-        residual=np.where(valid, fit.chi2, np.nan),
+        point=point,
+        force=force,
+        normal=normal,
+        point_std_mm=point_std,
+        direction_std_deg=dir_std,
+        residual=chi2,
         ambiguous=valid & ambiguous,
-        point_cov=np.where(valid[:, None, None], fit.point_cov, np.nan),
+        point_cov=point_cov,
         consistency_nm=consistency,
         candidate_point=np.where(hit[..., None], cand_pt, np.nan),
         candidate_score=score,
-        near_miss=near_miss & valid,
+        near_miss=near_from[rows, chosen] & valid,
         solver=solver,
     )
 

@@ -608,8 +608,9 @@ def _sample_patch_points(surf: ArmSurfaces, k: IntArray, rng: np.random.Generato
         rr = np.sqrt(rng.random(int(pl.sum())) * np.where(radial, rad2[pl], 0.0))
         th = rng.uniform(0.0, 2.0 * np.pi, int(pl.sum()))
         u = rng.random((int(pl.sum()), 3))
-        box = lo[pl] + u * (hi[pl] - lo[pl])
-        box = np.where(np.isfinite(box), box, 0.0)
+        lo_f = np.where(np.isfinite(lo[pl]), lo[pl], 0.0)
+        hi_f = np.where(np.isfinite(hi[pl]), hi[pl], 0.0)
+        box = lo_f + u * (hi_f - lo_f)
         disc = np.stack([rr * np.cos(th), rr * np.sin(th), np.zeros_like(rr)], axis=1)
         y = np.where(radial[:, None], disc, box)
         y[np.arange(y.shape[0]), ax] = sgn * h
