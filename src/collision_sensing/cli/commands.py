@@ -1,7 +1,10 @@
-"""Imports every command module so that each registers on the app (one line per module)."""
+"""Imports every command module so that each registers on the app, in --help order."""
 
 from __future__ import annotations
 
-from . import info  # noqa: F401
-from . import simulate  # noqa: F401
-from . import evaluate  # noqa: F401
+from . import (  # noqa: F401
+    info,
+    simulate,
+    evaluate,
+    paper,
+)
