@@ -34,9 +34,14 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SECTION_KEYS = {
-    "noise": {"force_n": "noise_force_n", "torque_nm": "noise_torque_nm",
-              "current_a": "noise_current_a"},
+    "noise": {"force_n": "noise_force_n", "ft_force_n": "noise_force_n",
+              "torque_nm": "noise_torque_nm", "ft_torque_nm": "noise_torque_nm",
+              "current_a": "noise_current_a",
+              # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
+              "joint_position_rad": "", "joint_velocity_rad_s": ""},
 }
+#: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
+INFORMATION_ONLY = ("simulation",)
 
 
 def settings_from_toml(path: str | Path, base: Settings | None = None) -> Settings:
@@ -56,12 +61,15 @@ def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
     """Flatten the TOML sections onto Settings fields and apply them."""
     flat: dict[str, Any] = {}
     for key, val in data.items():
+        if key in INFORMATION_ONLY:
+            continue
         if key in SECTION_KEYS and isinstance(val, dict):
             for k, v in val.items():
                 if k not in SECTION_KEYS[key]:
                     raise ConfigError(f"{origin}: unknown key '{k}' in [{key}] "
                                       f"(known: {', '.join(SECTION_KEYS[key])}).")
-                flat[SECTION_KEYS[key][k]] = v
+                if SECTION_KEYS[key][k]:
+                    flat[SECTION_KEYS[key][k]] = v
         elif key == "torque_constants":
             if not isinstance(val, dict):
                 raise ConfigError(f"{origin}: [torque_constants] must be a table of joint = N m/A.")

@@ -146,8 +146,9 @@ def detect(
 ) -> Detection:
     """Find contacts in a residual (T, C) sampled at t_ns (T,); valid (T,) marks analysable samples.
 
-    noise_cov (C, C): the per-sample noise covariance when known (else estimated, with noise_floor
-    (C,) as the smallest variances allowed). See the module docstring for the method.
+    noise_cov (C, C): the sensor's per-sample noise covariance when known; the residual's spread is
+    still estimated (it also holds model error) but never taken below it. noise_floor (C,): the
+    smallest variances allowed otherwise. See the module docstring for the method.
     """
     n, n_c = residual.shape
     dt_s = float(np.median(np.diff(t_ns))) * 1e-9 if n > 1 else 1e-3
@@ -172,17 +173,18 @@ def detect(
         e = residual - offset
         ea = causal_mean(e, k)
         jump = ea - lagged_mean(e, W, gap)
-        if noise_cov is not None:
-            cov = noise_cov
-        else:
-            cov = robust_cov(e[free] - np.median(e[free], axis=0) if free.any() else e, noise_floor)
-        # The jump's covariance: a k-sample mean minus a W-sample mean of independent samples.
+        # The residual holds sensor noise and model error (q̈ from noisy encoders, inertials):
+        # estimate its spread, never below the sensor's own noise when that is known.
+        floor = noise_floor if noise_cov is None else np.diag(noise_cov)
+        cov = robust_cov(e[free] - np.median(e[free], axis=0) if free.sum() > 10 else e, floor)
+        # The jump's covariance: a k-sample mean minus a W-sample mean of independent samples;
+        # coloured model error makes the real spread larger, so measure it where possible.
         cov_j = cov * (1.0 / k + 1.0 / W)
-        if noise_cov is None and free.sum() > 10 * W:
-            # Model error and coloured noise make the real spread larger than white noise predicts.
+        if free.sum() > 10 * W:
             cov_j = robust_cov(jump[free], np.diag(cov_j))
         stat = quad(jump, cov_j)
         stat[~valid] = 0.0
+        stat[: min(n, gap + max(3, W // 4))] = 0.0  # no baseline yet at the very start
         cand = np.flatnonzero(stat > thr_on)
         ev: list[tuple[int, int]] = []
         trig: list[int] = []
