@@ -185,8 +185,14 @@ def write_mcap_lib(path: Path, ms: MsgSet, *, chunk_size: int = 4096) -> Path:
 
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=chunk_size)
-        s_w, s_j, s_s = (schema(w, t) for t in (
-            "geometry_msgs/msg/WrenchStamped", "sensor_msgs/msg/JointState", "std_msgs/msg/String"))  # fmt: skip
+        s_w, s_j, s_s = (
+            schema(w, t)
+            for t in (
+                "geometry_msgs/msg/WrenchStamped",
+                "sensor_msgs/msg/JointState",
+                "std_msgs/msg/String",
+            )
+        )
         items: list[tuple[int, str, Any, dict[str, Any]]] = []
         if ms.urdf is not None:
             items.append(
@@ -194,15 +200,36 @@ def write_mcap_lib(path: Path, ms: MsgSet, *, chunk_size: int = 4096) -> Path:
             )
         for t, log, frame, wr in ms.ft:
             xyz = ("x", "y", "z")
-            items.append((log, "/ft_sensor", s_w, {
-                "header": {"stamp": stamp(t), "frame_id": frame},
-                "wrench": {"force": dict(zip(xyz, wr[:3], strict=True)),
-                           "torque": dict(zip(xyz, wr[3:], strict=True))}}))  # fmt: skip
+            items.append(
+                (
+                    log,
+                    "/ft_sensor",
+                    s_w,
+                    {
+                        "header": {"stamp": stamp(t), "frame_id": frame},
+                        "wrench": {
+                            "force": dict(zip(xyz, wr[:3], strict=True)),
+                            "torque": dict(zip(xyz, wr[3:], strict=True)),
+                        },
+                    },
+                )
+            )
         for topic, msgs in (("/joint_states", ms.joints), ("/motor_currents", ms.currents)):
             for t, log, names, pos, vel, eff in msgs:
-                items.append((log, topic, s_j, {
-                    "header": {"stamp": stamp(t), "frame_id": ""}, "name": names,
-                    "position": pos, "velocity": vel, "effort": eff}))  # fmt: skip
+                items.append(
+                    (
+                        log,
+                        topic,
+                        s_j,
+                        {
+                            "header": {"stamp": stamp(t), "frame_id": ""},
+                            "name": names,
+                            "position": pos,
+                            "velocity": vel,
+                            "effort": eff,
+                        },
+                    )
+                )
         items.sort(key=lambda x: x[0])
         for log, topic, sch, msg in items:
             w.write_message(topic, sch, msg, log_time=log, publish_time=log)

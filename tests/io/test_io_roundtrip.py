@@ -84,13 +84,21 @@ def test_write_log_round_trip(tmp_path: Path, fmt: str) -> None:
     j_t = 1_000_400_000 + np.cumsum(rng.integers(3_500_000, 4_500_000, n // 4))
     c_t = 1_000_200_000 + np.cumsum(rng.integers(9_000_000, 11_000_000, n // 10))
     names = ["shoulder", "elbow", "wrist_1", "wrist_2", "wrist_3", "base"]
-    kw = dict(
-        ft_t_ns=ft_t, wrench=rng.normal(size=(n, 6)), ft_frame="ft_sensor",
-        joint_t_ns=j_t, joint_names=names, joint_position=rng.normal(size=(len(j_t), 6)),
-        joint_velocity=rng.normal(size=(len(j_t), 6)), joint_effort=None,
-        current_t_ns=c_t, current_names=names[:2], current=rng.normal(size=(len(c_t), 2)),
-        urdf="<robot name='x'/>", chunk_size=64 * 1024,
-    )  # fmt: skip
+    kw = {
+        "ft_t_ns": ft_t,
+        "wrench": rng.normal(size=(n, 6)),
+        "ft_frame": "ft_sensor",
+        "joint_t_ns": j_t,
+        "joint_names": names,
+        "joint_position": rng.normal(size=(len(j_t), 6)),
+        "joint_velocity": rng.normal(size=(len(j_t), 6)),
+        "joint_effort": None,
+        "current_t_ns": c_t,
+        "current_names": names[:2],
+        "current": rng.normal(size=(len(c_t), 2)),
+        "urdf": "<robot name='x'/>",
+        "chunk_size": 64 * 1024,
+    }
     out = tmp_path / {"mcap": "a.mcap", "ros2": "bag2", "ros1": "a.bag"}[fmt]
     assert write_log(out, fmt, **kw) == out
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no temp left behind
@@ -122,9 +130,18 @@ def test_write_log_readable_by_mcap_and_rosbags(tmp_path: Path) -> None:
     t = 5_000_000_000 + np.arange(n, dtype=np.int64) * 1_000_000
     w = np.arange(n * 6, dtype=float).reshape(n, 6)
     q = np.arange(n * 3, dtype=float).reshape(n, 3) / 7
-    p = write_log(tmp_path / "x.mcap", "mcap", ft_t_ns=t, wrench=w, ft_frame="s",
-                  joint_t_ns=t + 3, joint_names=["a", "b", "c"], joint_position=q,
-                  urdf="<robot/>", chunk_size=2048)  # fmt: skip
+    p = write_log(
+        tmp_path / "x.mcap",
+        "mcap",
+        ft_t_ns=t,
+        wrench=w,
+        ft_frame="s",
+        joint_t_ns=t + 3,
+        joint_names=["a", "b", "c"],
+        joint_position=q,
+        urdf="<robot/>",
+        chunk_size=2048,
+    )
     with open(p, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         got = {"/ft_sensor": [], "/joint_states": [], "/robot_description": []}
@@ -162,8 +179,13 @@ def test_bulk_serialisers_match_rosbags_bytes(encoding: str, frame: str) -> None
     for names in ([], ["j"], ["j1", "joint_two", "x"]):
         p = np.arange(len(names)) * 1.5
         for vel in (None, p + 1):
-            msg = JS(header=hdr, name=names, position=p, effort=p + 2,
-                     velocity=np.zeros(0) if vel is None else vel)  # fmt: skip
+            msg = JS(
+                header=hdr,
+                name=names,
+                position=p,
+                effort=p + 2,
+                velocity=np.zeros(0) if vel is None else vel,
+            )
             mine = R.serialize_joint_state(
                 np.array([12_000_000_345]),
                 names,
@@ -197,7 +219,7 @@ def test_bulk_and_fallback_agree_on_odd_payloads(tmp_path: Path) -> None:
     starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
     dec = WrenchDecoder("/ft", "cdr")
     dec.add(buf, starts, lens)
-    got_t, got_w, frames = dec.result()
+    got_t, got_w, _frames = dec.result()
     keep = np.arange(n) != 20
     # The garbled one either fails to decode (dropped) or decodes to what its bytes say; it must
     # never shift or corrupt its neighbours.
@@ -220,7 +242,7 @@ def test_bulk_and_fallback_agree_on_odd_payloads(tmp_path: Path) -> None:
     buf = np.frombuffer(b"".join(rows), np.uint8)
     lens = np.array([len(r) for r in rows])
     jd.add(buf, np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    jt, names, fields = jd.result()
+    _jt, names, fields = jd.result()
     assert names == ("a", "b", "c")
     np.testing.assert_array_equal(
         fields["position"], np.outer(np.arange(1, n + 1), [1.0, 2.0, 3.0])

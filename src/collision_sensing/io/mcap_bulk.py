@@ -444,9 +444,13 @@ def scan_mcap(
     if not out.complete:
         used = out.bytes_used
         pct = 100.0 * used / size if size else 0.0
-        why = "is damaged" if damaged else "is cut off" if cut_at is not None else "has no footer"
-        out.notes.append(
-            f"{p} {why} after byte {used} of {size}: read {out.n_chunks} complete chunk(s) and "
-            f"{out.n_messages} message(s) ({pct:.1f}% of the file); the rest was dropped."
-        )
+        read = f"read {out.n_chunks} complete chunk(s) and {out.n_messages} message(s)"
+        if damaged or cut_at is not None:
+            why = "is damaged" if damaged else "is cut off"
+            out.notes.append(
+                f"{p} {why} after byte {used} of {size}: {read} ({pct:.1f}% of the file); "
+                "the rest was dropped."
+            )
+        else:
+            out.notes.append(f"{p} ends without a footer (cut off after a whole record?): {read}.")
     return out
