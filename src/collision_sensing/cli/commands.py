@@ -2,9 +2,4 @@
 
 from __future__ import annotations
 
-from . import (  # noqa: F401
-    info,
-    simulate,
-    evaluate,
-    paper,
-)
+from . import info, localize, simulate, evaluate, paper  # noqa: F401  isort: skip

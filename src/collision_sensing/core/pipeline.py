@@ -241,7 +241,8 @@ def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: in
     links = est.link[votes]
     ambiguous = bool(np.mean(est.ambiguous[votes]) > 0.5)
     candidates: tuple[str, ...] = ()
-    if est.candidate_score is not None and np.isfinite(est.candidate_score[votes]).any():
+    if jt is not None and est.candidate_score is not None and np.isfinite(
+            est.candidate_score[votes]).any():
         score = np.where(np.isfinite(est.candidate_score[votes]), est.candidate_score[votes], 0.0)
         seen = np.isfinite(est.candidate_score[votes]).all(axis=0)
         total = np.where(seen, score.sum(axis=0), np.inf)

@@ -1,0 +1,99 @@
+"""One log through the whole tool: open it, pick the robot model and settings, run the pipeline,
+write the annotated MCAP and the CSVs. The CLI commands and the batch runner call these."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from .config import load_arm, settings_from_toml
+from .core.pipeline import Progress, Result, run
+from .core.settings import Settings
+from .core.types import Recording
+from .errors import OutputError
+from .io.open import open_log
+from .io.tables import write_events_csv, write_samples_csv
+from .io.writer import write_annotated
+
+
+@dataclass(frozen=True)
+class Options:
+    """What the user chose on the command line (None: the default / what the log says)."""
+
+    urdf: str | None = None
+    robot: str | None = None
+    config: str | None = None
+    ft_topic: str | None = None
+    joint_topic: str | None = None
+    current_topic: str | None = None
+    solver: str | None = None
+    wrench_sign: float | None = None
+    gravity: tuple[float, float, float] | None = None
+
+
+def settings_for(opts: Options) -> Settings:
+    """Settings from the file, then the command-line flags on top."""
+    s = settings_from_toml(opts.config) if opts.config else Settings()
+    if opts.solver is not None:
+        s = s.with_values({"solver": opts.solver}, origin="--solver")
+    if opts.wrench_sign is not None:
+        s = replace(s, wrench_sign=float(opts.wrench_sign))
+    if opts.gravity is not None:
+        s = replace(s, gravity=tuple(float(g) for g in opts.gravity))  # type: ignore[arg-type]
+    return s
+
+
+def analyse(path: str | os.PathLike[str], opts: Options,
+            progress: Progress | None = None) -> tuple[Recording, Result]:
+    """Read a log and run the pipeline on it."""
+    say = progress or (lambda _p: None)
+    say("read")
+    s = settings_for(opts)
+    rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
+                   current_topic=opts.current_topic)
+    arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
+                   sensor_frame=rec.ft_frame, origin=str(path))
+    return rec, run(rec, arm, s, progress)
+
+
+def default_output(path: str | os.PathLike[str]) -> Path:
+    """LOG_STEM.annotated.mcap beside the input (for a bag directory, beside the directory)."""
+    p = Path(path)
+    stem = p.name if p.is_dir() else p.stem
+    return p.resolve().parent / f"{stem}.annotated.mcap"
+
+
+def check_output(out: Path, inputs: list[Path]) -> None:
+    """Refuse to write over an input, or into a folder that does not exist."""
+    o = out.resolve()
+    for i in inputs:
+        r = i.resolve()
+        if o == r or (r.is_dir() and r in o.parents):
+            raise OutputError(f"refusing to write {out}: it is (inside) the input {i}.")
+    if not o.parent.is_dir():
+        raise OutputError(f"cannot write {out}: the folder {o.parent} does not exist.")
+
+
+def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None,
+                  events_csv: Path | None = None, samples_csv: Path | None = None,
+                  annotate: bool = True) -> list[Path]:
+    """Write the annotated MCAP (unless annotate is False) and the requested CSVs, atomically."""
+    written: list[Path] = []
+    inputs = [Path(path)]
+    targets = [t for t in (out if annotate else None, events_csv, samples_csv) if t is not None]
+    for t in targets:
+        check_output(t, inputs)
+    if annotate and out is not None:
+        written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
+                                       ext_wrench=res.external, frame=res.arm.sensor_link,
+                                       events=res.events))
+    if events_csv is not None:
+        written.append(write_events_csv(events_csv, res.events))
+    if samples_csv is not None:
+        names = [res.arm.link_names[i] if i >= 0 else "" for i in res.track.link]
+        written.append(write_samples_csv(samples_csv, t_ns=res.aligned.t_ns,
+                                         wrench=res.aligned.wrench, ext_wrench=res.external,
+                                         contact=res.detection.contact, link=names,
+                                         point=res.track.point, force=res.track.force))
+    return written
