@@ -94,10 +94,13 @@ def align(
     qdj = None if qd is None else jv[:, cols:]
 
     grid, h = _uniform_grid(t)
+    # Differentiate only where joint data exist: a spline extrapolated past them would bend q̈.
+    grid = grid[(grid >= tj[0]) & (grid <= tj[-1])]
+    if grid.size < 4:
+        raise DataError("the joint data do not overlap the F/T data in time.")
     win = max(derivative_polyorder + 2, round(derivative_window_s / h) | 1)
     ts = (tj - tj[0]) * 1e-9
-    gs = (grid - tj[0]) * 1e-9
-    gs_c = gs
+    gs_c = (grid - tj[0]) * 1e-9
     q_grid = CubicSpline(ts, qj, axis=0)(gs_c)  # extrapolates a little past the joint data
     n_g = q_grid.shape[0]
     win = min(win, n_g if n_g % 2 else n_g - 1)
