@@ -14,6 +14,7 @@ from iohelpers import make_msgset, write_mcap_lib, write_rosbags
 from collision_sensing.core.types import EVENT_COLUMNS, SAMPLE_COLUMNS, Event
 from collision_sensing.errors import OutputError
 from collision_sensing.io import (
+    inspect_log,
     open_log,
     read_events_csv,
     read_samples_csv,
@@ -261,6 +262,19 @@ def test_annotated_from_our_chunked_log(tmp_path: Path) -> None:
         assert after[topic] == msgs
     assert _rosbags_messages(out)["/ft_sensor"] == _rosbags_messages(src)["/ft_sensor"]
     _check_new_channels(out, t_out, ext, events, "cdr")
+    # rosbags decodes the new channels from the definitions embedded in the file alone.
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out]) as r:
+        conns = [c for c in r.connections if c.topic.startswith("/collision/")]
+        got = collections.defaultdict(list)
+        for conn, _t, raw in r.messages(conns):
+            got[conn.topic].append(r.deserialize(raw, conn.msgtype))
+    assert [m.link for m in got[TOPIC_EVENTS]] == [e.link for e in events]
+    assert [m.markers[0].pose.position.z for m in got[TOPIC_MARKERS]] == [
+        e.point[2] for e in events
+    ]
+    np.testing.assert_array_equal([m.wrench.torque.y for m in got[TOPIC_WRENCH]], ext[:, 4])
 
 
 @pytest.mark.parametrize("kind", ["ros2-sqlite", "ros2-mcap"])
@@ -434,3 +448,46 @@ def test_samples_csv_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back["contact"], contact)
     np.testing.assert_array_equal(back["point_y"], pt[:, 1])
     assert list(back["link"][98:102]) == ["", "", "link_4", "link_4"]
+
+
+def test_annotated_copy_of_every_conformance_file(third_party: Path, tmp_path: Path) -> None:
+    """Every MCAP variant (chunked or not, with or without indexes, summary, repeated records):
+    the copy yields the same messages, attachments and metadata as the .json says the input
+    holds, plus the new channels."""
+    import json
+
+    from mcap.reader import make_reader
+
+    files = sorted((third_party / "mcap-conformance").glob("*.mcap"))
+    for p in files:
+        recs = json.loads(p.with_suffix(".json").read_text())["records"]
+        want_msgs = sorted(
+            (int(f["log_time"]), bytes(int(x) for x in f["data"]))
+            for r in recs
+            if r["type"] == "Message"
+            for f in [dict(r["fields"])]
+        )
+        want_att = sorted(dict(r["fields"])["name"] for r in recs if r["type"] == "Attachment")
+        want_meta = sorted(dict(r["fields"])["name"] for r in recs if r["type"] == "Metadata")
+        out = write_annotated(
+            p,
+            tmp_path / "o.mcap",
+            ext_t_ns=np.array([5, 6]),
+            ext_wrench=np.zeros((2, 6)),
+            frame="s",
+            events=[],
+        )
+        with open(out, "rb") as f:
+            reader = make_reader(f)
+            got = sorted(
+                (m.log_time, bytes(m.data))
+                for _s, c, m in reader.iter_messages(log_time_order=False)
+                if not c.topic.startswith("/collision/")
+            )
+            assert got == want_msgs, p.name
+            assert sorted(a.name for a in reader.iter_attachments()) == want_att, p.name
+            assert sorted(m.name for m in reader.iter_metadata()) == want_meta, p.name
+            counts = reader.get_summary().statistics.channel_message_counts
+        ids = {c.topic: c for c in inspect_log(out).channels}
+        assert ids["/collision/external_wrench"].count == 2, p.name
+        assert sum(counts.values()) == len(want_msgs) + 2, p.name

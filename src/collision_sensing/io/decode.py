@@ -41,7 +41,8 @@ def _trim(arr: np.ndarray, rows: int) -> np.ndarray:
     if arr.flags.owndata and arr.flags.c_contiguous and arr.base is None:
         arr.resize((rows, *arr.shape[1:]), refcheck=False)
         return arr
-    return arr[:rows].copy()
+    out: np.ndarray = arr[:rows].copy()
+    return out
 
 
 class Decoder:
@@ -94,15 +95,15 @@ class Decoder:
         while len(pending) and new < MAX_NEW_LAYOUTS_PER_BATCH:
             i = int(pending[0])
             payload = buf[starts[i] : starts[i] + lengths[i]].tobytes()
-            layout = rosmsg.layout_of(payload, self.msgtype, self.encoding)
-            if layout is None:
+            found = rosmsg.layout_of(payload, self.msgtype, self.encoding)
+            if found is None:
                 self._generic(payload, base + i)
                 pending = pending[1:]
                 continue
             new += 1
-            self.layouts.insert(0, layout)
+            self.layouts.insert(0, found)
             before = len(pending)
-            pending = self._try(layout, buf, starts, lengths, pending, base)
+            pending = self._try(found, buf, starts, lengths, pending, base)
             if len(pending) == before:  # cannot happen for a well-formed template; be safe
                 self._generic(payload, base + i)
                 pending = pending[1:]

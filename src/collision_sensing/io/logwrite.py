@@ -11,6 +11,7 @@ import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -171,7 +172,7 @@ def _write_bag(
     try:
         if fmt == "ros1":
             inner = tmpdir / target.name
-            writer_cm = Writer1(inner)
+            writer_cm: Any = Writer1(inner)
             store = rosmsg.typestore("ros1")
         else:
             inner = tmpdir / "bag"

@@ -14,7 +14,7 @@ import struct
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -116,7 +116,7 @@ class _Scanner:
         self.schemas: dict[int, raw.SchemaRec] = {}
         self.out = McapScan(path)
         self.top: dict[int, list[tuple[int, bytes]]] = {}
-        self._zstd = None
+        self._zstd: Any = None
 
     # -- definitions
     def on_schema(self, body: bytes | memoryview) -> None:
@@ -152,7 +152,8 @@ class _Scanner:
                 import zstandard
 
                 self._zstd = zstandard.ZstdDecompressor()
-            return self._zstd.decompress(data, max_output_size=size)  # type: ignore[union-attr]
+            out: bytes = self._zstd.decompress(data, max_output_size=size)
+            return out
         if compression == "lz4":
             import lz4.frame
 
@@ -251,7 +252,7 @@ class _Scanner:
     def _walk(
         self, buf: np.ndarray, start: int, end: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        mv = memoryview(buf)
+        mv = memoryview(buf.data)
         offs: list[int] = []
         chans: list[int] = []
         lens: list[int] = []

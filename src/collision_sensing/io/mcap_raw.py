@@ -221,8 +221,11 @@ class McapWriter:
         self.chunk_size = int(chunk_size)
         self.compression = "" if compression == "none" else compression
         self._compress = _compressor(compression)
+        # Summary registry (id -> record body), and the ids already written in the data section.
         self.schemas: dict[int, bytes] = {}
         self.channels: dict[int, bytes] = {}
+        self._written: set[tuple[int, int]] = set()
+        self._loose: list[tuple[int, int, int, int, bytes]] = []
         self.chunk_indexes: list[bytes] = []
         self.attachment_indexes: list[bytes] = []
         self.metadata_indexes: list[bytes] = []
@@ -240,10 +243,7 @@ class McapWriter:
         self, name: str, encoding: str, data: bytes, schema_id: int | None = None
     ) -> int:
         sid = schema_id if schema_id is not None else max(self.schemas, default=0) + 1
-        body = schema_body(sid, name, encoding, data)
-        if sid not in self.schemas:
-            self.schemas[sid] = body
-            self.f.write(record(OP_SCHEMA, body))
+        self.add_schema_body(schema_body(sid, name, encoding, data))
         return sid
 
     def add_channel(
@@ -255,24 +255,23 @@ class McapWriter:
         channel_id: int | None = None,
     ) -> int:
         cid = channel_id if channel_id is not None else max(self.channels, default=0) + 1
-        body = channel_body(cid, schema_id, topic, message_encoding, metadata or {})
-        if cid not in self.channels:
-            self.channels[cid] = body
-            self.f.write(record(OP_CHANNEL, body))
+        self.add_channel_body(channel_body(cid, schema_id, topic, message_encoding, metadata or {}))
         return cid
 
     def add_schema_body(self, body: bytes) -> None:
         """Copy a Schema record body verbatim (first definition of an id wins)."""
         sid = struct.unpack_from("<H", body)[0]
-        if sid not in self.schemas:
-            self.schemas[sid] = bytes(body)
+        self.schemas.setdefault(sid, bytes(body))
+        if (OP_SCHEMA, sid) not in self._written:
+            self._written.add((OP_SCHEMA, sid))
             self.f.write(record(OP_SCHEMA, body))
 
     def add_channel_body(self, body: bytes) -> None:
         """Copy a Channel record body verbatim."""
         cid = struct.unpack_from("<H", body)[0]
-        if cid not in self.channels:
-            self.channels[cid] = bytes(body)
+        self.channels.setdefault(cid, bytes(body))
+        if (OP_CHANNEL, cid) not in self._written:
+            self._written.add((OP_CHANNEL, cid))
             self.f.write(record(OP_CHANNEL, body))
 
     def note_schema_body(self, body: bytes | memoryview) -> None:
@@ -324,8 +323,13 @@ class McapWriter:
             self.counts[int(cid)] += int(k)
         self.n_messages += int(log_time.size)
 
-    def write_messages(self, groups: Sequence[Messages]) -> None:
-        """Write all messages of these channels, merged by log time (stable), in chunks."""
+    def write_messages(
+        self, groups: Sequence[Messages], order: Sequence[np.ndarray] | None = None
+    ) -> None:
+        """Write all messages of these channels in chunks, merged by log time (stable), or by
+        `order` (one key array per group) to keep another order, e.g. a copied file's."""
+        if order is not None:
+            keys = [o for g, o in zip(groups, order, strict=True) if len(g.log_time)]
         groups = [g for g in groups if len(g.log_time)]
         if not groups:
             return
@@ -338,9 +342,10 @@ class McapWriter:
         src = np.concatenate([np.full(len(g.log_time), i, np.int32) for i, g in enumerate(groups)])
         row = np.concatenate([np.arange(len(g.log_time), dtype=np.int64) for g in groups])
         log = np.concatenate([np.asarray(g.log_time, np.int64) for g in groups])
-        order = np.argsort(log, kind="stable")
-        src, row, log = src[order], row[order], log[order]
-        size = np.concatenate(sizes)[order] + MESSAGE_HEADER.itemsize
+        key = log if order is None else np.concatenate([np.asarray(k) for k in keys])
+        perm = np.argsort(key, kind="stable")
+        src, row, log = src[perm], row[perm], log[perm]
+        size = np.concatenate(sizes)[perm] + MESSAGE_HEADER.itemsize
         ends = np.cumsum(size)
         # Chunk boundaries: close a chunk once it has passed chunk_size bytes.
         cuts = [0]
@@ -450,14 +455,40 @@ class McapWriter:
         self._note_times(np.asarray(log_time, np.int64), np.asarray(channel_ids, np.int64))
 
     def copy_message_body(self, body: bytes) -> None:
-        """Write an unchunked Message record verbatim."""
-        cid, _seq, log = struct.unpack_from("<HIQ", body)
-        self.f.write(record(OP_MESSAGE, body))
-        self._note_times(np.array([log], np.int64), np.array([cid], np.int64))
+        """Copy an unchunked Message (channel, sequence, times and data unchanged) into a chunk,
+        so that indexed readers find it too."""
+        self._loose.append((*struct.unpack_from("<HIQQ", body), bytes(body[22:])))
+        if len(self._loose) >= 65536:
+            self.flush_loose()
+
+    def flush_loose(self) -> None:
+        """Write buffered unchunked messages as chunked, indexed messages."""
+        if not self._loose:
+            return
+        by: dict[int, list[tuple[int, int, int, int, bytes]]] = defaultdict(list)
+        arrival: dict[int, list[int]] = defaultdict(list)
+        for i, m in enumerate(self._loose):
+            by[m[0]].append(m)
+            arrival[m[0]].append(i)
+        self._loose = []
+        self.write_messages(
+            [
+                Messages(
+                    cid,
+                    np.array([m[2] for m in ms], np.int64),
+                    [m[4] for m in ms],
+                    publish_time=np.array([m[3] for m in ms], np.uint64),
+                    sequence=np.array([m[1] for m in ms], np.uint32),
+                )
+                for cid, ms in by.items()
+            ],
+            order=[np.asarray(arrival[cid]) for cid in by],
+        )
 
     # -- end
     def finish(self) -> None:
         """Data end, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
+        self.flush_loose()
         self.f.write(record(OP_DATA_END, struct.pack("<I", 0)))
         summary_start = self.f.tell()
         summary = bytearray()

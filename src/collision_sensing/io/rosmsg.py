@@ -351,7 +351,7 @@ def _struct(layout: Layout) -> np.dtype:
             }
         )
         layout.extra["_dtype"] = dt
-    return dt  # type: ignore[no-any-return]
+    return dt
 
 
 def block_field(block: np.ndarray, layout: Layout, name: str) -> np.ndarray:

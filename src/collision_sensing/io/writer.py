@@ -123,7 +123,7 @@ def _time(t_ns: int) -> dict[str, int]:
     return {"sec": sec, "nanosec": nsec}
 
 
-def _xyz(v: Sequence[float]) -> dict[str, float]:
+def _xyz(v: Sequence[float] | np.ndarray) -> dict[str, float]:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
 
 
