@@ -335,3 +335,17 @@ def test_bare_db3_and_metadata_path(tmp_path: Path) -> None:
     for target in (bare, bag / "metadata.yaml"):
         rec = open_log(target)
         np.testing.assert_array_equal(rec.wrench, kw["wrench"])
+
+
+def test_cut_inside_the_first_chunk_warns_then_names_what_is_missing(tmp_path: Path) -> None:
+    from iohelpers import make_msgset, write_mcap_lib
+
+    # The mcap library writes channel records inside chunks: cut in the first one, nothing is left.
+    src = write_mcap_lib(tmp_path / "x.mcap", make_msgset(seed=1), chunk_size=1 << 20)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(src.read_bytes()[:2000])
+    with (
+        pytest.warns(LogWarning, match=r"cut off after byte \d+ .*0 complete chunk"),
+        pytest.raises(MissingChannelError, match=r"no WrenchStamped channel .*it has: no channels"),
+    ):
+        open_log(cut)

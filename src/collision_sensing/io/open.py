@@ -5,7 +5,6 @@ fill the roles of CONTRACT.md and decode them into a `Recording`.
 from __future__ import annotations
 
 import os
-import struct
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -116,7 +115,7 @@ def inspect_log(
             infos.extend(_scan_infos(kind, f, notes))
         except CollisionSensingError:
             raise
-        except (OSError, ValueError, KeyError, struct.error, RuntimeError) as err:
+        except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
     channels = merge_channels(infos)
     return LogInfo(
@@ -215,7 +214,7 @@ def open_log(
                 pre.extend(bags.ros1_channels(f))
         except CollisionSensingError:
             raise
-        except (OSError, ValueError, KeyError, struct.error, RuntimeError) as err:
+        except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
     wanted = (
         {t for t in resolve_roles(merge_channels(pre), overrides).values() if t} if known else None
@@ -259,9 +258,13 @@ def open_log(
                     notes.extend(bags.ros1_decode(f, mine))
         except CollisionSensingError:
             raise
-        except (OSError, ValueError, KeyError, struct.error, RuntimeError, EOFError) as err:
+        except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
 
+    # Damage notes first, so that they are seen even when a role error follows.
+    for note in notes:
+        warnings.warn(note, LogWarning, stacklevel=2)
+    n_early = len(notes)
     channels = merge_channels(infos)
     roles = resolve_roles(channels, overrides)
     for role in ("ft", "joints"):
@@ -310,7 +313,7 @@ def open_log(
     if isinstance(rd, StringDecoder):
         urdf = rd.text
 
-    for note in notes:
+    for note in notes[n_early:]:
         warnings.warn(note, LogWarning, stacklevel=2)
     topics = {
         k: v for k, v in roles.items() if v and (k != "robot_description" or urdf is not None)
