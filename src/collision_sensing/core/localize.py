@@ -260,8 +260,13 @@ def _quad_form(Q: list[list[Entry]], cols: list[list[Entry]], r: list[Array]
                ) -> tuple[list[list[Array]], list[Array]]:
     """N = Jᵀ Q J (lower triangle) and g = Jᵀ Q r for J given by columns of 6 sparse entries."""
     n_c = len(cols)
-    QJ = [[_sum6([_mul(Q[i][j], col[j]) for j in range(6)]) for i in range(6)] for col in cols]
-    Qr = [_sum6([_mul(Q[i][j], r[j]) for j in range(6)]) for i in range(6)]
+    if all(Q[i][j] is None for i in range(6) for j in range(6) if i != j):  # diagonal Σ
+        QJ = [[_mul(Q[i][i], col[i]) for i in range(6)] for col in cols]
+        Qr = [_mul(Q[i][i], r[i]) for i in range(6)]
+    else:
+        QJ = [[_sum6([_mul(Q[i][j], col[j]) for j in range(6)]) for i in range(6)]
+              for col in cols]
+        Qr = [_sum6([_mul(Q[i][j], r[j]) for j in range(6)]) for i in range(6)]
     zero = np.zeros_like(r[0])
     N = [[zero] * n_c for _ in range(n_c)]
     for a in range(n_c):
@@ -391,18 +396,22 @@ def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array
     n_t = wrench.shape[0]
     c_out = np.empty((n_t, 3))
     p_out = np.empty((n_t, 3))
+    normal = np.empty((n_t, 3))
     N_store = np.empty((15, n_t))
     t_store = np.empty((6, n_t))
     iters = 0
     for k in np.unique(patch):
         rows = np.flatnonzero(patch == k)
-        R, p0 = patch_poses(surf, LinkPoses(poses.R[rows], poses.p[rows]),
-                            np.full(rows.size, k, dtype=np.int64))
+        li = int(surf.patch_link[k])
+        R_l = poses.R[rows, li] if rows.size < n_t else poses.R[:, li]
+        R = R_l @ surf.R_lp[k]
+        p0 = (poses.p[rows, li] if rows.size < n_t else poses.p[:, li]) + R_l @ surf.t_lp[k]
         geo = _PatchGeom(surf, int(k), R, p0)
         Wk = W if W.ndim == 2 else W[rows]
         c, p, Nk, tk, it = _gn_group(geo, wrench[rows], Wk, c_start[rows], max_iter, tol_m,
                                      tol_rel, damping)
         c_out[rows], p_out[rows], N_store[:, rows], t_store[:, rows] = c, p, Nk, tk
+        normal[rows] = np.stack(geo.normal(_split3(c)), axis=1)
         iters = max(iters, it)
     rows_l = [[N_store[i * (i + 1) // 2 + j] for j in range(i + 1)] for i in range(5)]
     cov5 = _chol_inverse(_chol(rows_l))
@@ -421,9 +430,6 @@ def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array
           for eb in (e1, e2)] for ea in (e1, e2)]
     big, small_v = _sym2_eig(q[0][0], q[0][1], q[1][1])
     dir_std = np.degrees(equivalent_sigma(big, small_v))
-    R, p0 = patch_poses(surf, poses, patch)
-    nl = outward_normal(surf.a[patch], np.einsum("tji,tj->ti", R, c_out - p0))
-    normal = np.einsum("tij,tj->ti", R, nl)
     return _Fit(c_out, p_out, normal, patch, _chi2(W, wrench, c_out, p_out), point_cov,
                 point_std_mm, dir_std, iters)
 
@@ -620,7 +626,7 @@ def localize(
     min_force_n: float = 1e-6,
     miss_sigma: float = 5.0,
     max_iter: int = 8,
-    chunk_size: int = 32768,
+    chunk_size: int = 65536,
 ) -> ContactEstimate:
     """Localise one point contact per sample from the external wrench (METHOD.md section 4).
 
@@ -689,6 +695,40 @@ def _concat(parts: list[ContactEstimate], solver: str) -> ContactEstimate:
     return ContactEstimate(**vals, solver=solver)
 
 
+def _torque_chi2(arm: Arm, surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array,
+                 tq: Array, qcov: Array) -> Array:
+    """(T, L) chi-square of the measured joint torques against a contact on each link (inf for
+    links without surface): S_l = torque_cov + D_l G Σ Gᵀ D_l, D_l the link's support mask."""
+    n_t, n_l, n_j = w.shape[0], len(arm.link_names), arm.n_joints
+    mask = support_mask(arm)
+    m, G = predicted_joint_torques(arm, poses, w)
+    if covm.ndim == 2:  # one GEMM for G Σ, then the small batched product
+        GS = (G.reshape(-1, 6) @ covm).reshape(G.shape)
+    else:
+        GS = G @ covm
+    P = GS @ G.transpose(0, 2, 1)  # (T, n, n)
+    out = np.full((n_t, n_l), np.inf)
+    for li in surf.links:
+        D = mask[li]
+        r = tq - m * D
+        S = P * (D[:, None] & D[None, :]) + qcov
+        L = _chol([[S[:, i, j] for j in range(i + 1)] for i in range(n_j)])
+        y = _chol_solve_lower(L, [r[:, i] for i in range(n_j)])
+        out[:, li] = sum(v * v for v in y)
+    return out
+
+
+def _chol_solve_lower(L: list[list[Array]], g: list[Array]) -> list[Array]:
+    """y = L⁻¹ g (forward substitution), so that |y|² = gᵀ (L Lᵀ)⁻¹ g."""
+    y: list[Array] = []
+    for i in range(len(L)):
+        s = g[i].copy()
+        for k in range(i):
+            s -= L[i][k] * y[k]
+        y.append(s / L[i][i])
+    return y
+
+
 def _expand(near: NearPoints, sub: IntArray, n_t: int) -> NearPoints:
     """NearPoints computed for rows `sub` spread back to n_t rows (NaN / -1 elsewhere)."""
     point = np.full((n_t, *near.point.shape[1:]), np.nan)
@@ -717,14 +757,26 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     cand_patch = hits.patch.copy()
     along = np.where(hit, hits.lam, np.inf)
 
+    # Joint-torque misfit of a contact on each link: the same for every point of the line, so
+    # known before the candidates are.
+    chi_all = None
+    if tq is not None and arm.n_joints > 0:
+        chi_all = _torque_chi2(arm, surf, poses, w, covm, tq, qcov)
+
     # Links the noisy line just misses: their nearest surface point, if within miss_sigma sigmas of
-    # the line's position noise there (δc⊥ ≈ (δτ − c × δf)/|f|).
-    # Without joint information a missed link only matters when the line meets nothing at all.
+    # the line's position noise there (δc⊥ ≈ (δτ − c × δf)/|f|). Looked for where the line meets
+    # nothing, or where joint information prefers a link the line missed.
     missed = has_link[None, :] & ~hit
-    if tq is None and jj is None:
-        missed &= ~hit.any(axis=1, keepdims=True)
+    need = ~hit.any(axis=1)
+    if chi_all is not None:
+        best_hit = np.where(hit, chi_all, np.inf).min(axis=1)
+        best_miss = np.where(missed, chi_all, np.inf).min(axis=1)
+        need |= best_miss < best_hit
+    elif jj is not None:
+        need |= missed.any(axis=1)
+    missed &= need[:, None]
     near_from = np.zeros((n_t, n_l), dtype=bool)
-    sub = np.flatnonzero(missed.any(axis=1))
+    sub = np.flatnonzero(need)
     if sub.size:
         near = _expand(nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub],
                                        d[sub]), sub, n_t)
@@ -758,19 +810,9 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     chosen = first
     ambiguous = n_cand > 1
     score = np.full((n_t, n_l), np.nan)
-    if tq is not None and arm.n_joints > 0:
-        mask = support_mask(arm)
-        m, G = predicted_joint_torques(arm, poses, w)
-        cw = covm if covm.ndim == 3 else covm[None]
-        P = np.einsum("tia,tab,tjb->tij", G, cw, G)
-        links = np.array(surf.links)
-        D = mask[links].astype(float)  # (Lc, n)
-        r = tq[:, None, :] - D[None] * m[:, None, :]
-        S = qcov[None, None] + D[None, :, :, None] * P[:, None] * D[None, :, None, :]
-        chi = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=2)
-        score[:, links] = chi
-        score = np.where(hit, score, np.nan)
-        sc = np.where(hit, score, np.inf)
+    if chi_all is not None:
+        score = np.where(hit, chi_all, np.nan)
+        sc = np.where(hit, chi_all, np.inf)
         chosen = np.argmin(sc, axis=1)
         best = sc[rows, chosen]
         sc2 = sc.copy()
