@@ -26,28 +26,78 @@ from collision_sensing.core.surfaces import arm_surfaces, sample_surface
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.paper import paper_arm
 
-UR5 = Path(sys.prefix) / ("lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/"
-                          "robots/ur_description/urdf/ur5_robot.urdf")
+UR5 = Path(sys.prefix) / (
+    "lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/"
+    "robots/ur_description/urdf/ur5_robot.urdf"
+)
 
 PRIMS = {  # three primitives per moving UR5 link (as in tests/test_localize.py)
-    "shoulder_link": ['<cylinder radius="0.06" length="0.15"/>', "0 0 0", "0 0 0",
-                      '<sphere radius="0.07"/>', "0 0.07 0", "0 0 0",
-                      '<box size="0.1 0.06 0.08"/>', "0 0.12 0", "0 0 0"],
-    "upper_arm_link": ['<cylinder radius="0.05" length="0.35"/>', "0 0 0.2125", "0 0 0",
-                       '<sphere radius="0.065"/>', "0 0 0", "0 0 0",
-                       '<box size="0.08 0.08 0.1"/>', "0 -0.06 0.425", "0 0 0"],
-    "forearm_link": ['<cylinder radius="0.04" length="0.3"/>', "0 0 0.196", "0 0 0",
-                     '<sphere radius="0.05"/>', "0 0 0", "0 0 0",
-                     '<box size="0.07 0.07 0.08"/>', "0 0 0.39", "0 0 0"],
-    "wrist_1_link": ['<cylinder radius="0.04" length="0.1"/>', "0 0.05 0", "1.5708 0 0",
-                     '<sphere radius="0.045"/>', "0 0 0", "0 0 0",
-                     '<box size="0.06 0.06 0.06"/>', "0 0.093 0", "0 0 0"],
-    "wrist_2_link": ['<cylinder radius="0.04" length="0.09"/>', "0 0 0.047", "0 0 0",
-                     '<sphere radius="0.045"/>', "0 0 0.09465", "0 0 0",
-                     '<box size="0.06 0.06 0.05"/>', "0 0 0", "0.3 0 0"],
-    "wrist_3_link": ['<cylinder radius="0.035" length="0.08"/>', "0 0.04 0", "1.5708 0 0",
-                     '<sphere radius="0.04"/>', "0 0.08 0", "0 0 0",
-                     '<box size="0.05 0.03 0.05"/>', "0 0.085 0", "0 0.2 0"],
+    "shoulder_link": [
+        '<cylinder radius="0.06" length="0.15"/>',
+        "0 0 0",
+        "0 0 0",
+        '<sphere radius="0.07"/>',
+        "0 0.07 0",
+        "0 0 0",
+        '<box size="0.1 0.06 0.08"/>',
+        "0 0.12 0",
+        "0 0 0",
+    ],
+    "upper_arm_link": [
+        '<cylinder radius="0.05" length="0.35"/>',
+        "0 0 0.2125",
+        "0 0 0",
+        '<sphere radius="0.065"/>',
+        "0 0 0",
+        "0 0 0",
+        '<box size="0.08 0.08 0.1"/>',
+        "0 -0.06 0.425",
+        "0 0 0",
+    ],
+    "forearm_link": [
+        '<cylinder radius="0.04" length="0.3"/>',
+        "0 0 0.196",
+        "0 0 0",
+        '<sphere radius="0.05"/>',
+        "0 0 0",
+        "0 0 0",
+        '<box size="0.07 0.07 0.08"/>',
+        "0 0 0.39",
+        "0 0 0",
+    ],
+    "wrist_1_link": [
+        '<cylinder radius="0.04" length="0.1"/>',
+        "0 0.05 0",
+        "1.5708 0 0",
+        '<sphere radius="0.045"/>',
+        "0 0 0",
+        "0 0 0",
+        '<box size="0.06 0.06 0.06"/>',
+        "0 0.093 0",
+        "0 0 0",
+    ],
+    "wrist_2_link": [
+        '<cylinder radius="0.04" length="0.09"/>',
+        "0 0 0.047",
+        "0 0 0",
+        '<sphere radius="0.045"/>',
+        "0 0 0.09465",
+        "0 0 0",
+        '<box size="0.06 0.06 0.05"/>',
+        "0 0 0",
+        "0.3 0 0",
+    ],
+    "wrist_3_link": [
+        '<cylinder radius="0.035" length="0.08"/>',
+        "0 0.04 0",
+        "1.5708 0 0",
+        '<sphere radius="0.04"/>',
+        "0 0.08 0",
+        "0 0 0",
+        '<box size="0.05 0.03 0.05"/>',
+        "0 0.085 0",
+        "0 0.2 0",
+    ],
 }
 
 
@@ -56,7 +106,9 @@ def six_joint_arm() -> Arm:
     for link, spec in PRIMS.items():
         cols = "".join(
             f'<collision><origin xyz="{spec[i + 1]}" rpy="{spec[i + 2]}"/><geometry>{spec[i]}'
-            "</geometry></collision>" for i in range(0, 9, 3))
+            "</geometry></collision>"
+            for i in range(0, 9, 3)
+        )
         text = text.replace(f'<link name="{link}">', f'<link name="{link}">{cols}', 1)
     return build_arm(load_urdf(text, origin=str(UR5)), "base_link")
 
@@ -112,8 +164,10 @@ def main() -> None:
         cases.append(("UR5, 3 primitives/link (36 patches)", six_joint_arm(), 20_000.0))
     else:
         print(f"(6-joint case skipped: {UR5} not found)")
-    print(f"{'arm':38s} {'disambiguation':19s} {'solver':6s} {'samples/s':>10s} {'target':>9s} "
-          f"{'/target':>8s} {'wls/paper':>9s}")
+    print(
+        f"{'arm':38s} {'disambiguation':19s} {'solver':6s} {'samples/s':>10s} {'target':>9s} "
+        f"{'/target':>8s} {'wls/paper':>9s}"
+    )
     for name, arm, target in cases:
         report(name, arm, target, args.samples, args.repeat)
     print(f"(best of {args.repeat} runs of {args.samples} samples; shared machine, timings noisy)")

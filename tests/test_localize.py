@@ -26,8 +26,10 @@ from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 from collision_sensing.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
 
-UR5 = Path("/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"
-           "ur_description/urdf/ur5_robot.urdf")
+UR5 = Path(
+    "/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"
+    "ur_description/urdf/ur5_robot.urdf"
+)
 
 
 def _find_ur5() -> Path | None:
@@ -35,7 +37,10 @@ def _find_ur5() -> Path | None:
         import example_robot_data  # noqa: F401
         from example_robot_data.robots_loader import getModelPath  # type: ignore[import-untyped]
 
-        p = Path(getModelPath("ur_description/urdf/ur5_robot.urdf")) / "ur_description/urdf/ur5_robot.urdf"
+        p = (
+            Path(getModelPath("ur_description/urdf/ur5_robot.urdf"))
+            / "ur_description/urdf/ur5_robot.urdf"
+        )
         if p.exists():
             return p
     except Exception:
@@ -46,24 +51,36 @@ def _find_ur5() -> Path | None:
 # Three primitives per moving UR5 link (cylinder with caps, sphere, box), overlapping so that the
 # union rule matters: (link, [(kind, xyz, rpy, dims)]).
 UR5_PRIMS: dict[str, list[tuple[str, str, str, str]]] = {
-    "shoulder_link": [("cylinder", "0 0 0", "0 0 0", 'radius="0.06" length="0.15"'),
-                      ("sphere", "0 0.07 0", "0 0 0", 'radius="0.07"'),
-                      ("box", "0 0.12 0", "0 0 0", 'size="0.1 0.06 0.08"')],
-    "upper_arm_link": [("cylinder", "0 0 0.2125", "0 0 0", 'radius="0.05" length="0.35"'),
-                       ("sphere", "0 0 0", "0 0 0", 'radius="0.065"'),
-                       ("box", "0 -0.06 0.425", "0 0 0", 'size="0.08 0.08 0.1"')],
-    "forearm_link": [("cylinder", "0 0 0.196", "0 0 0", 'radius="0.04" length="0.3"'),
-                     ("sphere", "0 0 0", "0 0 0", 'radius="0.05"'),
-                     ("box", "0 0 0.39", "0 0 0", 'size="0.07 0.07 0.08"')],
-    "wrist_1_link": [("cylinder", "0 0.05 0", "1.5708 0 0", 'radius="0.04" length="0.1"'),
-                     ("sphere", "0 0 0", "0 0 0", 'radius="0.045"'),
-                     ("box", "0 0.093 0", "0 0 0", 'size="0.06 0.06 0.06"')],
-    "wrist_2_link": [("cylinder", "0 0 0.047", "0 0 0", 'radius="0.04" length="0.09"'),
-                     ("sphere", "0 0 0.09465", "0 0 0", 'radius="0.045"'),
-                     ("box", "0 0 0", "0.3 0 0", 'size="0.06 0.06 0.05"')],
-    "wrist_3_link": [("cylinder", "0 0.04 0", "1.5708 0 0", 'radius="0.035" length="0.08"'),
-                     ("sphere", "0 0.08 0", "0 0 0", 'radius="0.04"'),
-                     ("box", "0 0.085 0", "0 0.2 0", 'size="0.05 0.03 0.05"')],
+    "shoulder_link": [
+        ("cylinder", "0 0 0", "0 0 0", 'radius="0.06" length="0.15"'),
+        ("sphere", "0 0.07 0", "0 0 0", 'radius="0.07"'),
+        ("box", "0 0.12 0", "0 0 0", 'size="0.1 0.06 0.08"'),
+    ],
+    "upper_arm_link": [
+        ("cylinder", "0 0 0.2125", "0 0 0", 'radius="0.05" length="0.35"'),
+        ("sphere", "0 0 0", "0 0 0", 'radius="0.065"'),
+        ("box", "0 -0.06 0.425", "0 0 0", 'size="0.08 0.08 0.1"'),
+    ],
+    "forearm_link": [
+        ("cylinder", "0 0 0.196", "0 0 0", 'radius="0.04" length="0.3"'),
+        ("sphere", "0 0 0", "0 0 0", 'radius="0.05"'),
+        ("box", "0 0 0.39", "0 0 0", 'size="0.07 0.07 0.08"'),
+    ],
+    "wrist_1_link": [
+        ("cylinder", "0 0.05 0", "1.5708 0 0", 'radius="0.04" length="0.1"'),
+        ("sphere", "0 0 0", "0 0 0", 'radius="0.045"'),
+        ("box", "0 0.093 0", "0 0 0", 'size="0.06 0.06 0.06"'),
+    ],
+    "wrist_2_link": [
+        ("cylinder", "0 0 0.047", "0 0 0", 'radius="0.04" length="0.09"'),
+        ("sphere", "0 0 0.09465", "0 0 0", 'radius="0.045"'),
+        ("box", "0 0 0", "0.3 0 0", 'size="0.06 0.06 0.05"'),
+    ],
+    "wrist_3_link": [
+        ("cylinder", "0 0.04 0", "1.5708 0 0", 'radius="0.035" length="0.08"'),
+        ("sphere", "0 0.08 0", "0 0 0", 'radius="0.04"'),
+        ("box", "0 0.085 0", "0 0.2 0", 'size="0.05 0.03 0.05"'),
+    ],
 }
 
 
@@ -73,7 +90,9 @@ def ur5_with_primitives(text: str) -> str:
     for link, prims in UR5_PRIMS.items():
         cols = "".join(
             f'<collision><origin xyz="{xyz}" rpy="{rpy}"/><geometry><{kind} {dims}/></geometry>'
-            f"</collision>" for kind, xyz, rpy, dims in prims)
+            f"</collision>"
+            for kind, xyz, rpy, dims in prims
+        )
         text = text.replace(f'<link name="{link}">', f'<link name="{link}">{cols}', 1)
     return text
 
@@ -82,8 +101,9 @@ def six_joint_arm() -> Arm:
     path = _find_ur5()
     if path is None:
         pytest.skip("example-robot-data's UR5 URDF is not installed")
-    return build_arm(load_urdf(ur5_with_primitives(path.read_text()), origin=str(path)),
-                     "base_link")
+    return build_arm(
+        load_urdf(ur5_with_primitives(path.read_text()), origin=str(path)), "base_link"
+    )
 
 
 BOXES_AND_SPHERES = """<?xml version="1.0"?>
@@ -100,7 +120,8 @@ BOXES_AND_SPHERES = """<?xml version="1.0"?>
     <origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
   </joint>
   <link name="b">
-    <collision><origin xyz="0.15 0 0" rpy="0.3 0 0"/><geometry><box size="0.3 0.06 0.05"/></geometry>
+    <collision><origin xyz="0.15 0 0" rpy="0.3 0 0"/>
+      <geometry><box size="0.3 0.06 0.05"/></geometry>
     </collision>
     <collision><origin xyz="0.3 0 0"/><geometry><sphere radius="0.05"/></geometry></collision>
   </link>
@@ -119,8 +140,9 @@ def blocks_arm() -> Arm:
     return build_arm(load_urdf(BOXES_AND_SPHERES, origin="blocks"), "base")
 
 
-def true_joint_torques(arm: Arm, poses: LinkPoses, c: np.ndarray, p: np.ndarray,
-                       link: np.ndarray) -> np.ndarray:
+def true_joint_torques(
+    arm: Arm, poses: LinkPoses, c: np.ndarray, p: np.ndarray, link: np.ndarray
+) -> np.ndarray:
     """τ_k = z_kᵀ((c − o_k) × p) for the joints on the path to each sample's link, 0 beyond."""
     z, o = joint_axes(arm, poses)
     tau = np.einsum("tki,tki->tk", z, np.cross(c[:, None] - o, p[:, None]))
@@ -130,8 +152,9 @@ def true_joint_torques(arm: Arm, poses: LinkPoses, c: np.ndarray, p: np.ndarray,
     return tau * mask
 
 
-def random_contacts(arm: Arm, n: int, seed: int, max_incidence_deg: float = 70.0,
-                    q: np.ndarray | None = None):
+def random_contacts(
+    arm: Arm, n: int, seed: int, max_incidence_deg: float = 70.0, q: np.ndarray | None = None
+):
     """n random poses, points on the arm's surface and inward forces of 10-200 N, in S."""
     rng = np.random.default_rng(seed)
     surf = arm_surfaces(arm)
@@ -165,9 +188,11 @@ def check_on_primitive_surfaces(arm: Arm, link: np.ndarray, x_l: np.ndarray) -> 
                     ok &= y[:, 2] >= -1e-12
             elif prim.kind == "cylinder":
                 lat = (np.abs(np.hypot(y[:, 0], y[:, 1]) - prim.radius) < 1e-12) & (
-                    np.abs(y[:, 2]) <= prim.length / 2 + 1e-12)
+                    np.abs(y[:, 2]) <= prim.length / 2 + 1e-12
+                )
                 cap = (np.abs(np.abs(y[:, 2]) - prim.length / 2) < 1e-12) & (
-                    np.hypot(y[:, 0], y[:, 1]) <= prim.radius + 1e-12)
+                    np.hypot(y[:, 0], y[:, 1]) <= prim.radius + 1e-12
+                )
                 ok = lat | (cap if prim.caps else False)
             else:
                 h = prim.size / 2
@@ -184,8 +209,14 @@ def _recover(arm: Arm, n: int, seed: int, solver: str):
     check_on_primitive_surfaces(arm, link, x_l)
     w = np.concatenate([p, np.cross(c, p)], axis=1)
     tq = true_joint_torques(arm, poses, c, p, link)
-    est = localize(arm, poses, w, solver=solver, joint_torque=tq,  # type: ignore[arg-type]
-                   torque_cov=np.eye(arm.n_joints) * 1e-8)
+    est = localize(
+        arm,
+        poses,
+        w,
+        solver=solver,
+        joint_torque=tq,  # type: ignore[arg-type]
+        torque_cov=np.eye(arm.n_joints) * 1e-8,
+    )
     return est, link, c, p
 
 
@@ -193,7 +224,8 @@ def _recover(arm: Arm, n: int, seed: int, solver: str):
 @pytest.mark.parametrize("which", ["paper-arm", "ur5-primitives", "boxes-spheres"])
 def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     arm = {"paper-arm": paper_arm, "ur5-primitives": six_joint_arm, "boxes-spheres": blocks_arm}[
-        which]()
+        which
+    ]()
     est, link, c, p = _recover(arm, 1600, seed=11, solver=solver)
     assert est.valid.all()
     # Unambiguous samples (the truth is the only entry of its line on a link whose joint torques
@@ -258,7 +290,7 @@ def test_two_links_resolved_by_joint_torques_ambiguous_without() -> None:
     w = np.concatenate([p, np.cross(c, p)], axis=1)
     est = localize(arm, poses, w)
     cands = np.flatnonzero(np.isfinite(est.candidate_point[0, :, 0]))
-    assert set(arm.link_names[i] for i in cands) == {"link2", "link3"}
+    assert {arm.link_names[i] for i in cands} == {"link2", "link3"}
     assert est.ambiguous[0]
     tq = true_joint_torques(arm, poses, c, p, link)
     noisy = tq + np.array([[0.03, -0.02, 0.04]])
@@ -279,9 +311,11 @@ def test_two_links_jump_rule() -> None:
     w = np.concatenate([p, np.cross(c, p)], axis=1)
     # joints 1-2 jump, joint 3 does not: link 2 (supported by joints 1 and 2 only)
     est = localize(arm, poses, w, joint_jump=np.array([[True, True, False]]))
-    assert est.link[0] == link[0] and not est.ambiguous[0]
+    assert est.link[0] == link[0]
+    assert not est.ambiguous[0]
     est = localize(arm, poses, w, joint_jump=np.array([[True, True, True]]))
-    assert est.link[0] == arm.link_index("link3") and not est.ambiguous[0]
+    assert est.link[0] == arm.link_index("link3")
+    assert not est.ambiguous[0]
 
 
 def test_uncertainty_is_calibrated() -> None:
@@ -330,17 +364,21 @@ def test_near_miss_line_is_localised() -> None:
     c_line = c + 5e-5 * n
     w = np.concatenate([p, np.cross(c_line, p)])[None]
     est = localize(arm, poses, w)
-    assert est.valid[0] and est.near_miss[0] and est.link[0] == li
+    assert est.valid[0]
+    assert est.near_miss[0]
+    assert est.link[0] == li
     # grazing: the slide along the line is barely observable, and the reported sigma says so
     err_mm = np.linalg.norm(est.point[0] - c) * 1000.0
-    assert err_mm < 1.0 and err_mm < 3.0 * est.point_std_mm[0]
+    assert err_mm < 1.0
+    assert err_mm < 3.0 * est.point_std_mm[0]
 
 
 def test_line_of_action_consistency() -> None:
     f = np.array([[0.0, 0.0, 10.0]])
     tau = np.array([[1.0, 2.0, 3.0]])
     c0, d, fn, cons = line_of_action(np.concatenate([f, tau], axis=1))
-    assert fn[0] == 10.0 and cons[0] == pytest.approx(3.0)
+    assert fn[0] == 10.0
+    assert cons[0] == pytest.approx(3.0)
     np.testing.assert_allclose(d[0], [0, 0, 1])
     # c0 × f reproduces the perpendicular part of τ
     np.testing.assert_allclose(np.cross(c0[0], f[0]), [1.0, 2.0, 0.0])
@@ -350,7 +388,8 @@ def test_zero_force_is_invalid_and_bad_input_raises() -> None:
     arm = paper_arm()
     poses = forward_kinematics(arm, np.array([PAPER_Q, PAPER_Q]))
     est = localize(arm, poses, np.zeros((2, 6)))
-    assert not est.valid.any() and np.isnan(est.point).all()
+    assert not est.valid.any()
+    assert np.isnan(est.point).all()
     with pytest.raises(LocalizationError, match=r"wrench_ext has shape \(3, 6\)"):
         localize(arm, poses, np.zeros((3, 6)))
     with pytest.raises(LocalizationError, match="unknown solver"):
@@ -365,5 +404,7 @@ def test_core_does_not_import_plotting_or_cli() -> None:
         tree = ast.parse((root / name).read_text())
         mods = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         mods += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-        assert not any(m.split(".")[0] in ("matplotlib", "typer", "rich") or "cli" in m
-                       or m.startswith("io") for m in mods)
+        assert not any(
+            m.split(".")[0] in ("matplotlib", "typer", "rich") or "cli" in m or m.startswith("io")
+            for m in mods
+        )

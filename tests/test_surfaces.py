@@ -53,8 +53,9 @@ def test_limit_forms_of_the_ellipsoid() -> None:
     ell = line_quadric_roots(np.array([1 / r**2, 1 / r**2, 1e-16]), c0, d)
     np.testing.assert_allclose(cyl[:2], ell[:2], rtol=1e-9)
     h = 0.03
-    pl = line_quadric_roots(plane_pair_quadric(0, h, np.full(3, -np.inf), np.full(3, np.inf)).a,
-                            c0, d)
+    pl = line_quadric_roots(
+        plane_pair_quadric(0, h, np.full(3, -np.inf), np.full(3, np.inf)).a, c0, d
+    )
     ell = line_quadric_roots(np.array([1 / h**2, 1e-16, 1e-16]), c0, d)
     np.testing.assert_allclose(pl[:2], ell[:2], rtol=1e-9)
     # analytic: the plane pair x = ±h is met where 0.3 + λ d_x = ±h
@@ -66,8 +67,9 @@ def test_outward_normal_eq11() -> None:
     x = np.array([[0.03, 0.04, 0.0]])
     np.testing.assert_allclose(outward_normal(sphere_quadric(0.05).a, x), x / 0.05, atol=1e-15)
     x = np.array([[0.03, -0.04, 0.7]])
-    np.testing.assert_allclose(outward_normal(cylinder_quadric(0.05, 2.0).a, x),
-                               [[0.6, -0.8, 0.0]], atol=1e-15)
+    np.testing.assert_allclose(
+        outward_normal(cylinder_quadric(0.05, 2.0).a, x), [[0.6, -0.8, 0.0]], atol=1e-15
+    )
     q = plane_pair_quadric(1, 0.02, np.full(3, -1.0), np.full(3, 1.0))
     np.testing.assert_allclose(outward_normal(q.a, np.array([[0.5, -0.02, 0.1]])), [[0, -1, 0]])
 
@@ -80,13 +82,16 @@ def test_roots_keep_precision_far_away() -> None:
     assert ok
     assert lam1 == pytest.approx(1000.0 - half, rel=1e-15)
     assert lam2 == pytest.approx(1000.0 + half, rel=1e-15)
-    assert not line_quadric_roots(sphere_quadric(r).a, np.array([0.0, 2 * r, 0.0]),
-                                  np.array([1.0, 0.0, 0.0]))[2]
+    assert not line_quadric_roots(
+        sphere_quadric(r).a, np.array([0.0, 2 * r, 0.0]), np.array([1.0, 0.0, 0.0])
+    )[2]
 
 
 def test_box_six_faces_and_bounds() -> None:
-    arm = one_link('<collision><origin xyz="0.1 0 0"/><geometry><box size="0.2 0.1 0.06"/>'
-                   "</geometry></collision>")
+    arm = one_link(
+        '<collision><origin xyz="0.1 0 0"/><geometry><box size="0.2 0.1 0.06"/>'
+        "</geometry></collision>"
+    )
     half = np.array([0.1, 0.05, 0.03])
     centre = np.array([0.1, 0.0, 0.0])
     starts, dirs, expect = [], [], []
@@ -113,7 +118,8 @@ def test_box_six_faces_and_bounds() -> None:
     assert np.isnan(miss.lam[0, li])
     # the normal constraint keeps the face the force pushes into: for +z, the bottom face
     up, _ = hits_of(arm, [[0.1, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
-    assert up.lam[0, li] == pytest.approx(-0.03, abs=1e-15) and up.count[0, li] == 1
+    assert up.lam[0, li] == pytest.approx(-0.03, abs=1e-15)
+    assert up.count[0, li] == 1
 
 
 def test_union_rule_discards_points_inside_another_primitive() -> None:
@@ -122,7 +128,8 @@ def test_union_rule_discards_points_inside_another_primitive() -> None:
         '<collision><geometry><cylinder radius="0.02" length="0.2"/></geometry></collision>'
         '<collision><origin xyz="0 0 0.1"/><geometry><sphere radius="0.04"/></geometry></collision>'
         '<collision><origin xyz="0 0 -0.1"/><geometry><sphere radius="0.04"/></geometry>'
-        "</collision>")
+        "</collision>"
+    )
     li = arm.link_index("body")
     # across the axis at z = 0.09: the cylinder point (x = 0.02) is inside the sphere
     hits, _ = hits_of(arm, [[1.0, 0.0, 0.09]], [[-1.0, 0.0, 0.0]])
@@ -144,7 +151,8 @@ def test_open_cylinder_and_hemisphere_bounds() -> None:
         '<collision><geometry><cylinder radius="0.04" length="0.1" caps="false"/></geometry>'
         "</collision>"
         '<collision><origin xyz="0 0 0.2"/><geometry><sphere radius="0.04" hemisphere="true"/>'
-        "</geometry></collision>")
+        "</geometry></collision>"
+    )
     li = arm.link_index("body")
     # along the axis from below: no cap, the open cylinder is not hit; the hemisphere's flat side
     # is not surface and its dome is met from inside (p·n > 0): nothing at all
@@ -181,10 +189,11 @@ def test_sampling_is_on_the_union_surface_and_by_area() -> None:
         '<collision><geometry><cylinder radius="0.02" length="0.2"/></geometry></collision>'
         '<collision><origin xyz="0 0 0.1"/><geometry><sphere radius="0.04"/></geometry></collision>'
         '<collision><origin xyz="0.1 0 0"/><geometry><box size="0.05 0.05 0.05"/></geometry>'
-        "</collision>")
+        "</collision>"
+    )
     surf = arm_surfaces(arm)
     rng = np.random.default_rng(0)
-    link, patch, x, n = sample_surface(surf, 20000, rng)
+    _link, patch, x, n = sample_surface(surf, 20000, rng)
     d_sph = np.linalg.norm(x - [0, 0, 0.1], axis=1)
     in_sphere = d_sph < 0.04 - 1e-9
     in_cyl = (np.hypot(x[:, 0], x[:, 1]) < 0.02 - 1e-9) & (np.abs(x[:, 2]) < 0.1 - 1e-9)
@@ -194,7 +203,10 @@ def test_sampling_is_on_the_union_surface_and_by_area() -> None:
     # box faces: 6 x 0.05² of area, none hidden; the six faces share the box's samples evenly
     box_rows = np.isin(patch, np.flatnonzero(surf.patch_prim == 2))
     faces = np.argmax(np.abs(x[box_rows] - [0.1, 0, 0]), axis=1) * 2 + (
-        (x[box_rows] - [0.1, 0, 0])[np.arange(box_rows.sum()),
-                                    np.argmax(np.abs(x[box_rows] - [0.1, 0, 0]), axis=1)] > 0)
+        (x[box_rows] - [0.1, 0, 0])[
+            np.arange(box_rows.sum()), np.argmax(np.abs(x[box_rows] - [0.1, 0, 0]), axis=1)
+        ]
+        > 0
+    )
     counts = np.bincount(faces, minlength=6)
     assert counts.min() > 0.8 * counts.mean()

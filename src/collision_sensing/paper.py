@@ -44,8 +44,10 @@ def experiment_points() -> list[tuple[str, Array, Array]]:
         t = math.radians(th)
         n = np.array([math.cos(t), math.sin(t), 0.0])
         out.append(("link1", np.array([r * n[0], r * n[1], z]), n))
-    for link, spots in (("link2", ((0.05, 90.0), (0.10, -30.0), (0.15, 150.0))),
-                        ("link3", ((0.05, 60.0), (0.10, -120.0), (0.155, 10.0)))):
+    for link, spots in (
+        ("link2", ((0.05, 90.0), (0.10, -30.0), (0.15, 150.0))),
+        ("link3", ((0.05, 60.0), (0.10, -120.0), (0.155, 10.0))),
+    ):
         for x, ph in spots:  # y² + z² = r², r <= x <= l - r
             t = math.radians(ph)
             n = np.array([0.0, math.cos(t), math.sin(t)])
@@ -57,8 +59,9 @@ def experiment_points() -> list[tuple[str, Array, Array]]:
     return out
 
 
-def inward_direction(n: Array, rng: np.random.Generator, incidence_deg: float = INCIDENCE_DEG
-                     ) -> Array:
+def inward_direction(
+    n: Array, rng: np.random.Generator, incidence_deg: float = INCIDENCE_DEG
+) -> Array:
     """A unit force direction at `incidence_deg` from the inward normal −n, seeded azimuth."""
     helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     t1 = np.cross(n, helper)
@@ -71,7 +74,7 @@ def inward_direction(n: Array, rng: np.random.Generator, incidence_deg: float = 
 
 @dataclass
 class Contact:
-    """One true contact of an experiment, in S: link name and index, point c (3,) m, force p (3,) N."""
+    """One true contact of an experiment, in S: link name, index, point c (3,) m, force p (3,) N."""
 
     label: str
     link: str
@@ -117,8 +120,9 @@ class PaperResult:
 
 def paper_arm() -> Arm:
     """The shipped paper arm above its F/T sensor."""
-    return build_arm(load_urdf(builtin_urdf("paper-arm"), origin="paper-arm"),
-                     builtin_sensor_link("paper-arm"))
+    return build_arm(
+        load_urdf(builtin_urdf("paper-arm"), origin="paper-arm"), builtin_sensor_link("paper-arm")
+    )
 
 
 def _true_joint_torques(arm: Arm, poses: LinkPoses, c: Array, p: Array, link: int) -> Array:
@@ -130,8 +134,16 @@ def _true_joint_torques(arm: Arm, poses: LinkPoses, c: Array, p: Array, link: in
     return tq
 
 
-def run_trials(arm: Arm, poses1: LinkPoses, contact: Contact, rng: np.random.Generator,
-               samples: int, sigma_f: float, sigma_t: float, sigma_q: float) -> dict[str, Trials]:
+def run_trials(
+    arm: Arm,
+    poses1: LinkPoses,
+    contact: Contact,
+    rng: np.random.Generator,
+    samples: int,
+    sigma_f: float,
+    sigma_t: float,
+    sigma_q: float,
+) -> dict[str, Trials]:
     """K noisy single-sample trials of one contact, localised by both solvers on the same data."""
     c, p = contact.point, contact.force
     w_true = np.concatenate([p, np.cross(c, p)])
@@ -144,24 +156,57 @@ def run_trials(arm: Arm, poses1: LinkPoses, contact: Contact, rng: np.random.Gen
     tcov = np.eye(arm.n_joints) * max(sigma_q, 1e-9) ** 2
     out: dict[str, Trials] = {}
     for solver in SOLVERS:
-        est = localize(arm, poses, w, cov=cov, solver=solver,  # type: ignore[arg-type]
-                       joint_torque=tq, torque_cov=tcov)
-        e = errors(est.force, np.broadcast_to(p, est.force.shape), est.point,
-                   np.broadcast_to(c, est.point.shape))
-        out[solver] = Trials(contact, solver, w, est.point, est.force,
-                             est.link == contact.link_index, e.size_pct, e.direction_deg,
-                             e.position_pct, e.position_mm, est.point_std_mm)
+        est = localize(
+            arm,
+            poses,
+            w,
+            cov=cov,
+            solver=solver,  # type: ignore[arg-type]
+            joint_torque=tq,
+            torque_cov=tcov,
+        )
+        e = errors(
+            est.force,
+            np.broadcast_to(p, est.force.shape),
+            est.point,
+            np.broadcast_to(c, est.point.shape),
+        )
+        out[solver] = Trials(
+            contact,
+            solver,
+            w,
+            est.point,
+            est.force,
+            est.link == contact.link_index,
+            e.size_pct,
+            e.direction_deg,
+            e.position_pct,
+            e.position_mm,
+            est.point_std_mm,
+        )
     return out
 
 
-def run_paper(noise_force_n: float = 0.05, noise_torque_nm: float = 0.002, seed: int = 0,
-              samples: int = 200, noise_joint_nm: float = 0.05) -> PaperResult:
+def run_paper(
+    noise_force_n: float = 0.05,
+    noise_torque_nm: float = 0.002,
+    seed: int = 0,
+    samples: int = 200,
+    noise_joint_nm: float = 0.05,
+) -> PaperResult:
     """Experiments 1 (ten points, 100 N) and 2 (one point, 10-200 N) on the paper arm."""
     arm = paper_arm()
     poses1 = forward_kinematics(arm, np.array([PAPER_Q]))
     rng = np.random.default_rng(seed)
-    res = PaperResult(noise_force_n, noise_torque_nm, noise_joint_nm, seed, samples,
-                      {s: [] for s in SOLVERS}, {s: [] for s in SOLVERS})
+    res = PaperResult(
+        noise_force_n,
+        noise_torque_nm,
+        noise_joint_nm,
+        seed,
+        samples,
+        {s: [] for s in SOLVERS},
+        {s: [] for s in SOLVERS},
+    )
     contacts: list[Contact] = []
     for i, (link, x, n) in enumerate(experiment_points()):
         li = arm.link_index(link)
@@ -172,16 +217,18 @@ def run_paper(noise_force_n: float = 0.05, noise_torque_nm: float = 0.002, seed:
     contacts.sort(key=lambda ct: float(np.linalg.norm(ct.point)))
     for i, ct in enumerate(contacts):
         ct.label = f"P{i + 1}"
-        for solver, tr in run_trials(arm, poses1, ct, rng, samples, noise_force_n,
-                                     noise_torque_nm, noise_joint_nm).items():
+        for solver, tr in run_trials(
+            arm, poses1, ct, rng, samples, noise_force_n, noise_torque_nm, noise_joint_nm
+        ).items():
             res.exp1[solver].append(tr)
     # Experiment 2 at the point farthest from the sensor, the force swept.
     far = contacts[-1]
     unit = far.force / np.linalg.norm(far.force)
     for fsize in SWEEP_N:
         ct = Contact(f"{fsize:g} N", far.link, far.link_index, far.point, fsize * unit)
-        for solver, tr in run_trials(arm, poses1, ct, rng, samples, noise_force_n,
-                                     noise_torque_nm, noise_joint_nm).items():
+        for solver, tr in run_trials(
+            arm, poses1, ct, rng, samples, noise_force_n, noise_torque_nm, noise_joint_nm
+        ).items():
             res.exp2[solver].append(tr)
     return res
 
@@ -201,19 +248,50 @@ def summary(trials: list[Trials]) -> dict[str, Array]:
         "position_pct": np.array([np.mean(t.position_pct) for t in trials]),
         "position_mm": np.array([np.mean(t.position_mm) for t in trials]),
         "link_ok_pct": np.array([100.0 * np.mean(t.link_ok) for t in trials]),
-        "point_std_mm": np.array([np.mean(t.point_std_mm) if np.isfinite(t.point_std_mm).all()
-                                  else np.nan for t in trials]),
+        "point_std_mm": np.array(
+            [
+                np.mean(t.point_std_mm) if np.isfinite(t.point_std_mm).all() else np.nan
+                for t in trials
+            ]
+        ),
     }
 
 
 # --- outputs -------------------------------------------------------------------------------------
 
 _CSV_HEAD = [
-    "solver", "label", "link", "distance_mm", "true_x", "true_y", "true_z", "true_fx", "true_fy",
-    "true_fz", "meas_fx", "meas_fy", "meas_fz", "meas_tx", "meas_ty", "meas_tz", "calc_x",
-    "calc_y", "calc_z", "calc_fx", "calc_fy", "calc_fz", "size_err_pct", "direction_err_deg",
-    "position_err_pct", "position_err_mm", "trials", "mean_abs_size_err_pct",
-    "mean_direction_err_deg", "mean_position_err_pct", "mean_position_err_mm", "link_correct_pct",
+    "solver",
+    "label",
+    "link",
+    "distance_mm",
+    "true_x",
+    "true_y",
+    "true_z",
+    "true_fx",
+    "true_fy",
+    "true_fz",
+    "meas_fx",
+    "meas_fy",
+    "meas_fz",
+    "meas_tx",
+    "meas_ty",
+    "meas_tz",
+    "calc_x",
+    "calc_y",
+    "calc_z",
+    "calc_fx",
+    "calc_fy",
+    "calc_fz",
+    "size_err_pct",
+    "direction_err_deg",
+    "position_err_pct",
+    "position_err_mm",
+    "trials",
+    "mean_abs_size_err_pct",
+    "mean_direction_err_deg",
+    "mean_position_err_pct",
+    "mean_position_err_mm",
+    "link_correct_pct",
     "mean_point_std_mm",
 ]
 
@@ -230,23 +308,42 @@ def _write_csv(path: Path, tables: dict[str, list[Trials]]) -> None:
                 row += [f"{v:.6f}" for v in ct.point] + [f"{v:.6f}" for v in ct.force]
                 row += [f"{v:.6f}" for v in t.wrench[0]]
                 row += [f"{v:.6f}" for v in t.point[0]] + [f"{v:.6f}" for v in t.force[0]]
-                row += [f"{t.size_pct[0]:.6g}", f"{t.direction_deg[0]:.6g}",
-                        f"{t.position_pct[0]:.6g}", f"{t.position_mm[0]:.6g}", len(t.size_pct)]
-                row += [f"{sm[k][i]:.6g}" for k in ("size_pct", "direction_deg", "position_pct",
-                                                    "position_mm", "link_ok_pct", "point_std_mm")]
+                row += [
+                    f"{t.size_pct[0]:.6g}",
+                    f"{t.direction_deg[0]:.6g}",
+                    f"{t.position_pct[0]:.6g}",
+                    f"{t.position_mm[0]:.6g}",
+                    len(t.size_pct),
+                ]
+                row += [
+                    f"{sm[k][i]:.6g}"
+                    for k in (
+                        "size_pct",
+                        "direction_deg",
+                        "position_pct",
+                        "position_mm",
+                        "link_ok_pct",
+                        "point_std_mm",
+                    )
+                ]
                 wr.writerow(row)
 
 
-def _plot(path: Path, x: dict[str, Array], tables: dict[str, list[Trials]], xlabel: str,
-          title: str) -> None:
+def _plot(
+    path: Path, x: dict[str, Array], tables: dict[str, list[Trials]], xlabel: str, title: str
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
-    panels = (("size_pct", "size error |ΔS| (%)"), ("direction_deg", "direction error Δθ (°)"),
-              ("position_pct", "position error ΔP (%)"), ("position_mm", "position error (mm)"))
+    panels = (
+        ("size_pct", "size error |ΔS| (%)"),
+        ("direction_deg", "direction error Δθ (°)"),
+        ("position_pct", "position error ΔP (%)"),
+        ("position_mm", "position error (mm)"),
+    )
     for ax, (key, label) in zip(axes.ravel(), panels, strict=True):
         for solver, trials in tables.items():
             ax.plot(x[solver], summary(trials)[key], marker="o", label=solver)
@@ -266,43 +363,60 @@ def trend_report(res: PaperResult) -> list[str]:
         t1 = res.exp1[solver]
         dist = np.array([t.distance_mm for t in t1])
         sm = summary(t1)
-        rho = {k: spearman(dist, sm[k]) for k in ("size_pct", "direction_deg", "position_pct",
-                                                   "position_mm")}
+        rho = {
+            k: spearman(dist, sm[k])
+            for k in ("size_pct", "direction_deg", "position_pct", "position_mm")
+        }
         grows = [k for k, v in rho.items() if v >= 0.5]
         lines.append(
             f"- Figure 8, `{solver}`: Spearman ρ(distance, error) = size {rho['size_pct']:+.2f}, "
             f"direction {rho['direction_deg']:+.2f}, position % {rho['position_pct']:+.2f}, "
             f"position mm {rho['position_mm']:+.2f}. The paper's 'errors grow with distance' "
-            + ("holds for " + ", ".join(grows) + (" and not for the others." if len(grows) < 4
-                                                   else ".") if grows else "does not hold here.")
+            + (
+                "holds for "
+                + ", ".join(grows)
+                + (" and not for the others." if len(grows) < 4 else ".")
+                if grows
+                else "does not hold here."
+            )
         )
         t2 = res.exp2[solver]
         fs = np.array([float(np.linalg.norm(t.contact.force)) for t in t2])
         s2 = summary(t2)
-        r2 = {k: spearman(fs, s2[k]) for k in ("size_pct", "direction_deg", "position_pct",
-                                                "position_mm")}
+        r2 = {
+            k: spearman(fs, s2[k])
+            for k in ("size_pct", "direction_deg", "position_pct", "position_mm")
+        }
         fall = r2["direction_deg"] <= -0.8 and r2["position_pct"] <= -0.8
         lines.append(
             f"- Figure 9, `{solver}`: ρ(force, error) = size {r2['size_pct']:+.2f}, direction "
             f"{r2['direction_deg']:+.2f}, position {r2['position_pct']:+.2f}; direction error "
             f"{s2['direction_deg'][0]:.3g}° at {fs[0]:g} N → {s2['direction_deg'][-1]:.3g}° at "
             f"{fs[-1]:g} N, position {s2['position_mm'][0]:.3g} → {s2['position_mm'][-1]:.3g} mm. "
-            + ("The paper's trend (direction and position errors fall as the force grows) holds."
-               if fall else "The paper's trend does not hold cleanly.")
+            + (
+                "The paper's trend (direction and position errors fall as the force grows) holds."
+                if fall
+                else "The paper's trend does not hold cleanly."
+            )
         )
     return lines
 
 
 def _table(trials: list[Trials], first: str) -> list[str]:
     sm = summary(trials)
-    out = [f"| {first} | link | distance (mm) | mean abs ΔS (%) | Δθ (°) | ΔP (%) | ΔP (mm) | "
-           "reported σ (mm) | right link (%) |", "|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        f"| {first} | link | distance (mm) | mean abs ΔS (%) | Δθ (°) | ΔP (%) | ΔP (mm) | "
+        "reported σ (mm) | right link (%) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for i, t in enumerate(trials):
         out.append(
-            f"| {t.contact.label} | {t.contact.link} | {t.distance_mm:.1f} | {sm['size_pct'][i]:.4f} "
+            f"| {t.contact.label} | {t.contact.link} | {t.distance_mm:.1f} | "
+            f"{sm['size_pct'][i]:.4f} "
             f"| {sm['direction_deg'][i]:.4f} | {sm['position_pct'][i]:.4f} | "
             f"{sm['position_mm'][i]:.4f} | {sm['point_std_mm'][i]:.4f} | "
-            f"{sm['link_ok_pct'][i]:.1f} |")
+            f"{sm['link_ok_pct'][i]:.1f} |"
+        )
     return out
 
 
@@ -315,7 +429,8 @@ def write_report(res: PaperResult, out_dir: Path) -> str:
     lines = [
         "# Reproduction of Leng et al. (2016), experiments 1 and 2",
         "",
-        f"The shipped paper arm (`robots/paper_arm.urdf`), pose q = (π/6, −π/6, −π/4). Synthetic data "
+        "The shipped paper arm (`robots/paper_arm.urdf`), pose q = (π/6, −π/6, −π/4). Synthetic "
+        "data "
         "computed independently of the solvers: w = (p, c × p) from the known contact, joint "
         "torques τ_k = z_kᵀ((c − o_k) × p) for the joints supporting the link.",
         "",
@@ -336,11 +451,19 @@ def write_report(res: PaperResult, out_dir: Path) -> str:
     lines += ["## Experiment 2: force swept at the farthest point", ""]
     for solver in SOLVERS:
         lines += [f"### `{solver}`", "", *_table(res.exp2[solver], "force"), ""]
-    lines += ["## Trends", "", *trend_report(res), "", "## wls against paper", "",
-              f"Experiment 1, mean position error: wls {m_wls:.4f} mm, paper {m_pap:.4f} mm "
-              f"(wls {100 * (1 - m_wls / m_pap):+.1f} % smaller; paper/wls = {m_pap / m_wls:.2f}); "
-              f"mean direction error: wls {d_wls:.4f}°, paper {d_pap:.4f}° "
-              f"(paper/wls = {d_pap / d_wls:.2f}).", ""]
+    lines += [
+        "## Trends",
+        "",
+        *trend_report(res),
+        "",
+        "## wls against paper",
+        "",
+        f"Experiment 1, mean position error: wls {m_wls:.4f} mm, paper {m_pap:.4f} mm "
+        f"(wls {100 * (1 - m_wls / m_pap):+.1f} % smaller; paper/wls = {m_pap / m_wls:.2f}); "
+        f"mean direction error: wls {d_wls:.4f}°, paper {d_pap:.4f}° "
+        f"(paper/wls = {d_pap / d_wls:.2f}).",
+        "",
+    ]
     text = "\n".join(lines)
     (out_dir / "report.md").write_text(text, encoding="utf-8")
     return text
@@ -357,12 +480,24 @@ def write_paper(res: PaperResult, out_dir: str | Path, *, plots: bool = True) ->
         files = [out / "experiment1.csv", out / "experiment2.csv", out / "report.md"]
         if plots:
             x1 = {s: np.array([t.distance_mm for t in res.exp1[s]]) for s in SOLVERS}
-            x2 = {s: np.array([float(np.linalg.norm(t.contact.force)) for t in res.exp2[s]])
-                  for s in SOLVERS}
-            _plot(out / "figure8.png", x1, res.exp1, "distance of the point from the sensor (mm)",
-                  "Figure 8: errors against the distance of the contact (100 N)")
-            _plot(out / "figure9.png", x2, res.exp2, "force (N)",
-                  "Figure 9: errors against the force, at the farthest point")
+            x2 = {
+                s: np.array([float(np.linalg.norm(t.contact.force)) for t in res.exp2[s]])
+                for s in SOLVERS
+            }
+            _plot(
+                out / "figure8.png",
+                x1,
+                res.exp1,
+                "distance of the point from the sensor (mm)",
+                "Figure 8: errors against the distance of the contact (100 N)",
+            )
+            _plot(
+                out / "figure9.png",
+                x2,
+                res.exp2,
+                "force (N)",
+                "Figure 9: errors against the force, at the farthest point",
+            )
             files += [out / "figure8.png", out / "figure9.png"]
     except OSError as err:
         raise OutputError(f"cannot write the paper reproduction to {out}: {err}.") from err

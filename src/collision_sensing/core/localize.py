@@ -1,4 +1,4 @@
-"""Contact localisation from the external wrench: the four constraints and two solvers (METHOD.md 4).
+"""Contact localisation from the external wrench: four constraints, two solvers (METHOD.md 4).
 
 `localize` takes T compensated wrench samples, each with its own arm pose, and returns a
 `ContactEstimate`. The front end is shared: line of action (force constraint), its entry points on
@@ -13,7 +13,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -22,15 +22,14 @@ from .kinematics import LinkPoses, joint_axes
 from .model import Arm
 from .surfaces import (
     ArmSurfaces,
-    _project3,
     NearPoints,
+    _project3,
     arm_surfaces,
     line_hits,
     nearest_on_link,
     nearest_to_line,
     outward_normal,
     patch_poses,
-    project_to_patch,
 )
 from .transforms import Array, cross
 from .types import ContactEstimate
@@ -46,8 +45,9 @@ DEFAULT_SIGMA_TORQUE_NM = 0.002
 TWO_SIGMA_P = 0.9544997361036416
 
 
-def default_wrench_cov(sigma_force_n: float = DEFAULT_SIGMA_FORCE_N,
-                       sigma_torque_nm: float = DEFAULT_SIGMA_TORQUE_NM) -> Array:
+def default_wrench_cov(
+    sigma_force_n: float = DEFAULT_SIGMA_FORCE_N, sigma_torque_nm: float = DEFAULT_SIGMA_TORQUE_NM
+) -> Array:
     """Diagonal sensor noise covariance (6, 6) in N², N² m² for independent per-axis noise."""
     return np.diag([sigma_force_n**2] * 3 + [sigma_torque_nm**2] * 3)
 
@@ -87,8 +87,9 @@ def _equiv_table() -> tuple[Array, Array]:
         x = radius[:, None] * np.sin(theta)
         half = radius[:, None] * np.cos(theta)
         with np.errstate(divide="ignore"):
-            inner = np.where(rho[:, None] > 0, erf(half / (np.sqrt(2.0) * np.maximum(rho[:, None],
-                                                                                      1e-300))), 1.0)
+            inner = np.where(
+                rho[:, None] > 0, erf(half / (np.sqrt(2.0) * np.maximum(rho[:, None], 1e-300))), 1.0
+            )
         dens = np.exp(-0.5 * x * x) / np.sqrt(2.0 * np.pi)
         return np.asarray((dens * inner * half * wt).sum(axis=1))
 
@@ -106,12 +107,14 @@ def equivalent_sigma(var_major: Array, var_minor: Array) -> Array:
 
     Defined so that the circle of radius 2·σ_eq about the estimate holds the truth with the 1-D
     two-sigma probability (95.45 %): σ_eq = g(ρ)·s1/2 with s1 = √var_major, ρ = √(var_minor /
-    var_major). It equals the ordinary σ for a 1-D error (ρ = 0) and is 1.243·σ for an isotropic one.
+    var_major). It equals the ordinary σ for a 1-D error (ρ = 0), and 1.243·σ for an isotropic
+    one.
     """
     rho_grid, g = _equiv_table()
     s1 = np.sqrt(var_major)
-    rho = np.sqrt(np.divide(var_minor, var_major, out=np.zeros_like(var_major),
-                            where=var_major > 0))
+    rho = np.sqrt(
+        np.divide(var_minor, var_major, out=np.zeros_like(var_major), where=var_major > 0)
+    )
     return np.asarray(0.5 * np.interp(np.clip(rho, 0.0, 1.0), rho_grid, g) * s1)
 
 
@@ -146,8 +149,6 @@ def _chi2(W: Array, w: Array, c: Array, p: Array) -> Array:
     h = np.concatenate([p, cross(c, p)], axis=1)
     rw = _apply_w(W, w - h)
     return np.asarray((rw * rw).sum(axis=1))
-
-
 
 
 # --- the two solvers -----------------------------------------------------------------------------
@@ -256,16 +257,16 @@ def _add(x: Entry, y: Entry) -> Entry:
     return x + y
 
 
-def _quad_form(Q: list[list[Entry]], cols: list[list[Entry]], r: list[Array]
-               ) -> tuple[list[list[Array]], list[Array]]:
+def _quad_form(
+    Q: list[list[Entry]], cols: list[list[Entry]], r: list[Array]
+) -> tuple[list[list[Array]], list[Array]]:
     """N = Jᵀ Q J (lower triangle) and g = Jᵀ Q r for J given by columns of 6 sparse entries."""
     n_c = len(cols)
     if all(Q[i][j] is None for i in range(6) for j in range(6) if i != j):  # diagonal Σ
         QJ = [[_mul(Q[i][i], col[i]) for i in range(6)] for col in cols]
         Qr = [_mul(Q[i][i], r[i]) for i in range(6)]
     else:
-        QJ = [[_sum6([_mul(Q[i][j], col[j]) for j in range(6)]) for i in range(6)]
-              for col in cols]
+        QJ = [[_sum6([_mul(Q[i][j], col[j]) for j in range(6)]) for i in range(6)] for col in cols]
         Qr = [_sum6([_mul(Q[i][j], r[j]) for j in range(6)]) for i in range(6)]
     zero = np.zeros_like(r[0])
     N = [[zero] * n_c for _ in range(n_c)]
@@ -273,8 +274,10 @@ def _quad_form(Q: list[list[Entry]], cols: list[list[Entry]], r: list[Array]
         for b in range(a + 1):
             v = _sum6([_mul(cols[a][i], QJ[b][i]) for i in range(6)])
             N[a][b] = zero + (0.0 if v is None else v)
-    g = [zero + (0.0 if (v := _sum6([_mul(cols[a][i], Qr[i]) for i in range(6)])) is None else v)
-         for a in range(n_c)]
+    g = [
+        zero + (0.0 if (v := _sum6([_mul(cols[a][i], Qr[i]) for i in range(6)])) is None else v)
+        for a in range(n_c)
+    ]
     return N, g
 
 
@@ -326,15 +329,19 @@ class _PatchGeom:
     def to_patch(self, c: Vec) -> Vec:
         d = [c[j] - self.p0[j] for j in range(3)]
         R = self.R
-        return (R[0][0] * d[0] + R[1][0] * d[1] + R[2][0] * d[2],
-                R[0][1] * d[0] + R[1][1] * d[1] + R[2][1] * d[2],
-                R[0][2] * d[0] + R[1][2] * d[1] + R[2][2] * d[2])
+        return (
+            R[0][0] * d[0] + R[1][0] * d[1] + R[2][0] * d[2],
+            R[0][1] * d[0] + R[1][1] * d[1] + R[2][1] * d[2],
+            R[0][2] * d[0] + R[1][2] * d[1] + R[2][2] * d[2],
+        )
 
     def rotate(self, x: Vec) -> Vec:
         R = self.R
-        return (R[0][0] * x[0] + R[0][1] * x[1] + R[0][2] * x[2],
-                R[1][0] * x[0] + R[1][1] * x[1] + R[1][2] * x[2],
-                R[2][0] * x[0] + R[2][1] * x[1] + R[2][2] * x[2])
+        return (
+            R[0][0] * x[0] + R[0][1] * x[1] + R[0][2] * x[2],
+            R[1][0] * x[0] + R[1][1] * x[1] + R[1][2] * x[2],
+            R[2][0] * x[0] + R[2][1] * x[1] + R[2][2] * x[2],
+        )
 
     def from_patch(self, x: Vec) -> Vec:
         y = self.rotate(x)
@@ -352,8 +359,9 @@ class _PatchGeom:
         return (g[0] * inv, g[1] * inv, g[2] * inv)
 
 
-def _gn_system(geo: _PatchGeom, w: list[Array], Q: list[list[Entry]], c: Vec, p: Vec
-               ) -> tuple[list[list[Array]], list[Array], Vec, Vec]:
+def _gn_system(
+    geo: _PatchGeom, w: list[Array], Q: list[list[Entry]], c: Vec, p: Vec
+) -> tuple[list[list[Array]], list[Array], Vec, Vec]:
     """Normal equations of one Gauss-Newton step at (c, p): N (5x5 lower), g (5), tangents."""
     t1, t2 = _soa_tangents(geo.normal(c))
     cp = _soa_cross(c, p)
@@ -381,9 +389,19 @@ def _q_entries(W: Array, idx: IntArray | None) -> list[list[Entry]]:
     return [[np.ascontiguousarray(Q[:, i, j]) for j in range(6)] for i in range(6)]
 
 
-def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array, patch: IntArray,
-              W: Array, *, max_iter: int = 8, tol_m: float = 1e-10, tol_rel: float = 1e-10,
-              damping: float = 1e-10) -> _Fit:
+def solve_wls(
+    surf: ArmSurfaces,
+    poses: LinkPoses,
+    wrench: Array,
+    c_start: Array,
+    patch: IntArray,
+    W: Array,
+    *,
+    max_iter: int = 8,
+    tol_m: float = 1e-10,
+    tol_rel: float = 1e-10,
+    damping: float = 1e-10,
+) -> _Fit:
     """Weighted least squares on one patch per sample, by Gauss-Newton vectorised over samples.
 
     Minimises |W (w − h(c, p))|², h = (p, c × p), over the force p and the point c on patch
@@ -408,8 +426,9 @@ def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array
         p0 = (poses.p[rows, li] if rows.size < n_t else poses.p[:, li]) + R_l @ surf.t_lp[k]
         geo = _PatchGeom(surf, int(k), R, p0)
         Wk = W if W.ndim == 2 else W[rows]
-        c, p, Nk, tk, it = _gn_group(geo, wrench[rows], Wk, c_start[rows], max_iter, tol_m,
-                                     tol_rel, damping)
+        c, p, Nk, tk, it = _gn_group(
+            geo, wrench[rows], Wk, c_start[rows], max_iter, tol_m, tol_rel, damping
+        )
         c_out[rows], p_out[rows], N_store[:, rows], t_store[:, rows] = c, p, Nk, tk
         normal[rows] = np.stack(geo.normal(_split3(c)), axis=1)
         iters = max(iters, it)
@@ -426,17 +445,38 @@ def solve_wls(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, c_start: Array
     pn = np.sqrt((p_out * p_out).sum(axis=1))
     e1, e2 = _soa_tangents(_split3(p_out / pn[:, None]))
     cpp = cov5[:, 2:, 2:]
-    q = [[sum(ea[i] * cpp[:, i, j] * eb[j] for i in range(3) for j in range(3)) / pn**2
-          for eb in (e1, e2)] for ea in (e1, e2)]
+    q = [
+        [
+            sum(ea[i] * cpp[:, i, j] * eb[j] for i in range(3) for j in range(3)) / pn**2
+            for eb in (e1, e2)
+        ]
+        for ea in (e1, e2)
+    ]
     big, small_v = _sym2_eig(q[0][0], q[0][1], q[1][1])
     dir_std = np.degrees(equivalent_sigma(big, small_v))
-    return _Fit(c_out, p_out, normal, patch, _chi2(W, wrench, c_out, p_out), point_cov,
-                point_std_mm, dir_std, iters)
+    return _Fit(
+        c_out,
+        p_out,
+        normal,
+        patch,
+        _chi2(W, wrench, c_out, p_out),
+        point_cov,
+        point_std_mm,
+        dir_std,
+        iters,
+    )
 
 
-def _gn_group(geo: _PatchGeom, wrench: Array, W: Array, c_start: Array, max_iter: int,
-              tol_m: float, tol_rel: float, damping: float
-              ) -> tuple[Array, Array, Array, Array, int]:
+def _gn_group(
+    geo: _PatchGeom,
+    wrench: Array,
+    W: Array,
+    c_start: Array,
+    max_iter: int,
+    tol_m: float,
+    tol_rel: float,
+    damping: float,
+) -> tuple[Array, Array, Array, Array, int]:
     """Gauss-Newton for the samples of one patch: point (n, 3), force (n, 3), the last normal
     matrix (15, n) (lower triangle, row-major), the last tangents (6, n), iterations used."""
     n = wrench.shape[0]
@@ -449,18 +489,27 @@ def _gn_group(geo: _PatchGeom, wrench: Array, W: Array, c_start: Array, max_iter
     g_cur, w, Q = geo, w_all, _q_entries(W, None)
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007
-        c: Vec = (c_arr[0], c_arr[1], c_arr[2]) if idx is None else (
-            c_arr[0, idx], c_arr[1, idx], c_arr[2, idx])
-        p: Vec = (p_arr[0], p_arr[1], p_arr[2]) if idx is None else (
-            p_arr[0, idx], p_arr[1, idx], p_arr[2, idx])
+        c: Vec = (
+            (c_arr[0], c_arr[1], c_arr[2])
+            if idx is None
+            else (c_arr[0, idx], c_arr[1, idx], c_arr[2, idx])
+        )
+        p: Vec = (
+            (p_arr[0], p_arr[1], p_arr[2])
+            if idx is None
+            else (p_arr[0, idx], p_arr[1, idx], p_arr[2, idx])
+        )
         N, g, t1, t2 = _gn_system(g_cur, w, Q, c, p)
         # A whisper of Marquardt damping keeps grazing contacts (force along the surface, where the
         # point's slide along the line is unobservable) solvable; it changes nothing elsewhere.
         for i in range(5):
             N[i][i] = N[i][i] * (1.0 + damping) + 1e-300
         step = _chol_solve(_chol(N), g)
-        moved = (c[0] + step[0] * t1[0] + step[1] * t2[0], c[1] + step[0] * t1[1] + step[1] * t2[1],
-                 c[2] + step[0] * t1[2] + step[1] * t2[2])
+        moved = (
+            c[0] + step[0] * t1[0] + step[1] * t2[0],
+            c[1] + step[0] * t1[1] + step[1] * t2[1],
+            c[2] + step[0] * t1[2] + step[1] * t2[2],
+        )
         c_new = g_cur.project(moved)
         dc2 = (c_new[0] - c[0]) ** 2 + (c_new[1] - c[1]) ** 2 + (c_new[2] - c[2]) ** 2
         dp2 = step[2] ** 2 + step[3] ** 2 + step[4] ** 2
@@ -482,14 +531,28 @@ def _gn_group(geo: _PatchGeom, wrench: Array, W: Array, c_start: Array, max_iter
 
 
 def _split3(v: Array) -> Vec:
-    return (np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]),
-            np.ascontiguousarray(v[:, 2]))
+    return (
+        np.ascontiguousarray(v[:, 0]),
+        np.ascontiguousarray(v[:, 1]),
+        np.ascontiguousarray(v[:, 2]),
+    )
 
 
-def solve_paper(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, link: IntArray, c_start: Array,
-                patch_start: IntArray, W: Array, *, singular_tol: float = 0.05,
-                rank_tol: float = 1e-12, dev_factor: float = 3.0, dev_floor_m: float = 1e-3,
-                normal_floor_deg: float = 5.0) -> _Fit:
+def solve_paper(
+    surf: ArmSurfaces,
+    poses: LinkPoses,
+    wrench: Array,
+    link: IntArray,
+    c_start: Array,
+    patch_start: IntArray,
+    W: Array,
+    *,
+    singular_tol: float = 0.05,
+    rank_tol: float = 1e-12,
+    dev_factor: float = 3.0,
+    dev_floor_m: float = 1e-3,
+    normal_floor_deg: float = 5.0,
+) -> _Fit:
     """The paper's compatibility solution (section 5.5, Figure 5), vectorised over samples.
 
     When the wrench is consistent (rank(M) = 5: |f·τ| <= rank_tol·|f||τ|) the entry point c_start
@@ -537,8 +600,9 @@ def solve_paper(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, link: IntArr
     ok = np.isfinite(lam) & ~np.concatenate(sing)
     pts = c0 + np.nan_to_num(lam)[:, None] * d
     Rk, pk = patch_poses(surf, big, np.where(kk >= 0, kk, 0))
-    nrm = np.einsum("tij,tj->ti", Rk, outward_normal(surf.a[np.where(kk >= 0, kk, 0)],
-                                                     _to_patch(Rk, pk, pts)))
+    nrm = np.einsum(
+        "tij,tj->ti", Rk, outward_normal(surf.a[np.where(kk >= 0, kk, 0)], _to_patch(Rk, pk, pts))
+    )
     pts = pts.reshape(6, n_t, 3).transpose(1, 0, 2)
     nrm = nrm.reshape(6, n_t, 3).transpose(1, 0, 2)
     ok = ok.reshape(6, n_t).T
@@ -571,8 +635,17 @@ def solve_paper(surf: ArmSurfaces, poses: LinkPoses, wrench: Array, link: IntArr
     R, p0 = patch_poses(surf, poses, patch)
     normal = np.einsum("tij,tj->ti", R, outward_normal(surf.a[patch], _to_patch(R, p0, c)))
     nan = np.full(n_t, np.nan)
-    return _Fit(c, p, normal, patch, _chi2(W, wrench, c, p), np.full((n_t, 3, 3), np.nan), nan,
-                nan.copy(), 1)
+    return _Fit(
+        c,
+        p,
+        normal,
+        patch,
+        _chi2(W, wrench, c, p),
+        np.full((n_t, 3, 3), np.nan),
+        nan,
+        nan.copy(),
+        1,
+    )
 
 
 # --- the front end -------------------------------------------------------------------------------
@@ -606,7 +679,8 @@ def _check(arm: Arm, poses: LinkPoses, wrench: Array, name: str, cols: int) -> A
         x = x[None]
     if x.ndim != 2 or x.shape[1] != cols or x.shape[0] != poses.R.shape[0]:
         raise LocalizationError(
-            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}), one "
+            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}), "
+            "one "
             f"row per pose of the arm above '{arm.sensor_link}'."
         )
     return x
@@ -635,7 +709,8 @@ def localize(
     cov (6, 6) or (T, 6, 6): sensor noise covariance (default: σ_f = 0.05 N, σ_τ = 0.002 N m).
     joint_torque (T, n) N m: measured external joint torques (joint effort residuals, or current
     changes × torque constants), for the model-based current-mutation test; torque_cov (n, n) N² m²
-    its noise (default (0.05 N m)² per joint). joint_jump (T, n) bool: which joints' currents jumped,
+    its noise (default (0.05 N m)² per joint). joint_jump (T, n) bool: which joints' currents
+    jumped,
     for the scale-free rule, used when joint_torque is None.
 
     Candidates are the first entry of the line of action on every link (p·n < 0, union rule); a
@@ -660,14 +735,22 @@ def localize(
     n_t = w.shape[0]
     covm = default_wrench_cov() if cov is None else np.asarray(cov, dtype=float)
     if covm.shape not in ((6, 6), (n_t, 6, 6)):
-        raise LocalizationError(f"cov has shape {covm.shape}; localize needs (6, 6) or ({n_t}, 6, 6).")
-    tq = None if joint_torque is None else _check(arm, poses, joint_torque, "joint_torque",
-                                                  arm.n_joints)
+        raise LocalizationError(
+            f"cov has shape {covm.shape}; localize needs (6, 6) or ({n_t}, 6, 6)."
+        )
+    tq = (
+        None
+        if joint_torque is None
+        else _check(arm, poses, joint_torque, "joint_torque", arm.n_joints)
+    )
     jj = None
     if joint_jump is not None:
         jj = np.asarray(joint_jump, dtype=bool).reshape(n_t, arm.n_joints)
-    qcov = (np.eye(arm.n_joints) * 0.05**2 if torque_cov is None
-            else np.asarray(torque_cov, dtype=float).reshape(arm.n_joints, arm.n_joints))
+    qcov = (
+        np.eye(arm.n_joints) * 0.05**2
+        if torque_cov is None
+        else np.asarray(torque_cov, dtype=float).reshape(arm.n_joints, arm.n_joints)
+    )
     surf = arm_surfaces(arm)
     if not surf.links:
         raise LocalizationError(
@@ -677,35 +760,58 @@ def localize(
     parts: list[ContactEstimate] = []
     for s in range(0, n_t, max(1, chunk_size)):
         sl = slice(s, min(n_t, s + chunk_size))
-        parts.append(_localize_chunk(
-            surf, LinkPoses(poses.R[sl], poses.p[sl]), w[sl],
-            covm if covm.ndim == 2 else covm[sl], solver,
-            None if tq is None else tq[sl], qcov, None if jj is None else jj[sl],
-            torque_margin, min_force_n, miss_sigma, max_iter))
+        parts.append(
+            _localize_chunk(
+                surf,
+                LinkPoses(poses.R[sl], poses.p[sl]),
+                w[sl],
+                covm if covm.ndim == 2 else covm[sl],
+                solver,
+                None if tq is None else tq[sl],
+                qcov,
+                None if jj is None else jj[sl],
+                torque_margin,
+                min_force_n,
+                miss_sigma,
+                max_iter,
+            )
+        )
     if len(parts) == 1:
         return parts[0]
     return _concat(parts, solver)
 
 
 def _concat(parts: list[ContactEstimate], solver: str) -> ContactEstimate:
-    names = ("valid", "link", "point", "force", "normal", "point_std_mm", "direction_std_deg",
-             "residual", "ambiguous", "point_cov", "consistency_nm", "candidate_point",
-             "candidate_score", "near_miss")
+    names = (
+        "valid",
+        "link",
+        "point",
+        "force",
+        "normal",
+        "point_std_mm",
+        "direction_std_deg",
+        "residual",
+        "ambiguous",
+        "point_cov",
+        "consistency_nm",
+        "candidate_point",
+        "candidate_score",
+        "near_miss",
+    )
     vals = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
     return ContactEstimate(**vals, solver=solver)
 
 
-def _torque_chi2(arm: Arm, surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array,
-                 tq: Array, qcov: Array) -> Array:
+def _torque_chi2(
+    arm: Arm, surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, tq: Array, qcov: Array
+) -> Array:
     """(T, L) chi-square of the measured joint torques against a contact on each link (inf for
     links without surface): S_l = torque_cov + D_l G Σ Gᵀ D_l, D_l the link's support mask."""
     n_t, n_l, n_j = w.shape[0], len(arm.link_names), arm.n_joints
     mask = support_mask(arm)
     m, G = predicted_joint_torques(arm, poses, w)
-    if covm.ndim == 2:  # one GEMM for G Σ, then the small batched product
-        GS = (G.reshape(-1, 6) @ covm).reshape(G.shape)
-    else:
-        GS = G @ covm
+    # one GEMM for G Σ when Σ is shared, then the small batched product
+    GS = (G.reshape(-1, 6) @ covm).reshape(G.shape) if covm.ndim == 2 else G @ covm
     P = GS @ G.transpose(0, 2, 1)  # (T, n, n)
     out = np.full((n_t, n_l), np.inf)
     for li in surf.links:
@@ -738,9 +844,20 @@ def _expand(near: NearPoints, sub: IntArray, n_t: int) -> NearPoints:
     return NearPoints(point, patch, dist)
 
 
-def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, solver: str,
-                    tq: Array | None, qcov: Array, jj: BoolArray | None, torque_margin: float,
-                    min_force_n: float, miss_sigma: float, max_iter: int) -> ContactEstimate:
+def _localize_chunk(
+    surf: ArmSurfaces,
+    poses: LinkPoses,
+    w: Array,
+    covm: Array,
+    solver: str,
+    tq: Array | None,
+    qcov: Array,
+    jj: BoolArray | None,
+    torque_margin: float,
+    min_force_n: float,
+    miss_sigma: float,
+    max_iter: int,
+) -> ContactEstimate:
     arm = surf.arm
     n_t, n_l = w.shape[0], len(arm.link_names)
     rows = np.arange(n_t)
@@ -767,7 +884,7 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     # the line's position noise there (δc⊥ ≈ (δτ − c × δf)/|f|). Looked for where the line meets
     # nothing, or where joint information prefers a link the line missed.
     missed = has_link[None, :] & ~hit
-    need = ~hit.any(axis=1)
+    need: BoolArray = np.asarray(~hit.any(axis=1))
     if chi_all is not None:
         best_hit = np.where(hit, chi_all, np.inf).min(axis=1)
         best_miss = np.where(missed, chi_all, np.inf).min(axis=1)
@@ -778,8 +895,9 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
     near_from = np.zeros((n_t, n_l), dtype=bool)
     sub = np.flatnonzero(need)
     if sub.size:
-        near = _expand(nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub],
-                                       d[sub]), sub, n_t)
+        near = _expand(
+            nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub], d[sub]), sub, n_t
+        )
         cov2 = covm if covm.ndim == 3 else covm[None]
         tr_f = np.trace(cov2[:, :3, :3], axis1=1, axis2=2)
         tr_t = np.trace(cov2[:, 3:, 3:], axis1=1, axis2=2)
@@ -827,8 +945,9 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
         best = sc.min(axis=1)
         ties = (sc == best[:, None]) & np.isfinite(sc)
         # first along the force among the best-scoring links
-        chosen = np.where(np.isfinite(best),
-                          np.argmin(np.where(ties, along, np.inf), axis=1), first)
+        chosen = np.where(
+            np.isfinite(best), np.argmin(np.where(ties, along, np.inf), axis=1), first
+        )
         ambiguous = ~np.isfinite(best) | (ties.sum(axis=1) > 1)
     ambiguous = ambiguous | (hits.count[rows, chosen] > 1)
 
@@ -850,12 +969,19 @@ def _localize_chunk(surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, 
             fit = solve_wls(surf, pv, w[sel], c_start[sel], patch[sel], Wv, max_iter=max_iter)
         else:
             fit = solve_paper(surf, pv, w[sel], chosen[sel], c_start[sel], patch[sel], Wv)
-        point[sel], force[sel], normal[sel], point_cov[sel] = (fit.point, fit.force, fit.normal,
-                                                               fit.point_cov)
-        point_std[sel], dir_std[sel], chi2[sel] = (fit.point_std_mm, fit.direction_std_deg,
-                                                   fit.chi2)
+        point[sel], force[sel], normal[sel], point_cov[sel] = (
+            fit.point,
+            fit.force,
+            fit.normal,
+            fit.point_cov,
+        )
+        point_std[sel], dir_std[sel], chi2[sel] = (
+            fit.point_std_mm,
+            fit.direction_std_deg,
+            fit.chi2,
+        )
     return ContactEstimate(
-        valid=valid,
+        valid=cast(Array, valid),
         link=np.where(valid, chosen, -1),
         point=point,
         force=force,

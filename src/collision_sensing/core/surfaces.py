@@ -5,7 +5,8 @@ frame with ``A² = diag(a)``, ``a = (1/α², 1/β², 1/γ²)`` (an infinite semi
 sphere ``a = (1, 1, 1)/r²``, cylinder ``(1, 1, 0)/r²``, the plane pair ``x = ±h`` ``(1/h², 0, 0)``),
 plus bounds (a box ``lo <= x <= hi`` and a radial bound ``x² + y² <= rad²``). The outward normal is
 ``A² x / |A² x|`` (eq. 11). A URDF sphere is one patch, a cylinder is its lateral patch plus (with
-caps) the plane pair of its two ends, a box is three plane pairs. A link's surface is the boundary of
+caps) the plane pair of its two ends, a box is three plane pairs. A link's surface is the boundary
+of
 the union of its primitives: a patch point strictly inside another primitive of the same link is not
 surface. Everything is vectorised over samples T, patches K and links L.
 """
@@ -50,7 +51,8 @@ class ArmSurfaces:
     ``lo``/``hi`` (K, 3) m, ``rad2`` (K,) m², ``area`` (K,) m² (of the bounded patch, before the
     union rule). Primitives m = 0..M-1 (solids, for the union rule): ``prim_link`` (M,),
     ``R_lm``/``t_lm`` their frames in the link, ``solid_a`` (M, 3, 3) rows of quadric constraints
-    (``Σ a x² < 1`` each, zero rows always hold), ``solid_lo``/``solid_hi`` (M, 3) half-space bounds.
+    (``Σ a x² < 1`` each, zero rows always hold), ``solid_lo``/``solid_hi`` (M, 3) half-space
+    bounds.
     ``pairs``: (patch k, primitive m) of the same link with m not k's own primitive.
     ``links``: the arm link indices that carry at least one patch, ascending.
     """
@@ -84,19 +86,27 @@ class ArmSurfaces:
 def sphere_quadric(radius: float, hemisphere: bool = False) -> Quadric:
     """A sphere of `radius` m about the origin; `hemisphere` keeps only z >= 0."""
     inf = np.inf
-    return Quadric(np.full(3, 1.0 / radius**2), np.array([-inf, -inf, 0.0 if hemisphere else -inf]),
-                   np.full(3, inf))
+    return Quadric(
+        np.full(3, 1.0 / radius**2),
+        np.array([-inf, -inf, 0.0 if hemisphere else -inf]),
+        np.full(3, inf),
+    )
 
 
 def cylinder_quadric(radius: float, length: float) -> Quadric:
     """The lateral surface of a cylinder about z, |z| <= length/2 (γ → ∞ limit of the ellipsoid)."""
     h = length / 2.0
-    return Quadric(np.array([1.0, 1.0, 0.0]) / radius**2, np.array([-np.inf, -np.inf, -h]),
-                   np.array([np.inf, np.inf, h]))
+    return Quadric(
+        np.array([1.0, 1.0, 0.0]) / radius**2,
+        np.array([-np.inf, -np.inf, -h]),
+        np.array([np.inf, np.inf, h]),
+    )
 
 
-def plane_pair_quadric(axis: int, half: float, lo: Array, hi: Array, rad2: float = np.inf) -> Quadric:
-    """The two planes x_axis = ±half (the plane limit of the ellipsoid), bounded by lo/hi and rad2."""
+def plane_pair_quadric(
+    axis: int, half: float, lo: Array, hi: Array, rad2: float = np.inf
+) -> Quadric:
+    """The two planes x_axis = ±half (the ellipsoid's plane limit), bounded by lo/hi and rad2."""
     a = np.zeros(3)
     a[axis] = 1.0 / half**2
     return Quadric(a, np.asarray(lo, float), np.asarray(hi, float), rad2)
@@ -135,7 +145,7 @@ def _patch_area(prim: Primitive, q: Quadric) -> float:
 
 
 def _solid(prim: Primitive) -> tuple[Array, Array, Array]:
-    """Constraint rows (3, 3) and half-space bounds (3,), (3,) describing the primitive's interior."""
+    """Constraint rows (3, 3) and half-space bounds (3,), (3,): the primitive's interior."""
     rows = np.zeros((3, 3))
     lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
     if prim.kind == "sphere":
@@ -179,7 +189,10 @@ def arm_surfaces(arm: Arm) -> ArmSurfaces:
             area.append(_patch_area(prim, q))
     solids = [_solid(p) for p in prims]
     pairs = tuple(
-        (k, m) for k in range(len(pl)) for m in range(len(prims)) if prim_link[m] == pl[k] and m != pp[k]
+        (k, m)
+        for k in range(len(pl))
+        for m in range(len(prims))
+        if prim_link[m] == pl[k] and m != pp[k]
     )
     surf = ArmSurfaces(
         arm=arm,
@@ -212,11 +225,11 @@ def arm_surfaces(arm: Arm) -> ArmSurfaces:
 def outward_normal(a: Array, x: Array) -> Array:
     """Unit outward normal A²x/|A²x| (eq. 11) at patch-frame points x (..., 3); a broadcasts."""
     g = a * x
-    return g / np.linalg.norm(g, axis=-1, keepdims=True)
+    return np.asarray(g / np.linalg.norm(g, axis=-1, keepdims=True))
 
 
 def in_bounds(x: Array, lo: Array, hi: Array, rad2: Array, tol: float = BOUND_TOL_M) -> BoolArray:
-    """Whether patch-frame points x (..., 3) satisfy their patch bounds (lo, hi (..., 3), rad2 (...))."""
+    """Whether patch-frame points x (..., 3) satisfy their bounds (lo, hi (..., 3), rad2 (...))."""
     box = ((x >= lo - tol) & (x <= hi + tol)).all(axis=-1)
     r2 = x[..., 0] ** 2 + x[..., 1] ** 2
     return np.asarray(box & (r2 <= rad2 + 2.0 * tol * np.sqrt(np.minimum(rad2, 1e300)) + tol**2))
@@ -244,7 +257,7 @@ def clamp(x: Array, lo: Array, hi: Array, rad2: Array) -> Array:
 
 
 def project_to_patch(a: Array, lo: Array, hi: Array, rad2: Array, x: Array) -> Array:
-    """A point of the bounded patch near x (..., 3): retract, clamp into the bounds, retract again."""
+    """A point of the bounded patch near x (..., 3): retract, clamp into the bounds, retract."""
     return retract(a, clamp(retract(a, x), lo, hi, rad2))
 
 
@@ -259,7 +272,7 @@ def line_quadric_roots(a: Array, c0: Array, d: Array) -> tuple[Array, Array, Arr
     B = (a * c0 * d).sum(axis=-1)
     C = (a * c0 * c0).sum(axis=-1) - 1.0
     disc = B * B - A * C
-    ok = (disc >= 0.0) & (A > 1e-300 * np.maximum(1.0, np.abs(B)))
+    ok = (disc >= 0.0) & (1e-300 * np.maximum(1.0, np.abs(B)) < A)
     sq = np.sqrt(np.where(ok, disc, 0.0))
     q = -(B + np.where(B >= 0.0, sq, -sq))
     safe_q = np.where(np.abs(q) > 0.0, q, 1.0)
@@ -280,12 +293,16 @@ Vec3 = tuple[Array, Array, Array]
 
 
 def _split(v: Array) -> Vec3:
-    return (np.ascontiguousarray(v[..., 0]), np.ascontiguousarray(v[..., 1]),
-            np.ascontiguousarray(v[..., 2]))
+    return (
+        np.ascontiguousarray(v[..., 0]),
+        np.ascontiguousarray(v[..., 1]),
+        np.ascontiguousarray(v[..., 2]),
+    )
 
 
-def _in_link(poses: LinkPoses, li: int, x_S: Array, v_S: Array | None = None
-             ) -> tuple[Vec3, Vec3 | None]:
+def _in_link(
+    poses: LinkPoses, li: int, x_S: Array, v_S: Array | None = None
+) -> tuple[Vec3, Vec3 | None]:
     """Points x_S (T, 3) (and directions v_S) of S in link li's frame, as SoA triples."""
     R = poses.R[:, li]
     x = _split(np.einsum("tji,tj->ti", R, x_S - poses.p[:, li]))
@@ -296,12 +313,15 @@ def _in_link(poses: LinkPoses, li: int, x_S: Array, v_S: Array | None = None
 
 def _affine(R: Array, t: Array, x: Vec3) -> Vec3:
     """R x + t for a constant R (3, 3), t (3,) and SoA points x."""
-    return tuple(R[i, 0] * x[0] + R[i, 1] * x[1] + R[i, 2] * x[2] + t[i]  # type: ignore[return-value]
-                 for i in range(3))
+    return tuple(
+        R[i, 0] * x[0] + R[i, 1] * x[1] + R[i, 2] * x[2] + t[i]
+        for i in range(3)
+    )
 
 
-def _into_patch(surf: ArmSurfaces, k: int, x_link: Vec3, v_link: Vec3 | None = None
-                ) -> tuple[Vec3, Vec3 | None]:
+def _into_patch(
+    surf: ArmSurfaces, k: int, x_link: Vec3, v_link: Vec3 | None = None
+) -> tuple[Vec3, Vec3 | None]:
     RT = surf.R_lp[k].T
     x = _affine(RT, -RT @ surf.t_lp[k], x_link)
     return x, None if v_link is None else _affine(RT, np.zeros(3), v_link)
@@ -323,8 +343,10 @@ def _retract3(a: Array, x: Vec3) -> Vec3:
 
 
 def _clamp3(lo: Array, hi: Array, rad2: float, x: Vec3) -> Vec3:
-    y = [np.clip(x[i], lo[i], hi[i]) if (np.isfinite(lo[i]) or np.isfinite(hi[i])) else x[i]
-         for i in range(3)]
+    y = [
+        np.clip(x[i], lo[i], hi[i]) if (np.isfinite(lo[i]) or np.isfinite(hi[i])) else x[i]
+        for i in range(3)
+    ]
     if np.isfinite(rad2):
         r2 = y[0] * y[0] + y[1] * y[1]
         sc = np.sqrt(np.minimum(1.0, rad2 / np.maximum(r2, 1e-300)))
@@ -379,7 +401,7 @@ def inside_other(surf: ArmSurfaces, k: int, x_patch: Array, tol: float = INSIDE_
     return _inside_others(surf, k, _split(flat), tol).reshape(shape)
 
 
-def _roots3(a: Array, c: Vec3, d: Vec3) -> tuple[Array, Array, Array, Array, Array]:
+def _roots3(a: Array, c: Vec3, d: Vec3) -> tuple[Array, Array, BoolArray, Array, Array]:
     """Roots λ₁ <= λ₂ of Σ a (c + λ d)² = 1, ok, and the quadratic's A and B (SoA, constant a)."""
     A = _qsum(a, d, d)
     B = _qsum(a, c, d)
@@ -406,8 +428,9 @@ class LineHits:
     count: IntArray
 
 
-def line_hits(surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array,
-              normal_tol: float = 0.0) -> LineHits:
+def line_hits(
+    surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array, normal_tol: float = 0.0
+) -> LineHits:
     """Entry points of lines c0_S + λ d_S (T, 3) m, unit d_S, in S, on every link's surface.
 
     In each patch's frame the line meets the quadric where a quadratic in λ vanishes. A root is an
@@ -453,8 +476,9 @@ class NearPoints:
     dist: Array
 
 
-def nearest_to_line(surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array,
-                    max_cos: float = 0.5) -> NearPoints:
+def nearest_to_line(
+    surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array, max_cos: float = 0.5
+) -> NearPoints:
     """Per link, a point of its bounded surface close to the line c0_S + λ d_S (T, 3), unit d_S.
 
     For each patch the candidates are its line roots, or where the line comes closest to the
@@ -482,8 +506,7 @@ def nearest_to_line(surf: ArmSurfaces, poses: LinkPoses, c0_S: Array, d_S: Array
                 y = _project3(surf, kk, (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2]))
                 rel = (y[0] - c[0], y[1] - c[1], y[2] - c[2])
                 al = rel[0] * d[0] + rel[1] * d[1] + rel[2] * d[2]
-                dist = np.sqrt(np.maximum(
-                    rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2 - al * al, 0.0))
+                dist = np.sqrt(np.maximum(rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2 - al * al, 0.0))
                 g2 = _qsum(a * a, y, y)
                 dn = _qsum(a, d, y) / np.sqrt(np.where(g2 > 0, g2, 1.0))
                 dist = np.where(dn <= max_cos, dist, np.inf)
@@ -507,8 +530,9 @@ def patch_poses(surf: ArmSurfaces, poses: LinkPoses, patch: IntArray) -> tuple[A
     return R, p
 
 
-def nearest_on_link(surf: ArmSurfaces, poses: LinkPoses, x_S: Array, link: IntArray
-                    ) -> tuple[Array, IntArray]:
+def nearest_on_link(
+    surf: ArmSurfaces, poses: LinkPoses, x_S: Array, link: IntArray
+) -> tuple[Array, IntArray]:
     """The point of link `link[t]`'s bounded surface nearest x_S (T, 3) m (union rule not applied).
 
     Returns the point (T, 3) m in S and its patch (T,) (-1 and NaN when the link has no surface).
@@ -539,8 +563,9 @@ def nearest_on_link(surf: ArmSurfaces, poses: LinkPoses, x_S: Array, link: IntAr
 # --- sampling, for tests and experiments ---------------------------------------------------------
 
 
-def sample_surface(surf: ArmSurfaces, n: int, rng: np.random.Generator,
-                   links: tuple[int, ...] | None = None) -> tuple[IntArray, IntArray, Array, Array]:
+def sample_surface(
+    surf: ArmSurfaces, n: int, rng: np.random.Generator, links: tuple[int, ...] | None = None
+) -> tuple[IntArray, IntArray, Array, Array]:
     """n points uniformly (by area) on the union surface of the given links (default: all).
 
     Returns link (n,), patch (n,), the point (n, 3) m and its outward unit normal (n, 3), both in
@@ -579,7 +604,7 @@ def sample_surface(surf: ArmSurfaces, n: int, rng: np.random.Generator,
 
 
 def _sample_patch_points(surf: ArmSurfaces, k: IntArray, rng: np.random.Generator) -> Array:
-    """One uniform point on each bounded patch k (m,), in the patch frame (URDF patch types only)."""
+    """One uniform point on each bounded patch k (m,), in the patch frame (URDF patch types)."""
     m = k.shape[0]
     a, lo, hi, rad2 = surf.a[k], surf.lo[k], surf.hi[k], surf.rad2[k]
     x = np.zeros((m, 3))

@@ -76,18 +76,18 @@ class ContactEstimate:
     direction_std_deg: Array
     residual: Array
     ambiguous: Array
-    # Added by the localisation core (issue 3); optional so that other producers need not fill them.
-    #: (T, 3, 3) m² covariance of the point (rank 2, in the surface's tangent plane); NaN for `paper`.
+    # Added by the localisation core (issue 3), optional so that other producers need not fill them.
+    #: (T, 3, 3) m² covariance of the point (rank 2, in the tangent plane); NaN for `paper`.
     point_cov: Array | None = None
     #: (T,) N m, |f·τ|/|f|: how far the wrench is from a single point contact (0 for an exact one).
     consistency_nm: Array | None = None
     #: (T, L, 3) m in S: the entry point of the line of action on every link (NaN: none), the
     #: candidates the current-mutation constraint chose among; L = len(Arm.link_names).
     candidate_point: Array | None = None
-    #: (T, L) joint-torque misfit (chi-square) of each candidate link; NaN without torques/candidate.
+    #: (T, L) joint-torque misfit (chi-square) of each candidate link; NaN where not scored.
     candidate_score: Array | None = None
-    #: (T,) bool: the line of action met no surface; the point is the surface point nearest it.
-    near_miss: Array | None = None
+    #: (T,) bool: the line of action missed the chosen link; the start was its nearest point.
+    near_miss: IntArray | None = None
     #: which solver produced the estimate: "wls" or "paper".
     solver: str = ""
 
