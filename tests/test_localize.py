@@ -113,6 +113,8 @@ BOXES_AND_SPHERES = """<?xml version="1.0"?>
     <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
   </joint>
   <link name="a">
+    <inertial><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
     <collision><origin xyz="0 0 0.1"/><geometry><box size="0.08 0.08 0.2"/></geometry></collision>
     <collision><origin xyz="0 0 0.2"/><geometry><sphere radius="0.06"/></geometry></collision>
   </link>
@@ -120,6 +122,8 @@ BOXES_AND_SPHERES = """<?xml version="1.0"?>
     <origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
   </joint>
   <link name="b">
+    <inertial><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
     <collision><origin xyz="0.15 0 0" rpy="0.3 0 0"/>
       <geometry><box size="0.3 0.06 0.05"/></geometry>
     </collision>
@@ -129,6 +133,8 @@ BOXES_AND_SPHERES = """<?xml version="1.0"?>
     <origin xyz="0.3 0 0"/><axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
   </joint>
   <link name="c">
+    <inertial><mass value="1"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
     <collision><origin xyz="0.08 0 0"/><geometry><box size="0.16 0.04 0.04"/></geometry></collision>
     <collision><origin xyz="0.17 0 0.02"/><geometry><sphere radius="0.035"/></geometry></collision>
   </link>

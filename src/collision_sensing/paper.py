@@ -451,7 +451,21 @@ def write_report(res: PaperResult, out_dir: Path) -> str:
     lines += ["## Experiment 2: force swept at the farthest point", ""]
     for solver in SOLVERS:
         lines += [f"### `{solver}`", "", *_table(res.exp2[solver], "force"), ""]
+    sm_w = summary(res.exp1["wls"])
+    far = res.exp1["wls"][-1]
+    lever = far.distance_mm / 1000.0 * res.noise_force_n / FORCE_N * 1000.0
     lines += [
+        "## What the noise allows",
+        "",
+        "The wls covariance predicts an equivalent 1-sigma of "
+        f"{sm_w['point_std_mm'].mean():.3f} mm "
+        f"on average over experiment 1 (the circle of radius 2σ holds the truth with 95.45 %), "
+        f"and the observed mean error is {sm_w['position_mm'].mean():.3f} mm. The dominant term "
+        "is the force noise acting at the lever arm of the contact: at the farthest point "
+        f"|c|·σ_f/|f| = {lever:.3f} mm, against σ_τ/|f| = "
+        f"{res.noise_torque_nm / FORCE_N * 1000.0:.3f} mm from the torque noise, which is why "
+        "the error in millimetres grows with the distance from the sensor.",
+        "",
         "## Trends",
         "",
         *trend_report(res),
