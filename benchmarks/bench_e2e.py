@@ -1,0 +1,84 @@
+"""End to end: `cs localize` on a simulated 600 s, 1 kHz log, phase by phase, against the decode floor.
+
+The log is the paper arm in smooth motion with a collision every 1.2 s (`cs simulate --scenario
+moving --duration 600`), F/T at 1 kHz and joints and currents at 500 Hz, in MCAP with zstd chunks.
+The floor (read the file and decompress every chunk) is measured in the same run.
+
+Run: PYTHONPATH=src python benchmarks/bench_e2e.py [--seconds 600] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_read import floor  # noqa: E402
+
+from collision_sensing.config import load_arm, settings_from_toml  # noqa: E402
+from collision_sensing.core.pipeline import run  # noqa: E402
+from collision_sensing.evaluate import evaluate  # noqa: E402
+from collision_sensing.io.open import open_log  # noqa: E402
+from collision_sensing.io.tables import read_events_csv, write_events_csv  # noqa: E402
+from collision_sensing.io.writer import write_annotated  # noqa: E402
+from collision_sensing.robots import builtin_urdf  # noqa: E402
+from collision_sensing.sim.simulate import simulate, write_simulation  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=600.0)
+    ap.add_argument("--keep", type=Path, default=None, help="write the log here and keep it")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    tmp = Path(args.keep or tempfile.mkdtemp())
+    tmp.mkdir(parents=True, exist_ok=True)
+    log = tmp / "e2e.mcap"
+    if not log.exists():
+        t0 = time.perf_counter()
+        sim = simulate("moving", urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=9,
+                       duration_s=args.seconds)
+        write_simulation(sim, log)
+        print(f"simulated {args.seconds:.0f} s in {time.perf_counter() - t0:.1f} s "
+              f"({log.stat().st_size / 1e6:.1f} MB)")
+
+    t_floor = min(_timed(lambda: floor(log))[0] for _ in range(2))
+    t_read, rec = _timed(lambda: open_log(log))
+    s = settings_from_toml(tmp / "e2e.toml")
+    arm = load_arm(urdf_path=None, robot=None, urdf_text=rec.urdf, sensor_frame=rec.ft_frame,
+                   origin=str(log))
+    run(rec, arm, s)  # warm-up: compiled kernels, caches
+    t_run, res = _timed(lambda: run(rec, arm, s))
+    out = tmp / "e2e.annotated.mcap"
+    t_write, _ = _timed(lambda: write_annotated(log, out, ext_t_ns=res.aligned.t_ns,
+                                                ext_wrench=res.external, frame=arm.sensor_link,
+                                                events=res.events))
+    t_csv, _ = _timed(lambda: write_events_csv(tmp / "e2e.csv", res.events))
+    n = rec.n_ft
+    rows = [("floor: read + decompress", t_floor), ("read (open_log)", t_read)]
+    rows += [(f"  {k}", v) for k, v in res.timings.items() if k != "total"]
+    rows += [("pipeline (align..localise)", t_run), ("write annotated MCAP", t_write),
+             ("write events CSV", t_csv)]
+    total = t_read + t_run + t_write + t_csv
+    print(f"\ncs localize, {n:,} F/T samples ({rec.duration_s:.0f} s), {len(res.events)} events")
+    print(f"{'phase':<30}{'time [s]':>10}{'µs/sample':>11}{'× floor':>9}")
+    for name, t in rows:
+        print(f"{name:<30}{t:>10.3f}{t / n * 1e6:>11.2f}{t / t_floor:>9.2f}")
+    print(f"{'end to end':<30}{total:>10.3f}{total / n * 1e6:>11.2f}{total / t_floor:>9.2f}")
+    ev = evaluate(res.events, read_events_csv(tmp / "e2e.truth.csv"))
+    print(f"found {len(ev.matches)}, missed {len(ev.missed)}, invented {len(ev.invented)}")
+
+
+def _timed(fn):  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+if __name__ == "__main__":
+    main()
