@@ -213,14 +213,48 @@ def test_corrupt_chunk_in_the_middle_stops_there_with_a_warning(tmp_path: Path) 
     np.testing.assert_array_equal(rec.ft_t_ns, kw["ft_t_ns"][: rec.n_ft])
 
 
-def test_truncated_ros1_bag_is_a_one_line_error(tmp_path: Path) -> None:
-    full = write_log(tmp_path / "x.bag", "ros1", **_arrays(2000))
-    data = full.read_bytes()
+@pytest.mark.parametrize("compression", ["lz4", "bz2", "none"])
+def test_truncated_ros1_bag_is_read_to_its_last_complete_chunk(
+    tmp_path: Path, compression: str
+) -> None:
+    from rosbags.rosbag1 import Reader
+
+    kw = _arrays(6000)
+    full = write_log(tmp_path / "x.bag", "ros1", chunk_size=40_000, compression=compression, **kw)
+    np.testing.assert_array_equal(open_log(full).wrench, kw["wrench"])  # the whole bag first
+    size = full.stat().st_size
+    cut_at = int(size * 0.6)
+    with Reader(full) as r:  # truth from the intact bag's own index
+        ft = next(c.id for c in r.connections if c.topic == "/ft_sensor")
+        whole = [
+            ci
+            for ci in r.chunk_infos
+            if r.chunks[ci.pos].datapos + r.chunks[ci.pos].datasize <= cut_at
+        ]
+        k = sum(ci.connection_counts.get(ft, 0) for ci in whole)
+    assert 0 < k < 6000
     cut = tmp_path / "cut.bag"
-    cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(LogReadError, match=r"cut\.bag") as err:
-        open_log(cut)
-    assert "\n" not in str(err.value)
+    cut.write_bytes(full.read_bytes()[:cut_at])
+    with pytest.warns(LogWarning, match=r"cut off after byte \d+ of \d+: read \d+ complete chunk"):
+        rec = open_log(cut)
+    np.testing.assert_array_equal(rec.ft_t_ns, kw["ft_t_ns"][:k])
+    np.testing.assert_array_equal(rec.wrench, kw["wrench"][:k])
+
+
+def test_unindexed_ros1_bag_is_streamed(tmp_path: Path) -> None:
+    """A bag whose writer never wrote the index (index_pos = 0): read by streaming, with a note."""
+    kw = _arrays(3000)
+    full = write_log(tmp_path / "x.bag", "ros1", chunk_size=40_000, **kw)
+    data = bytearray(full.read_bytes())
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    index_pos = struct.unpack_from("<Q", data, at)[0]
+    data[at : at + 8] = bytes(8)
+    unindexed = tmp_path / "unindexed.bag"
+    unindexed.write_bytes(bytes(data[:index_pos]))
+    with pytest.warns(LogWarning, match="no index section"):
+        rec = open_log(unindexed)
+    np.testing.assert_array_equal(rec.wrench, kw["wrench"])
+    np.testing.assert_array_equal(rec.joint_position, kw["joint_position"])
 
 
 def test_no_ft_channel_names_what_the_log_has(tmp_path: Path) -> None:

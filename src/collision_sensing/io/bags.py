@@ -1,8 +1,7 @@
-"""ROS 2 sqlite3 storage and ROS 1 bags: list channels, and feed payload batches to decoders.
+"""ROS 2 bags: metadata.yaml, and sqlite3 storage listed and fed to decoders in batches.
 
 sqlite3 rows are fetched a few thousand at a time and joined into one buffer per batch, so the
-fixed-layout decoders work on them as on an MCAP chunk. ROS 1 bags go through rosbags' reader
-(raw bytes only; no per-message deserialisation unless a payload needs the fallback).
+fixed-layout decoders work on them as on an MCAP chunk. (ROS 1 bags: `ros1_bulk`.)
 """
 
 from __future__ import annotations
@@ -155,81 +154,7 @@ def bag2_files(bag: Path) -> tuple[list[Path], str, str]:
     return files, str(info.get("storage_identifier", "")), comp
 
 
-# --------------------------------------------------------------------------- ROS 1
-
-
-def _ros1_reader(path: Path) -> Any:
-    from rosbags.rosbag1 import Reader
-    from rosbags.rosbag1.reader import ReaderError
-
-    reader = Reader(path)
-    try:
-        reader.open()
-    except ReaderError as err:
-        hint = (
-            " (a recording cut off before its index? run `rosbag reindex`)"
-            if "index" in str(err).lower()
-            else ""
-        )
-        raise LogReadError(f"Could not read ROS 1 bag {path}: {err}{hint}") from err
-    except Exception as err:  # struct.error, KeyError, lz4/bz2 errors on a damaged bag
-        raise LogReadError(
-            f"Could not read ROS 1 bag {path}: {type(err).__name__}: {err}."
-        ) from err
-    return reader
-
-
-def ros1_channels(path: Path) -> list[ChannelInfo]:
-    """Connections of a ROS 1 bag as channels (counts and spans from its index)."""
-    reader = _ros1_reader(path)
-    try:
-        out = []
-        for conn in reader.connections:
-            idx = reader.indexes.get(conn.id, [])
-            info = ChannelInfo(conn.topic, conn.msgtype, "ros1", "ros1msg", ids={conn.id})
-            if idx:
-                info.note_times(len(idx), int(idx[0].time), int(idx[-1].time))
-            out.append(info)
-        return out
-    finally:
-        reader.close()
-
-
-def ros1_decode(path: Path, decoders: Mapping[str, Decoder]) -> list[str]:
-    """Feed the decoders' topics of a ROS 1 bag to them; returns notes on damage."""
-    from rosbags.rosbag1.reader import ReaderError
-
-    notes: list[str] = []
-    reader = _ros1_reader(path)
-    try:
-        conns = [c for c in reader.connections if c.topic in decoders]
-        for dec in decoders.values():
-            dec.expected = max(
-                dec.expected,
-                sum(len(reader.indexes.get(c.id, [])) for c in conns if c.topic == dec.topic),
-            )
-        batches: dict[str, list[bytes]] = {t: [] for t in decoders}
-        n = 0
-        try:
-            for conn, _t, data in reader.messages(connections=conns):
-                b = batches[conn.topic]
-                b.append(data)
-                n += 1
-                if len(b) >= BATCH:
-                    decoders[conn.topic].add(*_join(b))
-                    b.clear()
-        except (ReaderError, AssertionError, OSError, EOFError, ValueError) as err:
-            notes.append(f"{path} is damaged after {n} messages ({err}); used those.")
-        except Exception as err:  # lz4 / bz2 errors inside a damaged chunk
-            notes.append(
-                f"{path} is damaged after {n} messages ({type(err).__name__}); used those."
-            )
-        for topic, b in batches.items():
-            if b:
-                decoders[topic].add(*_join(b))
-    finally:
-        reader.close()
-    return notes
+# --------------------------------------------------------------------------- format sniffing
 
 
 def is_ros1(head: bytes) -> bool:

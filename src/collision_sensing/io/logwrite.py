@@ -66,7 +66,9 @@ def write_log(
     in the messages); current_t_ns (Tc,), current_names (m,), current (Tc, m) A written as the
     `effort` of a JointState; urdf written once on /robot_description at the first stamp.
     topics overrides the default topic per role ("ft", "joints", "currents",
-    "robot_description"). chunk_size / compression ("zstd", "lz4", "none") apply to MCAP.
+    "robot_description"). chunk_size and compression ("zstd", "lz4", "none") apply to MCAP; a ROS 1
+    bag takes chunk_size and "lz4" or "bz2" (anything else: uncompressed chunks); a ROS 2 sqlite3
+    bag ignores both.
     Returns the path written.
     """
     if fmt not in FORMATS:
@@ -127,7 +129,7 @@ def write_log(
         if fmt == "mcap":
             _write_mcap(target, streams, chunk_size, compression)
         else:
-            _write_bag(target, fmt, streams)
+            _write_bag(target, fmt, streams, chunk_size, compression)
     except OSError as err:
         raise OutputError(f"Could not write {target}: {err}.") from err
     return target
@@ -164,6 +166,8 @@ def _write_bag(
     target: Path,
     fmt: str,
     streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]],
+    chunk_size: int,
+    compression: str,
 ) -> None:
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import Writer as Writer2
@@ -173,6 +177,14 @@ def _write_bag(
         if fmt == "ros1":
             inner = tmpdir / target.name
             writer_cm: Any = Writer1(inner)
+            writer_cm.chunk_threshold = int(chunk_size)
+            if compression in ("lz4", "bz2"):  # ROS 1 has no zstd: other choices mean uncompressed
+                fmt_enum = (
+                    Writer1.CompressionFormat.LZ4
+                    if compression == "lz4"
+                    else Writer1.CompressionFormat.BZ2
+                )
+                writer_cm.set_compression(fmt_enum)
             store = rosmsg.typestore("ros1")
         else:
             inner = tmpdir / "bag"

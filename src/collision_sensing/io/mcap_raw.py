@@ -181,12 +181,13 @@ def parse_channel(body: bytes | memoryview) -> ChannelRec:
 class Messages:
     """Messages of one channel: log_time (n,) int ns, publish_time (n,), and payloads.
 
-    payload: an (n, size) uint8 block (fixed size), or a sequence of n bytes objects.
+    payload: an (n, size) uint8 block (fixed size), a sequence of n bytes objects, or
+    (buf, starts, lengths): payload i is buf[starts[i] : starts[i] + lengths[i]].
     """
 
     channel_id: int
     log_time: np.ndarray
-    payload: np.ndarray | Sequence[bytes]
+    payload: np.ndarray | Sequence[bytes] | tuple[np.ndarray, np.ndarray, np.ndarray]
     publish_time: np.ndarray | None = None
     sequence: np.ndarray | None = None
 
@@ -337,6 +338,8 @@ class McapWriter:
         for g in groups:
             if isinstance(g.payload, np.ndarray):
                 sizes.append(np.full(len(g.log_time), g.payload.shape[1], np.int64))
+            elif isinstance(g.payload, tuple):
+                sizes.append(np.asarray(g.payload[2], np.int64))
             else:
                 sizes.append(np.fromiter((len(p) for p in g.payload), np.int64, len(g.payload)))
         src = np.concatenate([np.full(len(g.log_time), i, np.int32) for i, g in enumerate(groups)])
@@ -385,6 +388,14 @@ class McapWriter:
             if isinstance(g.payload, np.ndarray):
                 width = g.payload.shape[1]
                 buf[start[:, None] + np.arange(width)] = g.payload[rows]
+            elif isinstance(g.payload, tuple):
+                src_buf, src_starts, src_lens = g.payload
+                lens = np.asarray(src_lens, np.int64)[rows]
+                first = np.zeros(len(lens), np.int64)
+                first[1:] = np.cumsum(lens)[:-1]
+                within = np.arange(int(lens.sum()), dtype=np.int64) - np.repeat(first, lens)
+                src_idx = np.repeat(np.asarray(src_starts, np.int64)[rows], lens) + within
+                buf[np.repeat(start, lens) + within] = src_buf[src_idx]
             else:
                 for s, r in zip(start.tolist(), rows.tolist(), strict=True):
                     p = g.payload[r]

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.types import Recording
 from ..errors import CollisionSensingError, LogReadError, MissingChannelError
-from . import bags, mcap_bulk, rosmsg
+from . import bags, mcap_bulk, ros1_bulk, rosmsg
 from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
 
@@ -96,7 +96,9 @@ def _scan_infos(kind: str, f: Path, notes: list[str]) -> list[ChannelInfo]:
         return list(sc.channels.values())
     if kind == "sqlite":
         return bags.sqlite_channels(f)
-    return bags.ros1_channels(f)
+    sc1, _conns = ros1_bulk.scan_ros1(f)
+    notes.extend(sc1.notes)
+    return list(sc1.channels.values())
 
 
 def _wrap(path: Path, err: Exception) -> LogReadError:
@@ -211,7 +213,7 @@ def open_log(
             elif kind == "sqlite":
                 pre.extend(bags.sqlite_channels(f))
             else:
-                pre.extend(bags.ros1_channels(f))
+                known = False  # one streaming pass decodes every candidate channel
         except CollisionSensingError:
             raise
         except Exception as err:  # any dependency's error on a damaged file: one line
@@ -243,8 +245,12 @@ def open_log(
                 sc = mcap_bulk.scan_mcap(f, make, preload=summaries.get(f))
                 notes.extend(sc.notes)
                 infos.extend(sc.channels.values())
+            elif kind == "ros1":
+                sc1, _conns = ros1_bulk.scan_ros1(f, make)
+                notes.extend(sc1.notes)
+                infos.extend(sc1.channels.values())
             else:
-                chans = bags.sqlite_channels(f) if kind == "sqlite" else bags.ros1_channels(f)
+                chans = bags.sqlite_channels(f)
                 infos.extend(chans)
                 mine: dict[str, Decoder] = {}
                 for c in chans:
@@ -252,10 +258,7 @@ def open_log(
                     if dec is not None:
                         dec.expected += c.count
                         mine[c.topic] = dec
-                if kind == "sqlite":
-                    notes.extend(bags.sqlite_decode(f, mine, comp))
-                else:
-                    notes.extend(bags.ros1_decode(f, mine))
+                notes.extend(bags.sqlite_decode(f, mine, comp))
         except CollisionSensingError:
             raise
         except Exception as err:  # any dependency's error on a damaged file: one line

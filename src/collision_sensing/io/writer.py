@@ -22,7 +22,7 @@ import numpy as np
 
 from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError
-from . import bags, mcap_bulk, rosmsg
+from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
 from .mcap_raw import McapWriter, Messages
 
@@ -541,26 +541,40 @@ def _copy_sqlite(db: Path, w: McapWriter, compression: str) -> None:
         con.close()
 
 
-def _copy_ros1(path: Path, w: McapWriter) -> None:
-    reader = bags._ros1_reader(path)
-    try:
-        cmap: dict[int, int] = {}
-        for conn in reader.connections:
-            name = _schema_name(conn.msgtype, "ros1")
-            sid = w.add_schema(name, "ros1msg", conn.msgdef.data.encode())
-            meta = {"md5sum": str(conn.digest)}
-            ext = conn.ext
-            if getattr(ext, "callerid", None):
-                meta["callerid"] = str(ext.callerid)
-            if getattr(ext, "latching", None) is not None:
-                meta["latching"] = str(int(ext.latching))
-            cmap[conn.id] = w.add_channel(conn.topic, "ros1", sid, meta)
-        batch = _Batch(w)
-        for conn, t, data in reader.messages():
-            batch.add(cmap[conn.id], int(t), bytes(data))
-        batch.flush()
-    finally:
-        reader.close()
+def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
+    """Copy a ROS 1 bag (payload bytes unchanged) as ros1-encoded channels, chunk by chunk."""
+    from . import ros1_bulk
+
+    cmap: dict[int, int] = {}
+    pending: list[Messages] = []
+    count = 0
+
+    def flush() -> None:
+        nonlocal pending, count
+        w.write_messages(pending)
+        pending, count = [], 0
+
+    def on_messages(
+        fields: dict[str, bytes], cid: int, buf: np.ndarray, starts: np.ndarray, lens: np.ndarray,
+        t: np.ndarray,
+    ) -> None:  # fmt: skip
+        nonlocal count
+        if cid not in cmap:
+            typ = fields.get("type", b"").decode()
+            sid = w.add_schema(typ, "ros1msg", fields.get("message_definition", b""))
+            meta = {"md5sum": fields.get("md5sum", b"").decode()}
+            for key in ("callerid", "latching"):
+                if key in fields:
+                    meta[key] = fields[key].decode()
+            cmap[cid] = w.add_channel(fields.get("topic", b"").decode(), "ros1", sid, meta)
+        pending.append(Messages(cmap[cid], t, (buf, starts, lens)))
+        count += len(t)
+        if count >= COPY_BATCH:
+            flush()
+
+    scan, _conns = ros1_bulk.scan_ros1(path, None, on_messages)
+    flush()
+    notes.extend(scan.notes)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -624,7 +638,7 @@ def write_annotated(
                 elif kind == "sqlite":
                     _copy_sqlite(p, w, comp)
                 else:
-                    _copy_ros1(p, w)
+                    _copy_ros1(p, w, notes)
             _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
             w.finish()
         os.replace(tmp, target)
