@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from collision_sensing.io import write_log
+from collision_sensing.io import write_annotated, write_log
 from collision_sensing.io.mcap_raw import MAGIC, OP_CHUNK
 from collision_sensing.io.open import open_log
 
@@ -143,6 +143,17 @@ def main() -> None:
         print(f"\npeak traced memory of open_log: {peak / 1e6:.1f} MB; decoded arrays "
               f"{decoded / 1e6:.1f} MB; ratio {peak / decoded:.2f} (target <= 2)")  # fmt: skip
         print(f"ratio open_log / floor: {t_ours / t_floor:.2f} (target <= 3)")
+
+        # Not a target, for the record: the annotated copy (every input record + one
+        # /collision/external_wrench message per F/T sample).
+        out = Path(tmp) / "annotated.mcap"
+        t_ann = best(
+            lambda: write_annotated(path, out, ext_t_ns=rec.ft_t_ns, ext_wrench=rec.wrench,
+                                    frame=rec.ft_frame, events=[]),
+            1,
+        )  # fmt: skip
+        print(f"write_annotated (copy {n_msg} + {n_ft} new messages): {t_ann:.2f} s "
+              f"({t_ann / t_floor:.2f} x floor)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from .rosmsg import Layout
 
 #: How many distinct layouts one batch may introduce before the rest is decoded one by one.
 MAX_NEW_LAYOUTS_PER_BATCH = 16
+#: Layouts remembered across batches (most recent first), so each batch tries only a few.
+MAX_CACHED_LAYOUTS = 32
 
 
 def _grow(arr: np.ndarray, rows: int, fill: float | None = None) -> np.ndarray:
@@ -102,6 +104,7 @@ class Decoder:
                 continue
             new += 1
             self.layouts.insert(0, found)
+            del self.layouts[MAX_CACHED_LAYOUTS:]
             before = len(pending)
             pending = self._try(found, buf, starts, lengths, pending, base)
             if len(pending) == before:  # cannot happen for a well-formed template; be safe

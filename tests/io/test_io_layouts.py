@@ -1,0 +1,97 @@
+"""Property test: for any JointState / WrenchStamped shape, the bulk decoder returns what
+rosbags' own deserialiser reads from the same bytes (both encodings)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from collision_sensing.io import rosmsg as R
+from collision_sensing.io.decode import JointDecoder, WrenchDecoder
+
+names = st.lists(st.text("abcxyz_0123456789", min_size=1, max_size=12), max_size=8, unique=True)
+frames = st.text("abcdefghij_/", max_size=20)
+
+
+def _batch(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lens = np.array([len(p) for p in payloads], np.int64)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
+    return np.frombuffer(b"".join(payloads), np.uint8), starts, lens
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    encoding=st.sampled_from(["cdr", "ros1"]),
+    frame=frames,
+    joint_names=names,
+    has_vel=st.booleans(),
+    has_eff=st.booleans(),
+    n=st.integers(1, 20),
+    seed=st.integers(0, 2**16),
+)
+def test_joint_state_bulk_equals_rosbags(encoding, frame, joint_names, has_vel, has_eff, n, seed):
+    rng = np.random.default_rng(seed)
+    store = R.typestore(encoding)
+    JS, H, T = (
+        store.types[k]
+        for k in (R.JOINT_STATE, "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+    )
+    ser = store.serialize_ros1 if encoding == "ros1" else store.serialize_cdr
+    j = len(joint_names)
+    payloads, truth = [], []
+    for i in range(n):
+        q = rng.normal(size=j)
+        v = rng.normal(size=j) if has_vel else np.zeros(0)
+        e = rng.normal(size=j) if has_eff else np.zeros(0)
+        hdr = {"seq": i} if encoding == "ros1" else {}
+        t = int(rng.integers(0, 2**31)) * 1_000_000_000 + int(rng.integers(0, 10**9))
+        msg = JS(
+            header=H(**hdr, stamp=T(sec=t // 10**9, nanosec=t % 10**9), frame_id=frame),
+            name=list(joint_names),
+            position=q,
+            velocity=v,
+            effort=e,
+        )
+        payloads.append(bytes(ser(msg, R.JOINT_STATE)))
+        truth.append((t, q, v, e))
+    dec = JointDecoder("/j", encoding)
+    dec.add(*_batch(payloads))
+    order = np.argsort([x[0] for x in truth], kind="stable")
+    t_ns, got_names, fields = dec.result()
+    assert got_names == tuple(joint_names)
+    np.testing.assert_array_equal(t_ns, np.array([truth[k][0] for k in order]))
+    if j:
+        np.testing.assert_array_equal(fields["position"], np.array([truth[k][1] for k in order]))
+        if has_vel:
+            np.testing.assert_array_equal(
+                fields["velocity"], np.array([truth[k][2] for k in order])
+            )
+        else:
+            assert fields["velocity"] is None
+    assert dec.n_generic == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    encoding=st.sampled_from(["cdr", "ros1"]),
+    frame_list=st.lists(frames, min_size=1, max_size=6),
+    seed=st.integers(0, 2**16),
+)
+def test_wrench_bulk_with_changing_frames(encoding, frame_list, seed):
+    rng = np.random.default_rng(seed)
+    n = 30
+    t = np.cumsum(rng.integers(1, 10**7, n)).astype(np.int64)
+    w = rng.normal(size=(n, 6))
+    which = rng.integers(0, len(frame_list), n)
+    payloads = [
+        R.serialize_wrench(t[i : i + 1], w[i : i + 1], frame_list[which[i]], encoding)[0].tobytes()
+        for i in range(n)
+    ]
+    dec = WrenchDecoder("/ft", encoding)
+    dec.add(*_batch(payloads))
+    got_t, got_w, counts = dec.result()
+    np.testing.assert_array_equal(got_t, t)
+    np.testing.assert_array_equal(got_w, w)
+    assert sum(counts.values()) == n
+    assert dec.n_generic == 0
