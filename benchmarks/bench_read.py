@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from collision_sensing.io import write_annotated, write_log
+from collision_sensing.io import mcap_bulk, write_annotated, write_log
 from collision_sensing.io.mcap_raw import MAGIC, OP_CHUNK
 from collision_sensing.io.open import open_log
 
@@ -127,6 +127,10 @@ def main() -> None:
             t_rb = best(lambda: rosbags_loop(path), 1)
             rows.append(("rosbags AnyReader per-message loop", t_rb))
         rows.append(("collision_sensing open_log", t_ours))
+        mcap_bulk.VERIFY_CRC = False
+        t_nocrc = best(lambda: open_log(path), args.repeat)
+        mcap_bulk.VERIFY_CRC = True
+        rows.append(("  same, chunk CRCs not verified", t_nocrc))
 
         print(f"\n{'reader':40s} {'time [s]':>9s} {'us/msg':>8s} {'x floor':>8s}")
         for name, t in rows:

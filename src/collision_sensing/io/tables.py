@@ -173,17 +173,34 @@ def write_samples_csv(
     links = [str(x) for x in link]
     if len(links) != n:
         raise DataError(f"link has {len(links)} entries for {n} samples.")
+    # One %-format per row (floats through %r: the shortest repr that round-trips, done in C);
+    # rows with NaN or a negative stamp take the slow path that writes empty fields.
+    num = np.concatenate([wr, ex], axis=1)
+    loc = np.concatenate([pt, fo], axis=1)
+    slow = (t < 0) | np.isnan(num).any(axis=1) | (on & np.isnan(loc).any(axis=1))
+    sec, nsec = np.divmod(np.abs(t), 1_000_000_000)
+    cols = [
+        sec.tolist(),
+        nsec.tolist(),
+        *num.T.tolist(),
+        on.astype(int).tolist(),
+        links,
+        *loc.T.tolist(),
+    ]
+    fmt_off = "%d.%09d," + ",".join(["%r"] * 12) + ",%d" + "," * 7
+    fmt_on = "%d.%09d," + ",".join(["%r"] * 12) + ",%d,%s," + ",".join(["%r"] * 6)
     lines = [",".join(SAMPLE_COLUMNS)]
-    num = np.concatenate([wr, ex], axis=1).tolist()
-    loc = np.concatenate([pt, fo], axis=1).tolist()
-    for i in range(n):
+    lines.extend(
+        (fmt_on % row if row[14] else fmt_off % row[:15]) for row in zip(*cols, strict=True)
+    )
+    for i in np.nonzero(slow)[0].tolist():
         parts = [seconds_str(int(t[i])), *(_num(v) for v in num[i]), "1" if on[i] else "0"]
         if on[i]:
             parts.append(links[i])
             parts.extend(_num(v) for v in loc[i])
         else:
             parts.extend([""] * 7)
-        lines.append(",".join(parts))
+        lines[i + 1] = ",".join(parts)
     return _atomic_write(Path(path), "\n".join(lines) + "\n")
 
 
