@@ -180,10 +180,10 @@ class _Scanner:
                     f"{self.out.path}: records in chunk at byte {at} are damaged."
                 )
                 return False
-            groups = {}
+            by_conn: dict[int, list[tuple[int, int, int]]] = {}
             for cid, s, ln, t in msgs:
-                groups.setdefault(cid, []).append((s, ln, t))
-            for cid, items in groups.items():
+                by_conn.setdefault(cid, []).append((s, ln, t))
+            for cid, items in by_conn.items():
                 arr = np.asarray(items, np.int64)
                 self.deliver(buf, cid, arr[:, 0], arr[:, 1], arr[:, 2])
             return True
