@@ -127,7 +127,7 @@ class Decoder:
         cand = pending[(extra >= 0) & (extra < 8)]
         if not len(cand):
             return pending
-        block = rosmsg.gather(buf, starts[cand], layout.size)
+        block = rosmsg.rows_view(buf, starts[cand], layout.size)
         ok = rosmsg.block_matches(block, layout)
         if ok.all():
             good = cand

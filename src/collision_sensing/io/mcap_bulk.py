@@ -12,7 +12,9 @@ from __future__ import annotations
 import os
 import struct
 import zlib
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, BinaryIO
 
@@ -26,6 +28,8 @@ from .rosmsg import gather
 
 #: Check each chunk's CRC (when the writer stored one): catches damage the layout checks miss.
 VERIFY_CRC = True
+#: Chunks decompressed ahead on a helper thread (0: none, all on the calling thread).
+PREFETCH = 2
 #: Unchunked messages are decoded in batches of this many.
 TOP_LEVEL_BATCH = 4096
 
@@ -160,8 +164,21 @@ class _Scanner:
             return lz4.frame.decompress(data)  # type: ignore[no-any-return]
         raise ValueError(f"unsupported chunk compression {compression!r}")
 
-    def chunk(self, body: bytes, indexes: list[tuple[int, np.ndarray]], at: int) -> bool:
-        """Process one chunk; False when it is damaged (reading stops there)."""
+    def counted_from_index(self, indexes: list[tuple[int, np.ndarray]]) -> bool:
+        """Listing only: count a chunk from its message indexes without decompressing it."""
+        if self.decode or not indexes or not all(cid in self.out.channels for cid, _ in indexes):
+            return False
+        for cid, pairs in indexes:
+            if len(pairs):
+                self.out.channels[cid].note_times(
+                    len(pairs), int(pairs[:, 0].min()), int(pairs[:, 0].max())
+                )
+            self.out.n_messages += len(pairs)
+        return True
+
+    def unpack(self, body: bytes, at: int) -> tuple[bytes | memoryview | None, str, bool]:
+        """(records, note, fatal) of a Chunk record: decompressed and checked. Runs on the
+        prefetch thread, so it touches no shared state but its own decompressor."""
         mv = memoryview(body)
         try:
             _t0, _t1, usize, crc = struct.unpack_from("<QQQI", mv)
@@ -172,31 +189,38 @@ class _Scanner:
             if len(packed) != rlen:
                 raise ValueError("records run past the chunk")
         except (ValueError, struct.error, UnicodeDecodeError) as err:
-            self.out.notes.append(f"{self.path}: chunk at byte {at} is malformed ({err}).")
-            return False
-        known = all(cid in self.out.channels for cid, _ in indexes)
-        if not self.decode and indexes and known:
-            for cid, pairs in indexes:
-                if len(pairs):
-                    self.out.channels[cid].note_times(
-                        len(pairs), int(pairs[:, 0].min()), int(pairs[:, 0].max())
-                    )
-                self.out.n_messages += len(pairs)
-            return True
+            return None, f"{self.path}: chunk at byte {at} is malformed ({err}).", True
         try:
             data = self.decompress(compression, packed, usize)
         except ValueError as err:
             if "unsupported" in str(err):
-                self.out.notes.append(f"{self.path}: chunk at byte {at} skipped: {err}.")
-                return True
-            self.out.notes.append(f"{self.path}: chunk at byte {at} does not decompress ({err}).")
-            return False
+                return None, f"{self.path}: chunk at byte {at} skipped: {err}.", False
+            return None, f"{self.path}: chunk at byte {at} does not decompress ({err}).", True
         except Exception as err:  # zstandard.ZstdError, lz4's RuntimeError: damaged data
-            self.out.notes.append(f"{self.path}: chunk at byte {at} does not decompress ({err}).")
-            return False
+            return None, f"{self.path}: chunk at byte {at} does not decompress ({err}).", True
         if len(data) != usize or (VERIFY_CRC and crc and zlib.crc32(data) != crc):
-            self.out.notes.append(f"{self.path}: chunk at byte {at} fails its size/CRC check.")
-            return False
+            return None, f"{self.path}: chunk at byte {at} fails its size/CRC check.", True
+        return data, "", False
+
+    def chunk(self, body: bytes, indexes: list[tuple[int, np.ndarray]], at: int) -> bool:
+        """Process one chunk; False when it is damaged (reading stops there)."""
+        if self.counted_from_index(indexes):
+            return True
+        data, note, fatal = self.unpack(body, at)
+        return self.consume(data, note, fatal, indexes, at)
+
+    def consume(
+        self,
+        data: bytes | memoryview | None,
+        note: str,
+        fatal: bool,
+        indexes: list[tuple[int, np.ndarray]],
+        at: int,
+    ) -> bool:
+        """Decode an unpacked chunk's messages; False when it is damaged."""
+        if data is None:
+            self.out.notes.append(note)
+            return not fatal
         buf = np.frombuffer(data, np.uint8)
         groups = self._from_indexes(buf, indexes) if indexes else None
         if groups is None:
@@ -327,6 +351,14 @@ def _by_channel(
     ]
 
 
+def _done(
+    value: tuple[bytes | memoryview | None, str, bool],
+) -> Future[tuple[bytes | memoryview | None, str, bool]]:
+    fut: Future[tuple[bytes | memoryview | None, str, bool]] = Future()
+    fut.set_result(value)
+    return fut
+
+
 def _u64(buf: np.ndarray, at: np.ndarray) -> np.ndarray:
     return gather(buf, at, 8).view("<u8").reshape(-1).astype(np.int64)
 
@@ -370,22 +402,48 @@ def scan_mcap(
         if not is_mcap(f.read(8)):
             raise LogReadError(f"{p} is not an MCAP file (no MCAP magic at its start).")
         pos = 8
+        pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-unpack") if PREFETCH else None
         pending: tuple[bytes, int] | None = None
         indexes: list[tuple[int, np.ndarray]] = []
         damaged = False
         cut_at: int | None = None
 
-        def flush_chunk() -> bool:
-            nonlocal pending, indexes
-            if pending is None:
-                return True
-            body, at = pending
-            pending = None
-            ok = sc.chunk(body, indexes, at)
-            indexes = []
+        # Decompression (and CRC) of the next chunks runs on a helper thread while this one
+        # decodes: both release the GIL, so on two cores they overlap.
+        inflight: deque[tuple[Future[tuple[bytes | memoryview | None, str, bool]], list, int]] = (
+            deque()
+        )
+        failed = False
+
+        def consume_one() -> bool:
+            nonlocal failed
+            fut, idx, at = inflight.popleft()
+            if failed:
+                return False
+            data, note, fatal = fut.result()
+            ok = sc.consume(data, note, fatal, idx, at)
             if ok:
                 sc.out.n_chunks += 1
+            else:
+                failed = True
             return ok
+
+        def flush_chunk(drain: bool = False) -> bool:
+            nonlocal pending, indexes
+            if pending is not None:
+                body, at = pending
+                idx, pending, indexes = indexes, None, []
+                if not inflight and sc.counted_from_index(idx):
+                    sc.out.n_chunks += 1
+                elif pool is None:
+                    data, note, fatal = sc.unpack(body, at)
+                    inflight.append((_done((data, note, fatal)), idx, at))
+                else:
+                    inflight.append((pool.submit(sc.unpack, body, at), idx, at))
+            while inflight and (drain or len(inflight) > PREFETCH):
+                if not consume_one():
+                    return False
+            return not failed
 
         while True:
             head = f.read(9)
@@ -436,8 +494,10 @@ def scan_mcap(
             else:
                 f.seek(ln, os.SEEK_CUR)  # attachments, metadata, indexes: not needed to read
             pos += 9 + ln
-        if pending is not None and not flush_chunk():
+        if not flush_chunk(drain=True):
             damaged = True
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
         if not damaged and cut_at is None:
             sc.out.bytes_used = pos
         sc.flush_top()

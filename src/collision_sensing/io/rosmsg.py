@@ -300,6 +300,19 @@ def gather(buf: np.ndarray, starts: np.ndarray, width: int, offset: int = 0) -> 
     return win[np.asarray(starts, np.int64) + offset]
 
 
+def rows_view(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """Like `gather`, but a read-only view without copying when the rows are evenly spaced
+    (channels interleaved in a fixed pattern, the common case); a gathered copy otherwise."""
+    starts = np.asarray(starts, np.int64)
+    n = len(starts)
+    if n > 1:
+        step = int(starts[1] - starts[0])
+        if step >= width and bool(np.all(np.diff(starts) == step)):
+            base = np.asarray(buf, np.uint8).reshape(-1)[int(starts[0]) :]
+            return np.lib.stride_tricks.as_strided(base, (n, width), (step, 1), writeable=False)
+    return gather(buf, starts, width)
+
+
 def _checks(layout: Layout) -> list[tuple[int, int, str, Any]]:
     """The constant bytes as (start, end, dtype, expected) words: runs split into 8/4/2/1-byte
     pieces so that checking a block touches few, wide elements."""
