@@ -6,9 +6,8 @@ fixed-layout decoders work on them as on an MCAP chunk. (ROS 1 bags: `ros1_bulk`
 
 from __future__ import annotations
 
-import os
 import sqlite3
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -163,7 +162,3 @@ def is_ros1(head: bytes) -> bool:
 
 def is_sqlite(head: bytes) -> bool:
     return head.startswith(b"SQLite format 3\x00")
-
-
-def existing(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    return [Path(p) for p in paths if Path(p).exists()]

@@ -135,9 +135,6 @@ class Cursor:
     def bytes32(self) -> bytes:
         return self.raw(self.u32())
 
-    def bytes64(self) -> bytes:
-        return self.raw(self.u64())
-
     def map_str(self) -> dict[str, str]:
         end = self.u32() + self.pos
         out: dict[str, str] = {}
