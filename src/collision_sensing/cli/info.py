@@ -70,6 +70,8 @@ def info(
     except Exception as err:  # whatever a dependency raises on a broken file: one line, exit 1
         raise LogReadError(f"Could not read {log}: {type(err).__name__}: {err}.") from err
 
+    if not li.channels and li.notes:  # damaged before its first channel: nothing to show
+        raise LogReadError(f"{log} has no readable channels: {li.notes[0]}")
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
     console.print(f"[bold]{li.path}[/bold]  {FORMAT_NAMES.get(li.format, li.format)}", markup=True)
     if len(li.files) > 1 or li.files[0] != str(log):
