@@ -71,7 +71,9 @@ def info(
         raise LogReadError(f"Could not read {log}: {type(err).__name__}: {err}.") from err
 
     if not li.channels and li.notes:  # damaged before its first channel: nothing to show
-        raise LogReadError(f"{log} has no readable channels: {li.notes[0]}")
+        why = li.notes[0].removeprefix(str(log)).removeprefix(":").strip()
+        raise LogReadError(f"{log} has no readable channels: it {why}" if why.startswith("is ")
+                           else f"{log} has no readable channels: {why}")  # fmt: skip
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
     console.print(f"[bold]{li.path}[/bold]  {FORMAT_NAMES.get(li.format, li.format)}", markup=True)
     if len(li.files) > 1 or li.files[0] != str(log):

@@ -189,6 +189,11 @@ def open_log(
     """
     src = str(path)
     _fmt, sources, comp = detect(path)
+    if comp and any(kind == "mcap" for kind, _ in sources):
+        raise LogReadError(
+            f"{src} stores {comp}-compressed messages in MCAP files; decompress it first "
+            "(ros2 bag convert)."
+        )
     overrides = {"ft": ft_topic, "joints": joint_topic, "currents": current_topic}
     notes: list[str] = []
 
