@@ -119,22 +119,40 @@ def main() -> None:
               f"({n_ft} WrenchStamped + {n_j} JointState, 6 joints), {size_mb:.1f} MB zstd; "
               f"written by write_log in {t_gen:.2f} s")  # fmt: skip
 
-        rows = []
-        t_floor = best(lambda: floor(path), args.repeat)
-        rows.append(("floor: read + decompress chunks", t_floor))
-        t_ours = best(lambda: open_log(path), args.repeat)
-        if not args.no_rosbags:
-            t_rb = best(lambda: rosbags_loop(path), 1)
-            rows.append(("rosbags AnyReader per-message loop", t_rb))
-        rows.append(("collision_sensing open_log", t_ours))
-        mcap_bulk.VERIFY_CRC = False
-        t_nocrc = best(lambda: open_log(path), args.repeat)
-        mcap_bulk.VERIFY_CRC = True
-        rows.append(("  same, chunk CRCs not verified", t_nocrc))
+        # Rounds of floor / ours / ours-without-CRC back to back: on a shared machine the load
+        # changes between rounds, so the per-round ratio (median) is steadier than min / min.
+        def no_crc() -> None:
+            mcap_bulk.VERIFY_CRC = False
+            try:
+                open_log(path)
+            finally:
+                mcap_bulk.VERIFY_CRC = True
 
-        print(f"\n{'reader':40s} {'time [s]':>9s} {'us/msg':>8s} {'x floor':>8s}")
-        for name, t in rows:
-            print(f"{name:40s} {t:9.3f} {t / n_msg * 1e6:8.3f} {t / t_floor:8.2f}")
+        runs: dict[str, list[float]] = {"floor": [], "ours": [], "nocrc": []}
+        for _ in range(args.repeat):
+            for key, fn in (("floor", lambda: floor(path)), ("ours", lambda: open_log(path)),
+                            ("nocrc", no_crc)):  # fmt: skip
+                runs[key].append(best(fn, 1))
+        t_floor = min(runs["floor"])
+        ratio = {
+            k: float(np.median(np.array(v) / np.array(runs["floor"]))) for k, v in runs.items()
+        }
+        rows = [("floor: read + decompress chunks", "floor")]
+        if not args.no_rosbags:
+            runs["rosbags"] = [best(lambda: rosbags_loop(path), 1)]
+            ratio["rosbags"] = runs["rosbags"][0] / float(np.median(runs["floor"]))
+            rows.append(("rosbags AnyReader per-message loop", "rosbags"))
+        rows += [
+            ("collision_sensing open_log", "ours"),
+            ("  same, chunk CRCs not verified", "nocrc"),
+        ]
+        t_ours = min(runs["ours"])
+
+        print(f"\n{'reader':40s} {'best [s]':>9s} {'us/msg':>8s} {'x floor':>8s}  (median ratio)")
+        for name, key in rows:
+            t = min(runs[key])
+            print(f"{name:40s} {t:9.3f} {t / n_msg * 1e6:8.3f} {t / t_floor:8.2f}  "
+                  f"({ratio[key]:.2f})")  # fmt: skip
 
         gc.collect()
         tracemalloc.start()
@@ -146,7 +164,8 @@ def main() -> None:
         decoded = sum(a.nbytes for a in arrays if a is not None)
         print(f"\npeak traced memory of open_log: {peak / 1e6:.1f} MB; decoded arrays "
               f"{decoded / 1e6:.1f} MB; ratio {peak / decoded:.2f} (target <= 2)")  # fmt: skip
-        print(f"ratio open_log / floor: {t_ours / t_floor:.2f} (target <= 3)")
+        print(f"ratio open_log / floor: {t_ours / t_floor:.2f} best/best, {ratio['ours']:.2f} "
+              "median per round (target <= 3)")  # fmt: skip
 
         # Not a target, for the record: the annotated copy (every input record + one
         # /collision/external_wrench message per F/T sample).

@@ -24,7 +24,7 @@ from ..errors import LogReadError
 from . import mcap_raw as raw
 from .channels import ChannelInfo
 from .decode import Decoder
-from .rosmsg import gather
+from .rosmsg import gather, rows_view
 
 #: Check each chunk's CRC (when the writer stored one): catches damage the layout checks miss.
 VERIFY_CRC = True
@@ -248,10 +248,13 @@ class _Scanner:
             offs = pairs[:, 1].astype(np.int64)
             if offs.min() < 0 or offs.max() + raw.MESSAGE_HEADER.itemsize > n:
                 return None
-            head = gather(buf, offs, 11)
-            lens = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
-            ids = head[:, 9:11].copy().view("<u2")[:, 0]
-            if np.any(head[:, 0] != raw.OP_MESSAGE) or np.any(ids != cid) or np.any(lens < 22):
+            head = rows_view(buf, offs, raw.MESSAGE_HEADER.itemsize).view(raw.MESSAGE_HEADER)[:, 0]
+            lens = head["len"].astype(np.int64)
+            if (
+                np.any(head["op"] != raw.OP_MESSAGE)
+                or np.any(head["ch"] != cid)
+                or np.any(lens < 22)
+            ):
                 return None
             groups.append((cid, offs, lens, pairs[:, 0].astype(np.int64)))
         if not groups:
