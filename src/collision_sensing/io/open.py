@@ -201,6 +201,7 @@ def open_log(
     # every candidate channel in one pass and choose afterwards.
     pre: list[ChannelInfo] = []
     summaries: dict[Path, mcap_bulk.McapSummary | None] = {}
+    sqlite_infos: dict[Path, list[ChannelInfo]] = {}
     known = True
     for kind, f in sources:
         try:
@@ -216,7 +217,8 @@ def open_log(
                         for c in summ.channels.values()
                     )
             elif kind == "sqlite":
-                pre.extend(bags.sqlite_channels(f))
+                sqlite_infos[f] = bags.sqlite_channels(f)
+                pre.extend(sqlite_infos[f])
             else:
                 known = False  # one streaming pass decodes every candidate channel
         except CollisionSensingError:
@@ -255,7 +257,7 @@ def open_log(
                 notes.extend(sc1.notes)
                 infos.extend(sc1.channels.values())
             else:
-                chans = bags.sqlite_channels(f)
+                chans = sqlite_infos[f]
                 infos.extend(chans)
                 mine: dict[str, Decoder] = {}
                 for c in chans:
