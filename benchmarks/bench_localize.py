@@ -10,21 +10,32 @@ cylinder, a sphere and a box: 6 surface patches per link, 36 in all).
 
 from __future__ import annotations
 
-import argparse
-import math
-import re
-import sys
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+# One BLAS thread: on a shared 2-core machine a threaded BLAS only contends with itself and with
+# the neighbours; the localisation is elementwise numpy anyway.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
 
-from collision_sensing.core.kinematics import forward_kinematics, joint_axes
-from collision_sensing.core.localize import default_wrench_cov, localize, support_mask
-from collision_sensing.core.model import Arm, build_arm
-from collision_sensing.core.surfaces import arm_surfaces, sample_surface
-from collision_sensing.core.urdf import load_urdf
-from collision_sensing.paper import paper_arm
+import argparse  # noqa: E402
+import math  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from collision_sensing.core.kinematics import forward_kinematics, joint_axes  # noqa: E402
+from collision_sensing.core.localize import (  # noqa: E402
+    default_wrench_cov,
+    localize,
+    support_mask,
+)
+from collision_sensing.core.model import Arm, build_arm  # noqa: E402
+from collision_sensing.core.surfaces import arm_surfaces, sample_surface  # noqa: E402
+from collision_sensing.core.urdf import load_urdf  # noqa: E402
+from collision_sensing.paper import paper_arm  # noqa: E402
 
 UR5 = Path(sys.prefix) / (
     "lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/"

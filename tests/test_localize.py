@@ -414,3 +414,39 @@ def test_core_does_not_import_plotting_or_cli() -> None:
             m.split(".")[0] in ("matplotlib", "typer", "rich") or "cli" in m or m.startswith("io")
             for m in mods
         )
+
+
+def test_chunking_and_per_sample_covariance_agree() -> None:
+    """Chunked processing and a per-sample (T, 6, 6) covariance give the same answers."""
+    arm = paper_arm()
+    poses, link, c, p, _, _, _ = random_contacts(arm, 700, seed=21, max_incidence_deg=50.0)
+    rng = np.random.default_rng(22)
+    cov = default_wrench_cov()
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    w += rng.standard_normal(w.shape) * np.sqrt(np.diag(cov))
+    tq = true_joint_torques(arm, poses, c, p, link) + rng.standard_normal((700, 3)) * 0.05
+    ref = localize(arm, poses, w, cov=cov, joint_torque=tq)
+    chunked = localize(arm, poses, w, cov=cov, joint_torque=tq, chunk_size=97)
+    per = localize(arm, poses, w, cov=np.broadcast_to(cov, (700, 6, 6)).copy(), joint_torque=tq)
+    for est in (chunked, per):
+        np.testing.assert_array_equal(est.link, ref.link)
+        np.testing.assert_allclose(est.point, ref.point, atol=1e-12)
+        np.testing.assert_allclose(est.point_std_mm, ref.point_std_mm, rtol=1e-9)
+        np.testing.assert_array_equal(est.ambiguous, ref.ambiguous)
+    # a larger sensor noise widens the reported uncertainty in proportion
+    big = localize(arm, poses, w, cov=4.0 * cov, joint_torque=tq)
+    np.testing.assert_allclose(big.point_std_mm, 2.0 * ref.point_std_mm, rtol=1e-3)
+
+
+def test_jump_rule_contradiction_is_ambiguous() -> None:
+    """Jumps that no candidate explains are reported as ambiguous, not guessed."""
+    arm, poses, c, p, _ = two_link_case()
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    # joint 3 alone: only link 3 is consistent, but joints 1-2 carry the line's moment too and
+    # stayed silent
+    est = localize(arm, poses, w, joint_jump=np.array([[False, False, True]]))
+    assert est.link[0] == arm.link_index("link3")
+    assert est.ambiguous[0]
+    # no jump at all: every candidate needs some joint to have moved
+    est = localize(arm, poses, w, joint_jump=np.array([[False, False, False]]))
+    assert est.ambiguous[0]

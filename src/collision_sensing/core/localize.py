@@ -22,7 +22,6 @@ from .kinematics import LinkPoses, joint_axes
 from .model import Arm
 from .surfaces import (
     ArmSurfaces,
-    NearPoints,
     _project3,
     arm_surfaces,
     line_hits,
@@ -398,8 +397,8 @@ def solve_wls(
     W: Array,
     *,
     max_iter: int = 8,
-    tol_m: float = 1e-10,
-    tol_rel: float = 1e-10,
+    tol_m: float = 1e-6,
+    tol_rel: float = 1e-6,
     damping: float = 1e-10,
 ) -> _Fit:
     """Weighted least squares on one patch per sample, by Gauss-Newton vectorised over samples.
@@ -436,9 +435,15 @@ def solve_wls(
     cov5 = _chol_inverse(_chol(rows_l))
     t1a, t2a = t_store[:3].T, t_store[3:].T
     # Position: the 2x2 tangent block, in the basis (t1, t2) of the last linearisation.
-    Tb = np.stack([t1a, t2a], axis=2)  # (T, 3, 2)
     cuu = cov5[:, :2, :2]
-    point_cov = Tb @ cuu @ Tb.transpose(0, 2, 1)
+    o11 = t1a[:, :, None] * t1a[:, None, :]
+    o12 = t1a[:, :, None] * t2a[:, None, :]
+    o22 = t2a[:, :, None] * t2a[:, None, :]
+    point_cov = (
+        cuu[:, 0, 0, None, None] * o11
+        + cuu[:, 1, 1, None, None] * o22
+        + cuu[:, 0, 1, None, None] * (o12 + o12.transpose(0, 2, 1))
+    )
     big, small_v = _sym2_eig(cuu[:, 0, 0], cuu[:, 0, 1], cuu[:, 1, 1])
     point_std_mm = equivalent_sigma(big, small_v) * 1000.0
     # Direction: the force covariance across the force, over |p|², in rad².
@@ -697,6 +702,7 @@ def localize(
     torque_cov: Array | None = None,
     joint_jump: Array | None = None,
     torque_margin: float = 9.0,
+    jump_rel: float = 0.1,
     min_force_n: float = 1e-6,
     miss_sigma: float = 5.0,
     max_iter: int = 8,
@@ -710,17 +716,18 @@ def localize(
     joint_torque (T, n) N m: measured external joint torques (joint effort residuals, or current
     changes × torque constants), for the model-based current-mutation test; torque_cov (n, n) N² m²
     its noise (default (0.05 N m)² per joint). joint_jump (T, n) bool: which joints' currents
-    jumped,
-    for the scale-free rule, used when joint_torque is None.
+    jumped, for the scale-free rule, used when joint_torque is None.
 
     Candidates are the first entry of the line of action on every link (p·n < 0, union rule); a
     link the noisy line misses by less than `miss_sigma` line-position sigmas contributes its
     nearest surface point. With joint torques the candidate with the smallest chi-square
     (τ_meas − τ_pred)ᵀ S⁻¹ (τ_meas − τ_pred), S = torque_cov + the prediction's covariance from
     `cov`, wins; it is ambiguous when another candidate link is within `torque_margin`. With jumps,
-    the links whose supporting joints contain every jumping joint qualify, fewest silent
-    supporting joints first. Without either, or on a tie, the first candidate along the force is
-    reported and marked ambiguous when there are several. Two entries on the chosen link are also
+    the links whose supporting joints contain every jumping joint qualify; the pick is the one
+    with no silent supporting joint that should have jumped (one whose moment about the line is
+    at least `jump_rel` of the largest), and it is ambiguous when there is no such link or
+    several. Without either, or on a tie, the first candidate along the force is reported and
+    marked ambiguous when there are several. Two entries on the chosen link are also
     ambiguous (the wrench cannot tell them apart).
 
     Uncertainty (wls only; NaN for paper): point_std_mm is the equivalent 1-sigma of the 2-D
@@ -771,6 +778,7 @@ def localize(
                 qcov,
                 None if jj is None else jj[sl],
                 torque_margin,
+                jump_rel,
                 min_force_n,
                 miss_sigma,
                 max_iter,
@@ -835,15 +843,6 @@ def _chol_solve_lower(L: list[list[Array]], g: list[Array]) -> list[Array]:
     return y
 
 
-def _expand(near: NearPoints, sub: IntArray, n_t: int) -> NearPoints:
-    """NearPoints computed for rows `sub` spread back to n_t rows (NaN / -1 elsewhere)."""
-    point = np.full((n_t, *near.point.shape[1:]), np.nan)
-    patch = np.full((n_t, near.patch.shape[1]), -1, dtype=np.int64)
-    dist = np.full((n_t, near.dist.shape[1]), np.nan)
-    point[sub], patch[sub], dist[sub] = near.point, near.patch, near.dist
-    return NearPoints(point, patch, dist)
-
-
 def _localize_chunk(
     surf: ArmSurfaces,
     poses: LinkPoses,
@@ -854,6 +853,7 @@ def _localize_chunk(
     qcov: Array,
     jj: BoolArray | None,
     torque_margin: float,
+    jump_rel: float,
     min_force_n: float,
     miss_sigma: float,
     max_iter: int,
@@ -894,33 +894,31 @@ def _localize_chunk(
     missed &= need[:, None]
     near_from = np.zeros((n_t, n_l), dtype=bool)
     sub = np.flatnonzero(need)
-    if sub.size:
-        near = _expand(
-            nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub], d[sub]), sub, n_t
-        )
-        cov2 = covm if covm.ndim == 3 else covm[None]
+    if sub.size:  # everything below on the rows `sub` only
+        near = nearest_to_line(surf, LinkPoses(poses.R[sub], poses.p[sub]), c0[sub], d[sub])
+        cov2 = covm[sub] if covm.ndim == 3 else covm[None]
         tr_f = np.trace(cov2[:, :3, :3], axis1=1, axis2=2)
         tr_t = np.trace(cov2[:, 3:, 3:], axis1=1, axis2=2)
-        r2 = (np.nan_to_num(near.point) ** 2).sum(axis=2)
-        sig = np.sqrt(tr_t[:, None] + r2 * tr_f[:, None]) / np.maximum(fn, 1e-300)[:, None]
-        close = missed & np.isfinite(near.dist) & (near.dist <= miss_sigma * sig)
-        cand_pt = np.where(close[..., None], near.point, cand_pt)
-        cand_patch = np.where(close, near.patch, cand_patch)
-        near_along = ((np.nan_to_num(near.point) - c0[:, None]) * d[:, None]).sum(axis=2)
-        along = np.where(close, near_along, along)
-        hit = hit | close
-        near_from = close
-        none = ~hit.any(axis=1)
+        npt = np.nan_to_num(near.point)
+        sig = np.sqrt(tr_t[:, None] + (npt**2).sum(axis=2) * tr_f[:, None])
+        sig /= np.maximum(fn[sub], 1e-300)[:, None]
+        ndist = np.where(np.isfinite(near.dist), near.dist, np.inf)
+        close = missed[sub] & (ndist <= miss_sigma * sig)
+        near_along = ((npt - c0[sub, None]) * d[sub, None]).sum(axis=2)
+        none = ~(hit[sub] | close).any(axis=1)
         if none.any():  # nothing near: the nearest surface point of all, in line-noise sigmas
-            score = np.where(has_link[None, :] & np.isfinite(near.dist), near.dist / sig, np.inf)
+            score = np.where(has_link[None, :], ndist / sig, np.inf)
             best = np.argmin(score, axis=1)
-            ok = none & np.isfinite(score[rows, best])
-            hit[rows[ok], best[ok]] = True
-            cand_pt[rows[ok], best[ok]] = near.point[rows[ok], best[ok]]
-            cand_patch[rows[ok], best[ok]] = near.patch[rows[ok], best[ok]]
-            along[rows[ok], best[ok]] = 0.0
-            near_from[rows[ok], best[ok]] = True
-            valid &= ~none | ok
+            r_sub = np.arange(sub.size)
+            ok = none & np.isfinite(score[r_sub, best])
+            close[r_sub[ok], best[ok]] = True
+            near_along[r_sub[ok], best[ok]] = 0.0
+            valid[sub[none & ~ok]] = False
+        cand_pt[sub] = np.where(close[..., None], near.point, cand_pt[sub])
+        cand_patch[sub] = np.where(close, near.patch, cand_patch[sub])
+        along[sub] = np.where(close, near_along, along[sub])
+        hit[sub] |= close
+        near_from[sub] = close
 
     # Current-mutation constraint: choose among the candidate links.
     first = np.argmin(np.where(hit, along, np.inf), axis=1)
@@ -938,8 +936,13 @@ def _localize_chunk(
         ambiguous = np.isfinite(best) & (sc2.min(axis=1) - best < torque_margin)
     elif jj is not None and arm.n_joints > 0:
         mask = support_mask(arm)
+        # Which joints should show a jump: the line's moment about them is a real fraction of
+        # the largest (a joint the line passes close to may stay quiet).
+        m, _ = predicted_joint_torques(arm, poses, w)
+        am = np.abs(m)
+        loud = am >= jump_rel * am.max(axis=1, keepdims=True)
         consistent = ~(jj[:, None, :] & ~mask[None]).any(axis=2)
-        silent = (mask[None] & ~jj[:, None, :]).sum(axis=2).astype(float)
+        silent = (mask[None] & loud[:, None, :] & ~jj[:, None, :]).sum(axis=2).astype(float)
         sc = np.where(hit & consistent, silent, np.inf)
         score = np.where(hit, np.where(consistent, silent, np.inf), np.nan)
         best = sc.min(axis=1)
@@ -948,7 +951,7 @@ def _localize_chunk(
         chosen = np.where(
             np.isfinite(best), np.argmin(np.where(ties, along, np.inf), axis=1), first
         )
-        ambiguous = ~np.isfinite(best) | (ties.sum(axis=1) > 1)
+        ambiguous = ~(best == 0.0) | (ties.sum(axis=1) > 1)
     ambiguous = ambiguous | (hits.count[rows, chosen] > 1)
 
     valid &= hit[rows, chosen]

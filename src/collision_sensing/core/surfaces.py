@@ -313,10 +313,7 @@ def _in_link(
 
 def _affine(R: Array, t: Array, x: Vec3) -> Vec3:
     """R x + t for a constant R (3, 3), t (3,) and SoA points x."""
-    return tuple(
-        R[i, 0] * x[0] + R[i, 1] * x[1] + R[i, 2] * x[2] + t[i]
-        for i in range(3)
-    )
+    return tuple(R[i, 0] * x[0] + R[i, 1] * x[1] + R[i, 2] * x[2] + t[i] for i in range(3))
 
 
 def _into_patch(
@@ -439,29 +436,35 @@ def line_hits(
     (d·n < -normal_tol, the normal-vector constraint p·n < 0 of eq. 28).
     """
     n_t, n_l = c0_S.shape[0], len(surf.arm.link_names)
-    best_lam = np.full((n_t, n_l), np.inf)
+    best_lam = np.full((n_t, n_l), np.nan)
     best_patch = np.full((n_t, n_l), -1, dtype=np.int64)
     count = np.zeros((n_t, n_l), dtype=np.int64)
     for li in surf.links:
         c_l, d_l = _in_link(poses, li, c0_S, d_S)
         assert d_l is not None
-        for k in np.flatnonzero(surf.patch_link == li):
+        ks = np.flatnonzero(surf.patch_link == li)
+        lams = np.empty((ks.size, n_t))
+        for j, k in enumerate(ks):
             c, d = _into_patch(surf, int(k), c_l, d_l)
             assert d is not None
             a = surf.a[k]
-            lam1, lam2, ok, _, _ = _roots3(a, c, d)
-            for lam in (lam1, lam2):
-                x = (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2])
-                good = ok & _bounds_ok(surf, int(k), x)
-                g2 = _qsum(a * a, x, x)
-                good &= _qsum(a, d, x) < -normal_tol * np.sqrt(g2)
-                if surf.pairs:
-                    good &= ~_inside_others(surf, int(k), x)
-                count[:, li] += good
-                better = good & (lam < best_lam[:, li])
-                best_lam[:, li] = np.where(better, lam, best_lam[:, li])
-                best_patch[:, li] = np.where(better, k, best_patch[:, li])
-    return LineHits(np.where(np.isfinite(best_lam), best_lam, np.nan), best_patch, count)
+            # Every patch quadric bounds a convex set (ellipsoid, cylinder, slab): the line is
+            # inside between its roots, so only the smaller root can be an entry (d·n < 0).
+            lam, _, ok, _, _ = _roots3(a, c, d)
+            x = (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2])
+            good = ok & _bounds_ok(surf, int(k), x)
+            dn = _qsum(a, d, x)
+            good &= (dn < -normal_tol * np.sqrt(_qsum(a * a, x, x))) if normal_tol else (dn < 0.0)
+            if surf.pairs:
+                good &= ~_inside_others(surf, int(k), x)
+            count[:, li] += good
+            lams[j] = np.where(good, lam, np.inf)
+        j = np.argmin(lams, axis=0) if ks.size > 1 else np.zeros(n_t, dtype=np.int64)
+        lam_best = lams[j, np.arange(n_t)] if ks.size > 1 else lams[0]
+        found = np.isfinite(lam_best)
+        best_lam[:, li] = np.where(found, lam_best, np.nan)
+        best_patch[:, li] = np.where(found, ks[j], -1)
+    return LineHits(best_lam, best_patch, count)
 
 
 @dataclass(frozen=True, eq=False)
