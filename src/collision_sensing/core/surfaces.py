@@ -459,11 +459,11 @@ def line_hits(
                 good &= ~_inside_others(surf, int(k), x)
             count[:, li] += good
             lams[j] = np.where(good, lam, np.inf)
-        j = np.argmin(lams, axis=0) if ks.size > 1 else np.zeros(n_t, dtype=np.int64)
-        lam_best = lams[j, np.arange(n_t)] if ks.size > 1 else lams[0]
+        jb = np.argmin(lams, axis=0) if ks.size > 1 else np.zeros(n_t, dtype=np.int64)
+        lam_best = lams[jb, np.arange(n_t)] if ks.size > 1 else lams[0]
         found = np.isfinite(lam_best)
         best_lam[:, li] = np.where(found, lam_best, np.nan)
-        best_patch[:, li] = np.where(found, ks[j], -1)
+        best_patch[:, li] = np.where(found, ks[jb], -1)
     return LineHits(best_lam, best_patch, count)
 
 
