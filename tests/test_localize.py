@@ -450,3 +450,34 @@ def test_jump_rule_contradiction_is_ambiguous() -> None:
     # no jump at all: every candidate needs some joint to have moved
     est = localize(arm, poses, w, joint_jump=np.array([[False, False, False]]))
     assert est.ambiguous[0]
+
+
+def test_paper_compatibility_path_is_exact_without_noise() -> None:
+    """The six five-of-six solutions (forced, bypassing the rank test) agree on the exact contact."""
+    from collision_sensing.core.localize import _whitener, line_of_action, solve_paper
+    from collision_sensing.core.surfaces import line_hits
+
+    arm = paper_arm()
+    poses, link, c, p, _, _, _ = random_contacts(arm, 1200, seed=31, max_incidence_deg=60.0)
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    surf = arm_surfaces(arm)
+    c0, d, _, _ = line_of_action(w)
+    hits = line_hits(surf, poses, c0, d)
+    t = np.arange(1200)
+    lam = hits.lam[t, link]
+    ok = np.isfinite(lam) & (hits.count[t, link] == 1)
+    start = c0 + np.nan_to_num(lam)[:, None] * d
+    fit = solve_paper(
+        surf,
+        poses,
+        w,
+        link,
+        start,
+        np.where(ok, hits.patch[t, link], 0),
+        _whitener(default_wrench_cov()),
+        rank_tol=-1.0,
+    )
+    err = np.linalg.norm(fit.point - c, axis=1)[ok]
+    assert ok.sum() > 1000
+    assert err.max() < 1e-9
+    np.testing.assert_allclose(fit.force[ok], p[ok], atol=1e-9 * 200)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from collision_sensing.core.kinematics import forward_kinematics
 from collision_sensing.core.model import Arm, build_arm
@@ -210,3 +212,38 @@ def test_sampling_is_on_the_union_surface_and_by_area() -> None:
     )
     counts = np.bincount(faces, minlength=6)
     assert counts.min() > 0.8 * counts.mean()
+
+
+_coord = st.floats(-0.5, 0.5, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    kind=st.sampled_from(["sphere", "cylinder", "plane"]),
+    r=st.floats(0.01, 0.2),
+    c0=st.tuples(_coord, _coord, _coord),
+    d=st.tuples(_coord, _coord, _coord),
+)
+def test_roots_lie_on_the_quadric_and_the_first_enters(kind, r, c0, d) -> None:
+    dv = np.array(d)
+    if np.linalg.norm(dv) < 1e-3:
+        return
+    dv /= np.linalg.norm(dv)
+    a = {
+        "sphere": sphere_quadric(r).a,
+        "cylinder": cylinder_quadric(r, 1.0).a,
+        "plane": plane_pair_quadric(1, r, np.full(3, -np.inf), np.full(3, np.inf)).a,
+    }[kind]
+    c = np.array(c0)
+    lam1, lam2, ok = line_quadric_roots(a, c, dv)
+    if not ok:
+        # a miss: the line's closest approach to the core stays outside
+        vertex = -(a * c * dv).sum() / max((a * dv * dv).sum(), 1e-300)
+        x = c + vertex * dv
+        assert (a * x * x).sum() >= 1.0 - 1e-9 or (a * dv * dv).sum() < 1e-12
+        return
+    for lam in (lam1, lam2):
+        x = c + lam * dv
+        assert (a * x * x).sum() == pytest.approx(1.0, rel=1e-9, abs=1e-9)
+    x1 = c + lam1 * dv
+    assert (a * x1 * dv).sum() <= 1e-9  # entering at the smaller root: d·n <= 0

@@ -552,10 +552,10 @@ def solve_paper(
     patch_start: IntArray,
     W: Array,
     *,
-    singular_tol: float = 0.05,
+    singular_tol: float = 0.2,
     rank_tol: float = 1e-12,
     dev_factor: float = 3.0,
-    dev_floor_m: float = 1e-3,
+    dev_floor_m: float = 1e-6,
     normal_floor_deg: float = 5.0,
 ) -> _Fit:
     """The paper's compatibility solution (section 5.5, Figure 5), vectorised over samples.
@@ -565,7 +565,9 @@ def solve_paper(
     plus the surface: leaving out f_j makes τ fix p_j = −Σ_{i≠j} τ_i f_i / τ_j (so that p·τ = 0);
     leaving out τ_j makes τ_j = −Σ_{i≠j} τ_i f_i / f_j; each consistent pair then gives a line
     meeting link `link[t]`'s surface at its entry point. A solution is singular when its divisor is
-    below singular_tol of |τ| or |f|, or its line misses the link. Solutions whose position deviates
+    below singular_tol of |τ| or |f| (0.2: a divisor that small amplifies the noise five-fold or
+    more; the paper leaves the threshold open), or its line misses the link. Solutions whose
+    position deviates
     from the median of the others by more than max(dev_factor × the median deviation,
     dev_floor_m), or whose normal does by more than max(dev_factor × the median, normal_floor_deg),
     are dropped; the rest are averaged, the nearest point of the link's surface is taken, and the
