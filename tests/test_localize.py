@@ -453,7 +453,7 @@ def test_jump_rule_contradiction_is_ambiguous() -> None:
 
 
 def test_paper_compatibility_path_is_exact_without_noise() -> None:
-    """The six five-of-six solutions (forced, bypassing the rank test) agree on the exact contact."""
+    """The six five-of-six solutions (forced past the rank test) agree on the exact contact."""
     from collision_sensing.core.localize import _whitener, line_of_action, solve_paper
     from collision_sensing.core.surfaces import line_hits
 
