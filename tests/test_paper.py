@@ -110,11 +110,11 @@ def test_cs_paper_writes_everything(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     for name in ("experiment1.csv", "experiment2.csv", "figure8.png", "figure9.png", "report.md"):
         assert (out / name).stat().st_size > 0
-    rows = list(csv.DictReader((out / "experiment1.csv").open()))
+    rows = list(csv.DictReader((out / "experiment1.csv").read_text().splitlines()))
     assert len(rows) == 20
     assert {r["solver"] for r in rows} == {"wls", "paper"}
     assert {r["link"] for r in rows} == {"link1", "link2", "link3"}
-    rows2 = list(csv.DictReader((out / "experiment2.csv").open()))
+    rows2 = list(csv.DictReader((out / "experiment2.csv").read_text().splitlines()))
     assert len(rows2) == 40
     report = (out / "report.md").read_text()
     assert "σ_f = 0.1 N" in report
