@@ -380,6 +380,13 @@ def trend_report(res: PaperResult) -> list[str]:
                 else "does not hold here."
             )
         )
+    lines.append(
+        "- Why only partly: with a base sensor the force is measured directly, so its size and "
+        "direction errors are set by σ_f/|f| wherever the contact is; the point, found from "
+        "τ = c × p, inherits the force noise times the lever arm |c|, so its error in mm grows "
+        "with the distance while the relative error ΔP = |Δc|/|c| stays roughly level."
+    )
+    for solver in SOLVERS:
         t2 = res.exp2[solver]
         fs = np.array([float(np.linalg.norm(t.contact.force)) for t in t2])
         s2 = summary(t2)
