@@ -19,6 +19,7 @@ from collision_sensing.core.localize import (
     equivalent_sigma,
     line_of_action,
     localize,
+    point_in_link,
 )
 from collision_sensing.core.model import Arm, build_arm
 from collision_sensing.core.surfaces import arm_surfaces, sample_surface
@@ -223,7 +224,7 @@ def _recover(arm: Arm, n: int, seed: int, solver: str):
         joint_torque=tq,  # type: ignore[arg-type]
         torque_cov=np.eye(arm.n_joints) * 1e-8,
     )
-    return est, link, c, p
+    return est, link, c, p, poses, x_l
 
 
 @pytest.mark.parametrize("solver", ["wls", "paper"])
@@ -232,7 +233,7 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     arm = {"paper-arm": paper_arm, "ur5-primitives": six_joint_arm, "boxes-spheres": blocks_arm}[
         which
     ]()
-    est, link, c, p = _recover(arm, 1600, seed=11, solver=solver)
+    est, link, c, p, poses, x_l = _recover(arm, 1600, seed=11, solver=solver)
     assert est.valid.all()
     # Unambiguous samples (the truth is the only entry of its line on a link whose joint torques
     # differ from every other candidate's) must be exact; the others are reported as ambiguous.
@@ -242,6 +243,7 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     err = np.linalg.norm(est.point - c, axis=1)
     ferr = np.linalg.norm(est.force - p, axis=1) / np.linalg.norm(p, axis=1)
     assert err[ok].max() < 1e-9
+    np.testing.assert_allclose(point_in_link(poses, est.link, est.point)[ok], x_l[ok], atol=1e-9)
     assert ferr[ok].max() < 1e-9
     # Ambiguous ones still hold the truth on the line: the reported candidate on the true link
     # lies on the line of action (it explains the wrench exactly).

@@ -1004,6 +1004,16 @@ def _localize_chunk(
     )
 
 
+def point_in_link(poses: LinkPoses, link: IntArray, point_S: Array) -> Array:
+    """Points (T, 3) m in S expressed in the frame of link `link[t]` (T,) (NaN where link < 0):
+    the events CSV's link_point."""
+    ok = link >= 0
+    li = np.where(ok, link, 0)
+    t = np.arange(link.shape[0])
+    x = np.einsum("tji,tj->ti", poses.R[t, li], np.nan_to_num(point_S) - poses.p[t, li])
+    return np.where(ok[:, None], x, np.nan)
+
+
 __all__ = [
     "DEFAULT_SIGMA_FORCE_N",
     "DEFAULT_SIGMA_TORQUE_NM",
@@ -1012,6 +1022,7 @@ __all__ = [
     "equivalent_sigma",
     "line_of_action",
     "localize",
+    "point_in_link",
     "predicted_joint_torques",
     "solve_paper",
     "solve_wls",
