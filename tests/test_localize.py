@@ -220,8 +220,8 @@ def _recover(arm: Arm, n: int, seed: int, solver: str):
         arm,
         poses,
         w,
-        solver=solver,
-        joint_torque=tq,  # type: ignore[arg-type]
+        solver=solver,  # type: ignore[arg-type]
+        joint_torque=tq,
         torque_cov=np.eye(arm.n_joints) * 1e-8,
     )
     return est, link, c, p, poses, x_l
