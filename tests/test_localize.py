@@ -22,7 +22,7 @@ from collision_sensing.core.localize import (
     point_in_link,
 )
 from collision_sensing.core.model import Arm, build_arm
-from collision_sensing.core.surfaces import arm_surfaces, sample_surface
+from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surface
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 from collision_sensing.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
@@ -252,6 +252,15 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     assert np.isfinite(cand).all()
     res = np.linalg.norm(np.cross(cand, p[amb]) - np.cross(c[amb], p[amb]), axis=1)
     assert res.max() < 1e-9 * np.linalg.norm(p[amb], axis=1).max()
+    # Every sample not recovered exactly is one the wrench cannot identify: its line enters the
+    # true link more than once (the truth hides behind an earlier entry), and it is flagged.
+    assert (est.link == link).all()
+    miss = err > 1e-9
+    c0, d, _, _ = line_of_action(np.concatenate([p, np.cross(c, p)], axis=1))
+    hits = line_hits(arm_surfaces(arm), poses, c0, d)
+    t = np.arange(link.size)
+    assert (hits.count[t, link][miss] >= 2).all()
+    assert est.ambiguous[miss].all()
 
 
 @pytest.mark.parametrize("solver", ["wls", "paper"])
@@ -456,8 +465,7 @@ def test_jump_rule_contradiction_is_ambiguous() -> None:
 
 def test_paper_compatibility_path_is_exact_without_noise() -> None:
     """The six five-of-six solutions (forced past the rank test) agree on the exact contact."""
-    from collision_sensing.core.localize import _whitener, line_of_action, solve_paper
-    from collision_sensing.core.surfaces import line_hits
+    from collision_sensing.core.localize import _whitener, solve_paper
 
     arm = paper_arm()
     poses, link, c, p, _, _, _ = random_contacts(arm, 1200, seed=31, max_incidence_deg=60.0)
