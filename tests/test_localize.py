@@ -444,6 +444,7 @@ def test_chunking_and_per_sample_covariance_agree() -> None:
         np.testing.assert_allclose(est.point, ref.point, atol=1e-12)
         np.testing.assert_allclose(est.point_std_mm, ref.point_std_mm, rtol=1e-9)
         np.testing.assert_array_equal(est.ambiguous, ref.ambiguous)
+        np.testing.assert_allclose(est.candidate_score, ref.candidate_score, rtol=1e-9)
     # a larger sensor noise widens the reported uncertainty in proportion
     big = localize(arm, poses, w, cov=4.0 * cov, joint_torque=tq)
     np.testing.assert_allclose(big.point_std_mm, 2.0 * ref.point_std_mm, rtol=1e-3)

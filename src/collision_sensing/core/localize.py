@@ -816,20 +816,37 @@ def _torque_chi2(
     arm: Arm, surf: ArmSurfaces, poses: LinkPoses, w: Array, covm: Array, tq: Array, qcov: Array
 ) -> Array:
     """(T, L) chi-square of the measured joint torques against a contact on each link (inf for
-    links without surface): S_l = torque_cov + D_l G Σ Gᵀ D_l, D_l the link's support mask."""
+    links without surface): S_l = torque_cov + D_l G Σ Gᵀ D_l, D_l the link's support mask, G the
+    Jacobian of the prediction m_k = z_kᵀτ − (z_k × o_k)ᵀf with respect to the wrench."""
     n_t, n_l, n_j = w.shape[0], len(arm.link_names), arm.n_joints
     mask = support_mask(arm)
-    m, G = predicted_joint_torques(arm, poses, w)
-    # one GEMM for G Σ when Σ is shared, then the small batched product
-    GS = (G.reshape(-1, 6) @ covm).reshape(G.shape) if covm.ndim == 2 else G @ covm
-    P = GS @ G.transpose(0, 2, 1)  # (T, n, n)
+    z, o = joint_axes(arm, poses)
+    wc = [np.ascontiguousarray(w[:, i]) for i in range(6)]
+    m: list[Array] = []
+    G: list[list[Array]] = []  # G[k] = 6 entries of dm_k/dw
+    for k in range(n_j):
+        zk = _split3(z[:, k])
+        zxo = _soa_cross(zk, _split3(o[:, k]))
+        m.append(sum(zk[i] * wc[3 + i] - zxo[i] * wc[i] for i in range(3)))
+        G.append([-zxo[0], -zxo[1], -zxo[2], zk[0], zk[1], zk[2]])
+    if covm.ndim == 2:
+        nz = [(i, j, float(covm[i, j])) for i in range(6) for j in range(6) if covm[i, j] != 0.0]
+        P = [
+            [sum(G[k][i] * c * G[l][j] for i, j, c in nz) for l in range(k + 1)] for k in range(n_j)
+        ]
+    else:
+        Gm = np.stack([np.stack(g, axis=1) for g in G], axis=1)  # (T, n, 6)
+        Pm = Gm @ covm @ Gm.transpose(0, 2, 1)
+        P = [[Pm[:, k, l] for l in range(k + 1)] for k in range(n_j)]
     out = np.full((n_t, n_l), np.inf)
     for li in surf.links:
         D = mask[li]
-        r = tq - m * D
-        S = P * (D[:, None] & D[None, :]) + qcov
-        L = _chol([[S[:, i, j] for j in range(i + 1)] for i in range(n_j)])
-        y = _chol_solve_lower(L, [r[:, i] for i in range(n_j)])
+        S = [
+            [(P[k][l] if D[k] and D[l] else 0.0) + qcov[k, l] + np.zeros(n_t) for l in range(k + 1)]
+            for k in range(n_j)
+        ]
+        r = [tq[:, k] - m[k] if D[k] else tq[:, k] for k in range(n_j)]
+        y = _chol_solve_lower(_chol(S), r)
         out[:, li] = sum(v * v for v in y)
     return out
 
