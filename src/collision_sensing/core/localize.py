@@ -827,7 +827,7 @@ def _torque_chi2(
     for k in range(n_j):
         zk = _split3(z[:, k])
         zxo = _soa_cross(zk, _split3(o[:, k]))
-        m.append(sum(zk[i] * wc[3 + i] - zxo[i] * wc[i] for i in range(3)))
+        m.append(np.asarray(sum(zk[i] * wc[3 + i] - zxo[i] * wc[i] for i in range(3))))
         G.append([-zxo[0], -zxo[1], -zxo[2], zk[0], zk[1], zk[2]])
     if covm.ndim == 2:
         nz = [(i, j, float(covm[i, j])) for i in range(6) for j in range(6) if covm[i, j] != 0.0]
