@@ -19,9 +19,10 @@ from collision_sensing.core.localize import (
     equivalent_sigma,
     line_of_action,
     localize,
+    point_in_link,
 )
 from collision_sensing.core.model import Arm, build_arm
-from collision_sensing.core.surfaces import arm_surfaces, sample_surface
+from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surface
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 from collision_sensing.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
@@ -219,11 +220,11 @@ def _recover(arm: Arm, n: int, seed: int, solver: str):
         arm,
         poses,
         w,
-        solver=solver,
-        joint_torque=tq,  # type: ignore[arg-type]
+        solver=solver,  # type: ignore[arg-type]
+        joint_torque=tq,
         torque_cov=np.eye(arm.n_joints) * 1e-8,
     )
-    return est, link, c, p
+    return est, link, c, p, poses, x_l
 
 
 @pytest.mark.parametrize("solver", ["wls", "paper"])
@@ -232,7 +233,7 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     arm = {"paper-arm": paper_arm, "ur5-primitives": six_joint_arm, "boxes-spheres": blocks_arm}[
         which
     ]()
-    est, link, c, p = _recover(arm, 1600, seed=11, solver=solver)
+    est, link, c, p, poses, x_l = _recover(arm, 1600, seed=11, solver=solver)
     assert est.valid.all()
     # Unambiguous samples (the truth is the only entry of its line on a link whose joint torques
     # differ from every other candidate's) must be exact; the others are reported as ambiguous.
@@ -242,6 +243,7 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     err = np.linalg.norm(est.point - c, axis=1)
     ferr = np.linalg.norm(est.force - p, axis=1) / np.linalg.norm(p, axis=1)
     assert err[ok].max() < 1e-9
+    np.testing.assert_allclose(point_in_link(poses, est.link, est.point)[ok], x_l[ok], atol=1e-9)
     assert ferr[ok].max() < 1e-9
     # Ambiguous ones still hold the truth on the line: the reported candidate on the true link
     # lies on the line of action (it explains the wrench exactly).
@@ -250,6 +252,15 @@ def test_noise_free_recovery_random_points(which: str, solver: str) -> None:
     assert np.isfinite(cand).all()
     res = np.linalg.norm(np.cross(cand, p[amb]) - np.cross(c[amb], p[amb]), axis=1)
     assert res.max() < 1e-9 * np.linalg.norm(p[amb], axis=1).max()
+    # Every sample not recovered exactly is one the wrench cannot identify: its line enters the
+    # true link more than once (the truth hides behind an earlier entry), and it is flagged.
+    assert (est.link == link).all()
+    miss = err > 1e-9
+    c0, d, _, _ = line_of_action(np.concatenate([p, np.cross(c, p)], axis=1))
+    hits = line_hits(arm_surfaces(arm), poses, c0, d)
+    t = np.arange(link.size)
+    assert (hits.count[t, link][miss] >= 2).all()
+    assert est.ambiguous[miss].all()
 
 
 @pytest.mark.parametrize("solver", ["wls", "paper"])
@@ -414,3 +425,70 @@ def test_core_does_not_import_plotting_or_cli() -> None:
             m.split(".")[0] in ("matplotlib", "typer", "rich") or "cli" in m or m.startswith("io")
             for m in mods
         )
+
+
+def test_chunking_and_per_sample_covariance_agree() -> None:
+    """Chunked processing and a per-sample (T, 6, 6) covariance give the same answers."""
+    arm = paper_arm()
+    poses, link, c, p, _, _, _ = random_contacts(arm, 700, seed=21, max_incidence_deg=50.0)
+    rng = np.random.default_rng(22)
+    cov = default_wrench_cov()
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    w += rng.standard_normal(w.shape) * np.sqrt(np.diag(cov))
+    tq = true_joint_torques(arm, poses, c, p, link) + rng.standard_normal((700, 3)) * 0.05
+    ref = localize(arm, poses, w, cov=cov, joint_torque=tq)
+    chunked = localize(arm, poses, w, cov=cov, joint_torque=tq, chunk_size=97)
+    per = localize(arm, poses, w, cov=np.broadcast_to(cov, (700, 6, 6)).copy(), joint_torque=tq)
+    for est in (chunked, per):
+        np.testing.assert_array_equal(est.link, ref.link)
+        np.testing.assert_allclose(est.point, ref.point, atol=1e-12)
+        np.testing.assert_allclose(est.point_std_mm, ref.point_std_mm, rtol=1e-9)
+        np.testing.assert_array_equal(est.ambiguous, ref.ambiguous)
+        np.testing.assert_allclose(est.candidate_score, ref.candidate_score, rtol=1e-9)
+    # a larger sensor noise widens the reported uncertainty in proportion
+    big = localize(arm, poses, w, cov=4.0 * cov, joint_torque=tq)
+    np.testing.assert_allclose(big.point_std_mm, 2.0 * ref.point_std_mm, rtol=1e-3)
+
+
+def test_jump_rule_contradiction_is_ambiguous() -> None:
+    """Jumps that no candidate explains are reported as ambiguous, not guessed."""
+    arm, poses, c, p, _ = two_link_case()
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    # joint 3 alone: only link 3 is consistent, but joints 1-2 carry the line's moment too and
+    # stayed silent
+    est = localize(arm, poses, w, joint_jump=np.array([[False, False, True]]))
+    assert est.link[0] == arm.link_index("link3")
+    assert est.ambiguous[0]
+    # no jump at all: every candidate needs some joint to have moved
+    est = localize(arm, poses, w, joint_jump=np.array([[False, False, False]]))
+    assert est.ambiguous[0]
+
+
+def test_paper_compatibility_path_is_exact_without_noise() -> None:
+    """The six five-of-six solutions (forced past the rank test) agree on the exact contact."""
+    from collision_sensing.core.localize import _whitener, solve_paper
+
+    arm = paper_arm()
+    poses, link, c, p, _, _, _ = random_contacts(arm, 1200, seed=31, max_incidence_deg=60.0)
+    w = np.concatenate([p, np.cross(c, p)], axis=1)
+    surf = arm_surfaces(arm)
+    c0, d, _, _ = line_of_action(w)
+    hits = line_hits(surf, poses, c0, d)
+    t = np.arange(1200)
+    lam = hits.lam[t, link]
+    ok = np.isfinite(lam) & (hits.count[t, link] == 1)
+    start = c0 + np.nan_to_num(lam)[:, None] * d
+    fit = solve_paper(
+        surf,
+        poses,
+        w,
+        link,
+        start,
+        np.where(ok, hits.patch[t, link], 0),
+        _whitener(default_wrench_cov()),
+        rank_tol=-1.0,
+    )
+    err = np.linalg.norm(fit.point - c, axis=1)[ok]
+    assert ok.sum() > 1000
+    assert err.max() < 1e-9
+    np.testing.assert_allclose(fit.force[ok], p[ok], atol=1e-9 * 200)
