@@ -1,0 +1,547 @@
+"""Calibration from logs: identify the arm's inertial parameters and the sensor offset on the
+contact-free parts of one or more recordings, and the calibration file that carries them.
+
+The fit alternates with detection: compensate with the current model, detect contacts, fit on what
+is left (robustly, so a contact the detector misses gets no weight), and again with the new model
+until the contact mask settles. The file (TOML) records the robot model it applies to as the sha256
+of a canonical form of the URDF's content, and `load_calibration` refuses it for any other model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .core.align import Aligned, align
+from .core.detect import detect
+from .core.dynamics import sensor_wrench
+from .core.model import Arm, RobotModel
+from .core.pipeline import _take, joint_columns, noise_cov
+from .core.regressor import (
+    N_PARAM,
+    PARAM_NAMES,
+    PARAM_UNITS,
+    Identification,
+    Segment,
+    arm_with_pi,
+    identify,
+    pi_from_arm,
+    structural_basis,
+)
+from .core.settings import Settings
+from .core.transforms import Array
+from .core.types import Recording
+from .errors import ConfigError, DataError, ModelError, OutputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: Version of the calibration file layout.
+FILE_FORMAT = 1
+#: Samples this close to a detected contact are left out of the fit too, s.
+CONTACT_PAD_S = 0.05
+#: Largest condition number (scaled, whitened regressor on the identifiable subspace) at which a
+#: log counts as exciting the arm enough for `auto_calibrate`.
+MAX_CONDITION = 1e4
+#: Savitzky-Golay window for q̇, q̈ in calibration, s: far longer than the pipeline's, since the
+#: fit needs q̈ noise well below the F/T noise (inertia times q̈ noise shows in the torques) and
+#: calibration motion is slow; at 0.5 s a cubic's bias stays negligible for periods above ~2 s.
+DERIVATIVE_WINDOW_S = 0.5
+#: Detect-and-fit rounds at most.
+ROUNDS = 4
+
+
+def model_sha256(model: RobotModel) -> str:
+    """sha256 (hex) of a canonical text of the robot model: links with inertials and collisions,
+    joints with type, frames, axes and limits, every float as its exact repr. Comments, formatting
+    and element order do not change it; any change of the robot does."""
+    lines = [f"robot {model.name} root {model.root}"]
+
+    def nums(a: Any) -> str:
+        return " ".join(repr(float(v)) for v in np.asarray(a, dtype=float).reshape(-1))
+
+    for name in sorted(model.links):
+        link = model.links[name]
+        lines.append(f"link {name}")
+        if link.inertial is not None:
+            i = link.inertial
+            lines.append(f" inertial {nums([i.mass])} {nums(i.com)} {nums(i.inertia)}")
+        for p in link.collisions:
+            lines.append(
+                f" collision {p.name} {p.kind} {nums(p.T_link_prim)} {nums([p.radius, p.length])}"
+                f" {nums(p.size)} {p.caps} {p.hemisphere}"
+            )
+    for j in sorted(model.joints, key=lambda j: j.name):
+        lines.append(
+            f"joint {j.name} {j.type} {j.parent} {j.child} {nums(j.T_parent_joint)} "
+            f"{nums(j.axis)} {nums([j.lower, j.upper])}"
+        )
+    return hashlib.sha256("\n".join(lines).encode()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """One recording aligned for calibration: `aligned` on the F/T stamps, its name."""
+
+    aligned: Aligned
+    name: str
+
+
+def prepare(
+    rec: Recording, arm: Arm, settings: Settings, derivative_window_s: float = DERIVATIVE_WINDOW_S
+) -> Prepared:
+    """Align a recording's joints onto its F/T stamps as the pipeline does, differentiating over
+    `derivative_window_s` (at least the settings' window)."""
+    jcols, _ = joint_columns(arm, rec.joint_names, "joints")
+    qj = _take(rec.joint_position, jcols)
+    assert qj is not None
+    qdj = _take(rec.joint_velocity, jcols)
+    if qdj is not None and not np.isfinite(qdj).all():
+        qdj = None
+    s = settings
+    al = align(
+        rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj, wrench_sign=s.wrench_sign,
+        derivative_window_s=max(derivative_window_s, s.derivative_window_s),
+        derivative_polyorder=s.derivative_polyorder,
+        max_joint_gap_s=s.max_joint_gap_s,
+    )  # fmt: skip
+    return Prepared(al, rec.source or "log")
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """Identified inertial parameters of an arm (B bodies) and the sensor offsets of its logs.
+
+    pi, pi_prior, pi_std, prior_std, share_unidentified: (10 B,) as in `Identification` (per body:
+    m kg, m c kg m, inertia about the body frame origin kg m², in the frame of link
+    ``body_links[b]``). offsets: per log (name, (6,) N, N m). residual_rms_before / _after (6,): RMS
+    of the contact-free residual over the fitted samples with the URDF's model (and the best constant
+    offset per log) and with the calibrated one; noise_rms (6,) the residual's robust per-axis
+    sigma after the fit. condition, n_identified, n_structural: see `excites_enough`.
+    """
+
+    model_sha256: str
+    robot: str
+    sensor_link: str
+    body_links: tuple[str, ...]
+    body_members: tuple[tuple[str, ...], ...]
+    pi: Array
+    pi_prior: Array
+    pi_std: Array
+    prior_std: Array
+    share_unidentified: Array
+    consistent: np.ndarray
+    offsets: tuple[tuple[str, Array], ...]
+    residual_rms_before: Array
+    residual_rms_after: Array
+    noise_rms: Array
+    condition: float
+    n_identified: int
+    n_structural: int
+    n_samples: int
+    logs: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+    identification: Identification | None = field(default=None, repr=False)
+
+    @property
+    def excites_enough(self) -> bool:
+        """Whether the data determined every combination any motion could (the structurally
+        identifiable ones) with a condition number at most MAX_CONDITION."""
+        return self.n_identified >= self.n_structural and self.condition <= MAX_CONDITION
+
+    def status(self) -> list[str]:
+        """Per parameter: 'identified', 'combination' (only with others) or 'not identified'."""
+        out = []
+        for s in self.share_unidentified:
+            out.append(
+                "identified" if s <= 0.01 else "not identified" if s >= 0.99 else "combination"
+            )
+        return out
+
+    def apply(self, arm: Arm) -> Arm:
+        """`arm` with the calibrated bodies; ConfigError when the arm is of another model."""
+        check_applies(self, arm, "calibration")
+        try:
+            return arm_with_pi(arm, self.pi)
+        except ValueError as err:
+            raise ConfigError(
+                f"calibration: {err}; the identified parameters are not a physical body. "
+                "Calibrate on logs with more motion."
+            ) from None
+
+
+def check_applies(cal: Calibration, arm: Arm, origin: str) -> None:
+    """ConfigError unless `cal` was made for this arm's URDF and sensor link."""
+    sha = model_sha256(arm.model)
+    if sha != cal.model_sha256:
+        raise ConfigError(
+            f"{origin}: made for another robot model (URDF '{cal.robot}', model sha256 "
+            f"{cal.model_sha256[:12]}…) than the one in use ('{arm.model.name}', {sha[:12]}…); "
+            "recalibrate with `cs calibrate` for this URDF."
+        )
+    if cal.sensor_link != arm.sensor_link or cal.body_links != tuple(
+        arm.link_names[i] for i in arm.body_link
+    ):
+        raise ConfigError(
+            f"{origin}: made for the sensor link '{cal.sensor_link}', not '{arm.sensor_link}'; "
+            "recalibrate with `cs calibrate`."
+        )
+
+
+def _segment(p: Prepared, contact: np.ndarray) -> Segment:
+    al = p.aligned
+    dt = float(np.median(np.diff(al.t_ns))) * 1e-9 if al.t_ns.size > 1 else 1e-3
+    pad = max(1, round(CONTACT_PAD_S / dt))
+    near = np.convolve(contact.astype(float), np.ones(2 * pad + 1), mode="same") > 0
+    return Segment(al.q, al.qd, al.qdd, al.wrench, al.valid & ~near, p.name)
+
+
+def _detect(p: Prepared, arm: Arm, settings: Settings) -> np.ndarray:
+    al = p.aligned
+    s = settings
+    model_w = sensor_wrench(arm, al.q, al.qd, al.qdd, np.asarray(s.gravity, float))
+    det = detect(
+        al.t_ns, al.wrench - model_w, al.valid, noise_cov=noise_cov(s),
+        detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
+        baseline_gap_s=s.baseline_gap_s, false_alarm_per_sample=s.false_alarm_per_sample,
+        release_probability=s.release_probability, min_duration_s=s.min_duration_s,
+        merge_gap_s=s.merge_gap_s, onset_search_s=s.onset_search_s,
+        offset_window_s=s.offset_window_s,
+    )  # fmt: skip
+    contact: np.ndarray = det.contact
+    return contact
+
+
+def calibrate_prepared(
+    prepared: list[Prepared], arm: Arm, settings: Settings | None = None, *, robust: bool = True
+) -> Calibration:
+    """Fit on aligned recordings: detect contacts, fit on the rest, repeat until the mask settles."""
+    s = settings or Settings()
+    if not prepared:
+        raise DataError("calibration needs at least one log.")
+    g = np.asarray(s.gravity, float)
+    current = arm
+    masks: list[np.ndarray] | None = None
+    ident: Identification | None = None
+    notes: list[str] = []
+    segs: list[Segment] = []
+    # Round 0 fits on every valid sample (the robust weights keep contacts out); later rounds
+    # leave out what the detector finds with the model of the round before.
+    for rnd in range(ROUNDS):
+        if rnd == 0:
+            new = [np.zeros(p.aligned.t_ns.size, dtype=bool) for p in prepared]
+        else:
+            new = [_detect(p, current, s) for p in prepared]
+            if masks is not None and all(
+                np.array_equal(a, b) for a, b in zip(masks, new, strict=True)
+            ):
+                break
+        masks = new
+        segs = [_segment(p, c) for p, c in zip(prepared, new, strict=True)]
+        if sum(int(sg.use.sum()) for sg in segs) < 100:
+            raise DataError(
+                "calibration: fewer than 100 contact-free samples in "
+                f"{', '.join(p.name for p in prepared)}; record motion with nothing touching the "
+                "arm."
+            )
+        ident = identify(arm, segs, gravity_root=g, robust=robust)
+        current = _apply_or_keep(arm, ident.pi, notes)
+    assert ident is not None and masks is not None
+    n_contacts = sum(int(np.count_nonzero(np.diff(m.astype(int)) == 1)) for m in masks)
+    if n_contacts:
+        notes.append(f"{n_contacts} detected contact(s) left out of the fit")
+    for k, held in enumerate(ident.held_joints):
+        if held:
+            notes.append(
+                f"{segs[k].name}: joint(s) {', '.join(arm.joint_names[j] for j in held)} did not "
+                "move; the parameters only their motion shows stay at the URDF's values"
+            )
+    # Residuals before (URDF model, best constant offset per log) and after, on the fitted samples.
+    pi0 = pi_from_arm(arm)
+    before, after = [], []
+    for p, sg, off in zip(prepared, segs, ident.offset, strict=True):
+        al = p.aligned
+        u = sg.use
+        r0 = al.wrench[u] - sensor_wrench(arm, al.q[u], al.qd[u], al.qdd[u], g)
+        before.append(r0 - np.median(r0, axis=0))
+        after.append(al.wrench[u] - sensor_wrench(current, al.q[u], al.qd[u], al.qdd[u], g) - off)
+    del pi0
+    rb = np.concatenate(before)
+    ra = np.concatenate(after)
+    B = structural_basis(arm, ident.prior_std, g)
+    if not all(ident.consistent):
+        bad = [arm.link_names[arm.body_link[b]] for b in np.flatnonzero(~ident.consistent)]
+        notes.append(f"body/bodies {', '.join(bad)}: identified parameters are not physically "
+                     "consistent (mass > 0, inertia positive definite, triangle inequality)")
+    members = _body_members(arm)
+    return Calibration(
+        model_sha256=model_sha256(arm.model),
+        robot=arm.model.name,
+        sensor_link=arm.sensor_link,
+        body_links=tuple(arm.link_names[i] for i in arm.body_link),
+        body_members=members,
+        pi=ident.pi,
+        pi_prior=ident.pi_prior,
+        pi_std=ident.pi_std,
+        prior_std=ident.prior_std,
+        share_unidentified=ident.share_unidentified,
+        consistent=ident.consistent,
+        offsets=tuple((p.name, off) for p, off in zip(prepared, ident.offset, strict=True)),
+        residual_rms_before=np.sqrt((rb**2).mean(axis=0)),
+        residual_rms_after=np.sqrt((ra**2).mean(axis=0)),
+        noise_rms=np.sqrt(np.diag(ident.noise_cov)),
+        condition=math.inf if ident.condition is None else ident.condition,
+        n_identified=ident.n_identified,
+        n_structural=int(B.shape[1]),
+        n_samples=ident.n_samples,
+        logs=tuple(p.name for p in prepared),
+        notes=tuple(notes),
+        identification=ident,
+    )
+
+
+def _apply_or_keep(arm: Arm, pi: Array, notes: list[str]) -> Arm:
+    try:
+        return arm_with_pi(arm, pi)
+    except ValueError as err:
+        notes.append(f"{err}: kept the URDF's model for detection")
+        return arm
+
+
+def _body_members(arm: Arm) -> tuple[tuple[str, ...], ...]:
+    """The links merged into each body (its own link first)."""
+    out = []
+    for i in arm.body_link:
+        group = [arm.link_names[i]]
+        for k in range(1, len(arm.link_names)):
+            if k != i and arm.joint_index[k] < 0:
+                a = k
+                while a > 0 and arm.joint_index[a] < 0 and a != i:
+                    a = arm.parent[a]
+                if a == i:
+                    group.append(arm.link_names[k])
+        out.append(tuple(group))
+    return tuple(out)
+
+
+def calibrate(
+    recordings: list[Recording],
+    arm: Arm,
+    settings: Settings | None = None,
+    *,
+    robust: bool = True,
+    derivative_window_s: float = DERIVATIVE_WINDOW_S,
+) -> Calibration:
+    """Calibrate the arm on the contact-free parts of recordings (see the module docstring)."""
+    s = settings or Settings()
+    prepared = [prepare(r, arm, s, derivative_window_s) for r in recordings]
+    return calibrate_prepared(prepared, arm, s, robust=robust)
+
+
+def auto_calibrate(
+    recording: Recording, arm: Arm, settings: Settings | None = None
+) -> tuple[Arm, Calibration]:
+    """Calibrate on the log's own contact-free samples when they excite the arm enough.
+
+    Returns the calibrated arm, or `arm` unchanged when the excitation is too poor (then
+    ``not calibration.excites_enough`` and `auto_calibrate_message` says why).
+    """
+    cal = calibrate([recording], arm, settings)
+    if not cal.excites_enough:
+        return arm, cal
+    return cal.apply(arm), cal
+
+
+def auto_calibrate_message(cal: Calibration) -> str:
+    """One line for the user on what `auto_calibrate` did."""
+    rb, ra = cal.residual_rms_before, cal.residual_rms_after
+    if cal.excites_enough:
+        return (
+            f"auto-calibrated on {cal.n_samples} contact-free samples ({cal.n_identified} parameter "
+            f"combinations, condition {cal.condition:.3g}): residual RMS force "
+            f"{np.linalg.norm(rb[:3]):.3g} -> {np.linalg.norm(ra[:3]):.3g} N, torque "
+            f"{np.linalg.norm(rb[3:]):.3g} -> {np.linalg.norm(ra[3:]):.3g} N m"
+        )
+    return (
+        f"not auto-calibrated: the log's contact-free motion determines {cal.n_identified} of "
+        f"{cal.n_structural} identifiable parameter combinations (condition {cal.condition:.3g}, "
+        f"needs <= {MAX_CONDITION:.0e}); the URDF's model was used. Record motion of every joint "
+        "and use `cs calibrate`."
+    )
+
+
+# --- the calibration file -------------------------------------------------------------------------
+
+
+def _arr(v: Any) -> str:
+    return "[" + ", ".join(repr(float(x)) for x in np.asarray(v, dtype=float).reshape(-1)) + "]"
+
+
+def _str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def calibration_toml(cal: Calibration) -> str:
+    """The calibration file's text (TOML)."""
+    status = cal.status()
+    lines = [
+        "# cs calibration: identified inertial parameters of the arm above the sensor.",
+        "# Per body, pi = (m, m*cx, m*cy, m*cz, Ixx, Ixy, Ixz, Iyy, Iyz, Izz) in the body frame (the",
+        "# frame of `link`): kg, kg m, kg m^2, the inertia about the frame's origin. mass_kg, com_m",
+        "# and inertia_com_kgm2 (Ixx, Ixy, Ixz, Iyy, Iyz, Izz about the CoM) are the same body.",
+        "# status per parameter: identified | combination (only together with others) |",
+        "# not identified (kept at the URDF's value).",
+        f"format = {FILE_FORMAT}",
+        f"model_sha256 = {_str(cal.model_sha256)}",
+        f"robot = {_str(cal.robot)}",
+        f"sensor_link = {_str(cal.sensor_link)}",
+        f"logs = [{', '.join(_str(n) for n in cal.logs)}]",
+        f"samples = {cal.n_samples}",
+        f"identified_combinations = {cal.n_identified}",
+        f"identifiable_combinations = {cal.n_structural}",
+        f"condition = {cal.condition!r}".replace("inf", "inf"),
+        f"residual_rms_before = {_arr(cal.residual_rms_before)}  # N, N m per axis",
+        f"residual_rms_after = {_arr(cal.residual_rms_after)}",
+        f"noise_rms = {_arr(cal.noise_rms)}",
+        f"notes = [{', '.join(_str(n) for n in cal.notes)}]",
+    ]
+    from .core.regressor import body_inertials
+
+    mass, com, I_c = body_inertials(cal.pi)
+    for b, link in enumerate(cal.body_links):
+        sl = slice(N_PARAM * b, N_PARAM * (b + 1))
+        Ic = I_c[b]
+        lines += [
+            "",
+            "[[body]]",
+            f"link = {_str(link)}",
+            f"links = [{', '.join(_str(n) for n in cal.body_members[b])}]",
+            f"pi = {_arr(cal.pi[sl])}",
+            f"pi_urdf = {_arr(cal.pi_prior[sl])}",
+            f"pi_std = {_arr(cal.pi_std[sl])}",
+            f"prior_std = {_arr(cal.prior_std[sl])}",
+            f"unidentified_share = {_arr(cal.share_unidentified[sl])}",
+            f"status = [{', '.join(_str(x) for x in status[sl])}]",
+            f"consistent = {'true' if cal.consistent[b] else 'false'}",
+            f"mass_kg = {float(mass[b])!r}",
+            f"com_m = {_arr(com[b])}",
+            f"inertia_com_kgm2 = {_arr([Ic[0, 0], Ic[0, 1], Ic[0, 2], Ic[1, 1], Ic[1, 2], Ic[2, 2]])}",
+        ]
+    for name, off in cal.offsets:
+        lines += ["", "[[offset]]", f"log = {_str(name)}", f"wrench = {_arr(off)}  # N, N m"]
+    return "\n".join(lines) + "\n"
+
+
+def write_calibration(path: str | Path, cal: Calibration) -> None:
+    """Write the calibration file (atomically: a temporary file renamed into place)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(calibration_toml(cal), encoding="utf-8")
+        tmp.replace(path)
+    except OSError as err:
+        raise OutputError(f"{path}: cannot write the calibration: {err.strerror}.") from None
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file; ConfigError naming the file and key when it is malformed."""
+    try:
+        with open(path, "rb") as fh:
+            d = tomllib.load(fh)
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the calibration file: {err.strerror}.") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}.") from None
+    try:
+        if d.get("format") != FILE_FORMAT:
+            raise ConfigError(
+                f"{path}: calibration format {d.get('format')!r}, this cs reads {FILE_FORMAT}."
+            )
+        bodies = d["body"]
+
+        def cat(key: str) -> Array:
+            v = np.concatenate([np.asarray(b[key], dtype=float) for b in bodies])
+            if v.size != N_PARAM * len(bodies):
+                raise ValueError(f"[[body]] {key} needs {N_PARAM} numbers per body")
+            return v
+
+        status = {"identified": 0.0, "combination": 0.5, "not identified": 1.0}
+        del status
+        return Calibration(
+            model_sha256=str(d["model_sha256"]),
+            robot=str(d["robot"]),
+            sensor_link=str(d["sensor_link"]),
+            body_links=tuple(str(b["link"]) for b in bodies),
+            body_members=tuple(tuple(str(x) for x in b["links"]) for b in bodies),
+            pi=cat("pi"),
+            pi_prior=cat("pi_urdf"),
+            pi_std=cat("pi_std"),
+            prior_std=cat("prior_std"),
+            share_unidentified=cat("unidentified_share"),
+            consistent=np.array([bool(b["consistent"]) for b in bodies]),
+            offsets=tuple(
+                (str(o["log"]), np.asarray(o["wrench"], dtype=float)) for o in d.get("offset", [])
+            ),
+            residual_rms_before=np.asarray(d["residual_rms_before"], dtype=float),
+            residual_rms_after=np.asarray(d["residual_rms_after"], dtype=float),
+            noise_rms=np.asarray(d["noise_rms"], dtype=float),
+            condition=float(d["condition"]),
+            n_identified=int(d["identified_combinations"]),
+            n_structural=int(d["identifiable_combinations"]),
+            n_samples=int(d["samples"]),
+            logs=tuple(str(x) for x in d["logs"]),
+            notes=tuple(str(x) for x in d.get("notes", [])),
+        )
+    except ConfigError:
+        raise
+    except (KeyError, TypeError, ValueError) as err:
+        raise ConfigError(f"{path}: not a cs calibration file ({type(err).__name__}: {err}).") from None
+
+
+def load_calibration(path: str | Path, arm: Arm) -> Arm:
+    """The arm with the calibration in `path` applied; ConfigError when the file was made for
+    another URDF (or sensor link), or is malformed."""
+    cal = read_calibration(path)
+    check_applies(cal, arm, str(path))
+    return cal.apply(arm)
+
+
+def parameter_rows(cal: Calibration) -> list[tuple[str, str, str, float, float, float, str]]:
+    """Per parameter (body link, name, unit, URDF value, calibrated value, 1-sigma, status)."""
+    status = cal.status()
+    rows = []
+    for b, link in enumerate(cal.body_links):
+        for k in range(N_PARAM):
+            j = N_PARAM * b + k
+            rows.append((link, PARAM_NAMES[k], PARAM_UNITS[k], float(cal.pi_prior[j]),
+                         float(cal.pi[j]), float(cal.pi_std[j]), status[j]))
+    return rows
+
+
+__all__ = [
+    "MAX_CONDITION",
+    "Calibration",
+    "Prepared",
+    "auto_calibrate",
+    "auto_calibrate_message",
+    "calibrate",
+    "calibrate_prepared",
+    "calibration_toml",
+    "check_applies",
+    "load_calibration",
+    "model_sha256",
+    "parameter_rows",
+    "prepare",
+    "read_calibration",
+    "write_calibration",
+]
+
+_ = ModelError  # re-exported error tree for callers

@@ -1,0 +1,520 @@
+"""The base-wrench regressor and the identification of the arm's inertial parameters from it.
+
+The wrench the contact-free arm exerts on the base sensor is linear in the bodies' inertial
+parameters: ``w_gravity + w_dynamics = Y(q, q̇, q̈) π``. Per body b (the rigid groups of `Arm`,
+whose frame is that of link ``body_link[b]``) π_b holds ten numbers, all in the body frame:
+
+    π_b = (m, m c_x, m c_y, m c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz)
+
+m kg, c the centre of mass m, I kg m² the inertia tensor about the body frame's **origin** (not the
+CoM: that is what makes the model linear; I_o = I_c + m (|c|² 1 - c cᵀ)). `identify` fits π and the
+sensor offsets by robust, regularised least squares and says which combinations the data determine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.stats import chi2
+
+from .detect import robust_cov
+from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
+from .model import Arm
+from .transforms import Array, cross
+
+#: Names of the ten parameters of one body, in the order of π_b.
+PARAM_NAMES: tuple[str, ...] = (
+    "m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz"
+)  # fmt: skip
+#: Units of the ten parameters.
+PARAM_UNITS: tuple[str, ...] = ("kg",) + ("kg m",) * 3 + ("kg m²",) * 6
+N_PARAM = 10
+#: Samples per chunk when accumulating normal equations.
+CHUNK = 4096
+#: A direction is identified when the data hold this many times the prior's information on it
+#: (its posterior standard deviation is at most 1/sqrt(IDENTIFIED_INFO) of the prior's).
+IDENTIFIED_INFO = 100.0
+#: A single parameter counts as determined by the data when at most this fraction of its (scaled)
+#: direction lies in the unidentified subspace, and as untouched when at least 1 - this does.
+PARAM_SHARE = 0.01
+#: Robust weights: full weight below the 99 % point of the whitened residual norm (chi, 6 dof),
+#: Tukey taper to zero at twice that.
+ROBUST_FULL = float(np.sqrt(chi2.ppf(0.99, 6)))
+ROBUST_ZERO = 2.0 * ROBUST_FULL
+#: A joint whose range over a segment is below this (rad or m) counts as not moving there.
+MIN_JOINT_RANGE = 0.02
+
+
+def pi_from_arm(arm: Arm) -> Array:
+    """The arm's inertial parameters as π (10 B,): per body see the module docstring."""
+    out = np.zeros((len(arm.body_link), N_PARAM))
+    for b in range(len(arm.body_link)):
+        m = float(arm.body_mass[b])
+        c = arm.body_com[b]
+        I_o = arm.body_inertia[b] + m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
+        out[b] = [m, *(m * c), I_o[0, 0], I_o[0, 1], I_o[0, 2], I_o[1, 1], I_o[1, 2], I_o[2, 2]]
+    return out.reshape(-1)
+
+
+def body_inertials(pi: Array) -> tuple[Array, Array, Array]:
+    """π (10 B,) back to mass (B,) kg, CoM (B, 3) m and inertia about the CoM (B, 3, 3) kg m²,
+    in the body frames. A body of zero (or negative) mass gets CoM 0 and keeps I about its origin."""
+    p = np.asarray(pi, dtype=float).reshape(-1, N_PARAM)
+    mass = p[:, 0].copy()
+    first = p[:, 1:4]
+    i = p[:, 4:]
+    I_o = np.stack(
+        [
+            np.stack([i[:, 0], i[:, 1], i[:, 2]], -1),
+            np.stack([i[:, 1], i[:, 3], i[:, 4]], -1),
+            np.stack([i[:, 2], i[:, 4], i[:, 5]], -1),
+        ],
+        -2,
+    )
+    com = np.where(mass[:, None] > 0, first / np.where(mass > 0, mass, 1.0)[:, None], 0.0)
+    cc = np.einsum("bi,bi->b", com, com)[:, None, None] * np.eye(3) - np.einsum(
+        "bi,bj->bij", com, com
+    )
+    I_c = I_o - np.where(mass > 0, mass, 0.0)[:, None, None] * cc
+    return mass, com, I_c
+
+
+def physical_consistency(pi: Array, tol: float = 1e-12) -> Array:
+    """Per body (B,) whether π is a real rigid body: m > 0 and the inertia about the CoM positive
+    definite with the triangle inequalities (I_a + I_b >= I_c on its principal moments)."""
+    mass, _, I_c = body_inertials(pi)
+    ok = mass > 0
+    for b in range(mass.size):
+        ev = np.linalg.eigvalsh(0.5 * (I_c[b] + I_c[b].T))
+        scale = max(float(np.abs(ev).max()), 1e-300)
+        ok[b] = ok[b] and bool(ev.min() > -tol * scale) and bool(
+            2 * ev.max() <= ev.sum() + tol * scale
+        )
+    return ok
+
+
+def _inertia_map(v: Array) -> Array:
+    """L(v) (T, 3, 6) with I v = L(v) (Ixx, Ixy, Ixz, Iyy, Iyz, Izz) for v (T, 3)."""
+    n = v.shape[0]
+    L = np.zeros((n, 3, 6))
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    L[:, 0, 0], L[:, 0, 1], L[:, 0, 2] = x, y, z
+    L[:, 1, 1], L[:, 1, 3], L[:, 1, 4] = x, y, z
+    L[:, 2, 2], L[:, 2, 4], L[:, 2, 5] = x, y, z
+    return L
+
+
+def _skew_t(v: Array) -> Array:
+    """Stacked skew matrices (T, 3, 3) of v (T, 3)."""
+    S = np.zeros((v.shape[0], 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
+def regressor(
+    arm: Arm, q: Array, qd: Array, qdd: Array, gravity_root: Array | None = None
+) -> Array:
+    """Y (T, 6, 10 B) with ``sensor_wrench(arm, q, qd, qdd) = Y @ pi_from_arm(arm)``.
+
+    q, qd, qdd (T, n) rad (m), per s, per s²; gravity (3,) m/s² in the URDF root frame. Rows: the
+    wrench on the sensor in S (fx, fy, fz N, tx, ty, tz N m about S's origin). Loops over links,
+    vectorised over samples; memory is T x 60 B doubles, so chunk long logs (see `normal_equations`).
+    """
+    q = check_q(arm, q)
+    qd = check_q(arm, qd, "qd")
+    qdd = check_q(arm, qdd, "qdd")
+    g_s = arm.gravity_in_sensor(
+        np.array([0.0, 0.0, -9.81]) if gravity_root is None else np.asarray(gravity_root, float)
+    )
+    n_t, n_l = q.shape[0], len(arm.link_names)
+    R: list[Array] = [np.broadcast_to(np.eye(3), (n_t, 3, 3))] * n_l
+    p: list[Array] = [np.zeros((n_t, 3))] * n_l
+    w: list[Array] = [np.zeros((n_t, 3))] * n_l
+    al: list[Array] = [np.zeros((n_t, 3))] * n_l
+    ao: list[Array] = [np.zeros((n_t, 3))] * n_l
+    for i in range(1, n_l):
+        par = arm.parent[i]
+        To = arm.T_parent_link[i]
+        A = _compose_const(np.ascontiguousarray(R[par]), To[:3, :3])
+        r = _apply_const(np.ascontiguousarray(R[par]), To[:3, 3])
+        j = arm.joint_index[i]
+        jt = arm.joint_type[i]
+        R[i] = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
+        s = _apply_const(A, arm.axis[i])
+        if jt == "prismatic":
+            r = r + s * q[:, j : j + 1]
+        p[i] = p[par] + r
+        wp, alp = w[par], al[par]
+        a_i = ao[par] + cross(alp, r) + cross(wp, cross(wp, r))
+        if j >= 0 and jt != "prismatic":
+            sqd = s * qd[:, j : j + 1]
+            w[i] = wp + sqd
+            al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
+        else:
+            w[i], al[i] = wp, alp
+            if jt == "prismatic":
+                a_i = a_i + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
+        ao[i] = a_i
+
+    Y = np.zeros((n_t, 6, N_PARAM * len(arm.body_link)))
+    for b, i in enumerate(arm.body_link):
+        Ri = np.ascontiguousarray(R[i])
+        # Body-frame quantities: the per-body regressor is simplest there.
+        w_l = np.einsum("tji,tj->ti", Ri, w[i])
+        a_l = np.einsum("tji,tj->ti", Ri, al[i])
+        g_l = np.einsum("tji,tj->ti", Ri, ao[i] - g_s)  # origin acceleration minus gravity
+        Sw = _skew_t(w_l)
+        Yl = np.zeros((n_t, 6, N_PARAM))
+        # Force on the body: m (a_o - g) + alpha x h + omega x (omega x h).
+        Yl[:, :3, 0] = g_l
+        Yl[:, :3, 1:4] = _skew_t(a_l) + Sw @ Sw
+        # Moment about the body origin: h x (a_o - g) + I_o alpha + omega x I_o omega.
+        Yl[:, 3:, 1:4] = -_skew_t(g_l)
+        Yl[:, 3:, 4:] = _inertia_map(a_l) + Sw @ _inertia_map(w_l)
+        # To S, about S's origin (N_S = R N_o + p x R F), with the sign of the wrench on the sensor.
+        F_s = Ri @ Yl[:, :3]
+        N_s = Ri @ Yl[:, 3:] + _skew_t(p[i]) @ F_s
+        Y[:, :3, N_PARAM * b : N_PARAM * (b + 1)] = -F_s
+        Y[:, 3:, N_PARAM * b : N_PARAM * (b + 1)] = -N_s
+    return Y
+
+
+@dataclass(frozen=True, eq=False)
+class Segment:
+    """One log's contact-free samples for identification: aligned states (T, n), the measured
+    wrench (T, 6) N, N m on the sensor in S, and a mask (T,) of the samples to use."""
+
+    q: Array
+    qd: Array
+    qdd: Array
+    wrench: Array
+    use: np.ndarray
+    name: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class Identification:
+    """Result of `identify` for an arm of B bodies and L segments (logs).
+
+    pi (10 B,), pi_prior (10 B,) the URDF's, pi_std (10 B,) 1-sigma (prior std along unidentified
+    directions), pi_cov (10 B, 10 B); offset (L, 6) the sensor offset per segment, N, N m;
+    prior_std (10 B,) the scale of each parameter used for regularisation and identifiability;
+    info (K,) eigenvalues (descending) of the data's information on π in prior-scaled units and
+    directions (10 B, K) the matching eigenvectors (in scaled units); identified (K,) bool;
+    share_unidentified (10 B,) the part of each scaled parameter lying in unidentified directions
+    (0: fully determined by the data, 1: the data say nothing about it); condition: the condition
+    number of the scaled, whitened regressor on the structurally identifiable subspace (inf when it
+    is rank deficient there), None when no structure was given; noise_cov (6, 6) the robust
+    residual covariance; weights: per segment the final robust weights (T,) (0 outside `use`);
+    residual_rms (6,) of the weighted fit; consistent (B,) physical consistency; iterations.
+    """
+
+    pi: Array
+    pi_prior: Array
+    pi_std: Array
+    pi_cov: Array
+    offset: Array
+    prior_std: Array
+    info: Array
+    directions: Array
+    identified: np.ndarray
+    share_unidentified: Array
+    condition: float | None
+    noise_cov: Array
+    weights: tuple[Array, ...]
+    residual_rms: Array
+    consistent: np.ndarray
+    iterations: int
+    n_samples: int
+    held_joints: tuple[tuple[int, ...], ...] = ()
+
+    @property
+    def n_identified(self) -> int:
+        """Number of parameter combinations the data determine."""
+        return int(self.identified.sum())
+
+
+def body_length_scales(arm: Arm) -> Array:
+    """A characteristic size (B,) m of each body: the farthest of its CoM, its links' joint origins
+    and its collision primitives from the body frame's origin, at least 5 cm."""
+    out = np.full(len(arm.body_link), 0.05)
+    for b, i in enumerate(arm.body_link):
+        pts = [arm.body_com[b]]
+        for k in range(1, len(arm.link_names)):
+            if arm.parent[k] == i:
+                pts.append(arm.T_parent_link[k][:3, 3])
+        for prim in arm.model.links[arm.link_names[i]].collisions:
+            pts.append(prim.T_link_prim[:3, 3])
+            pts.append(prim.T_link_prim[:3, 3] + max(prim.radius, prim.length / 2))
+        out[b] = max(out[b], max(float(np.linalg.norm(v)) for v in pts))
+    return out
+
+
+def prior_scales(arm: Arm, relative: float = 0.5) -> Array:
+    """Prior 1-sigma (10 B,) of every parameter: `relative` times a reference mass m_ref (the body's
+    mass, at least a tenth of the mean body mass) times its length scale to the power the
+    parameter needs (1, ℓ, ℓ²)."""
+    n_b = len(arm.body_link)
+    ell = body_length_scales(arm)
+    m_ref = np.maximum(arm.body_mass, 0.1 * max(arm.total_mass / max(n_b, 1), 1e-3))
+    s = np.empty((n_b, N_PARAM))
+    s[:, 0] = relative * m_ref
+    s[:, 1:4] = (relative * m_ref * ell)[:, None]
+    s[:, 4:] = (relative * m_ref * ell**2)[:, None]
+    return s.reshape(-1)
+
+
+def robust_weights(d: Array) -> Array:
+    """Weights (T,) for whitened residual norms d (T,): 1 up to ROBUST_FULL, Tukey taper to 0."""
+    u = np.clip((d - ROBUST_FULL) / (ROBUST_ZERO - ROBUST_FULL), 0.0, 1.0)
+    out: Array = (1.0 - u**2) ** 2
+    return out
+
+
+def structural_basis(
+    arm: Arm, scale: Array, gravity_root: Array | None = None, n: int = 400, seed: int = 0
+) -> Array:
+    """Orthonormal basis (10 B, r) in scaled units of the combinations of π that any motion could
+    identify (rich random states: the base parameters), offsets projected out."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
+    hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)
+    q = rng.uniform(lo, hi, size=(n, arm.n_joints))
+    qd = rng.uniform(-1.0, 1.0, size=(n, arm.n_joints))
+    qdd = rng.uniform(-3.0, 3.0, size=(n, arm.n_joints))
+    Y = regressor(arm, q, qd, qdd, gravity_root) * scale
+    Y = Y - Y.mean(axis=0)  # a constant is the offset's
+    A = Y.reshape(-1, Y.shape[2])
+    _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    r = int((sv > 1e-8 * sv[0]).sum()) if sv.size and sv[0] > 0 else 0
+    out: Array = Vt[:r].T
+    return out
+
+
+def hold_still_joints(
+    segments: list[Segment], min_range: float
+) -> tuple[list[Segment], tuple[tuple[int, ...], ...]]:
+    """Segments with every joint that moves less than `min_range` over its used samples held at
+    its median, with zero velocity and acceleration; and per segment the held joints' columns.
+
+    A still joint's q̇ and q̈ are pure differentiation noise: left in, that noise would pose as
+    excitation (and, being noise in the regressor, pull the inertias it multiplies towards zero).
+    """
+    out, held = [], []
+    for sg in segments:
+        qu = sg.q[sg.use]
+        if qu.shape[0] == 0:
+            out.append(sg)
+            held.append(())
+            continue
+        still = np.flatnonzero(np.ptp(qu, axis=0) < min_range)
+        if still.size:
+            q, qd, qdd = sg.q.copy(), sg.qd.copy(), sg.qdd.copy()
+            q[:, still] = np.median(qu[:, still], axis=0)
+            qd[:, still] = 0.0
+            qdd[:, still] = 0.0
+            sg = Segment(q, qd, qdd, sg.wrench, sg.use, sg.name)
+        out.append(sg)
+        held.append(tuple(int(k) for k in still))
+    return out, tuple(held)
+
+
+def arm_with_pi(arm: Arm, pi: Array) -> Arm:
+    """A copy of `arm` whose bodies carry the inertial parameters π (10 B,). A body whose mass is
+    not positive cannot be written as (m, c, I_c): ValueError naming it."""
+    mass, com, I_c = body_inertials(pi)
+    bad = [arm.link_names[arm.body_link[b]] for b in np.flatnonzero(mass <= 0)
+           if np.any(np.asarray(pi).reshape(-1, N_PARAM)[b] != 0)]
+    if bad:
+        raise ValueError(f"non-positive mass for body {', '.join(bad)}")
+    return replace(arm, body_mass=mass, body_com=com, body_inertia=0.5 * (I_c + I_c.transpose(0, 2, 1)))
+
+
+def identify(
+    arm: Arm,
+    segments: list[Segment],
+    *,
+    gravity_root: Array | None = None,
+    prior_relative: float = 0.5,
+    robust: bool = True,
+    max_iterations: int = 12,
+    tol: float = 1e-3,
+    structure: bool = True,
+    min_joint_range: float = MIN_JOINT_RANGE,
+) -> Identification:
+    """Fit π and one offset per segment to the segments' contact-free samples.
+
+    Least squares on the whitened residual ``w - Y π - b``, with a Gaussian prior on π at the URDF's
+    values (1-sigma `prior_scales`, no prior on the offsets), weighted per sample by `robust_weights`
+    of the whitened residual norm (iteratively reweighted; the residual covariance re-estimated
+    robustly each iteration), so that contacts the detector missed get no weight. Only the
+    directions the data identify (information above IDENTIFIED_INFO times the prior's) are moved;
+    the others keep the URDF's values and are reported as unidentified. Joints that move less than
+    `min_joint_range` (rad or m) in a segment are held at their median there (see
+    `hold_still_joints`).
+    """
+    if not segments:
+        raise ValueError("identify needs at least one segment")
+    segments, held = hold_still_joints(segments, min_joint_range)
+    pi0 = pi_from_arm(arm)
+    n_p = pi0.size
+    n_s = len(segments)
+    scale = prior_scales(arm, prior_relative)
+    g = None if gravity_root is None else np.asarray(gravity_root, float)
+
+    # The regressor is recomputed per chunk and iteration rather than stored: 60 B doubles per
+    # sample would be ~1 GB for an hour of 1 kHz data.
+    idx = [np.flatnonzero(sg.use) for sg in segments]
+    n_used = int(sum(i.size for i in idx))
+    if n_used < 10:
+        raise ValueError("identify needs at least 10 usable samples")
+    Ys: list[list[Array]] = [[] for _ in segments]
+    cache = n_used * 6 * n_p * 8 < 256e6  # keep the scaled regressor when it fits in memory
+    if cache:
+        for k, sg in enumerate(segments):
+            ii = idx[k]
+            Ys[k] = [
+                regressor(arm, sg.q[ii[a:b]], sg.qd[ii[a:b]], sg.qdd[ii[a:b]], g)
+                for a, b in [(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]
+            ]
+
+    def seg_blocks(k: int) -> list[tuple[Array, Array, np.ndarray]]:
+        sg, ii = segments[k], idx[k]
+        out = []
+        for c, (a, b) in enumerate([(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]):
+            rows = ii[a:b]
+            Y = Ys[k][c] if cache else regressor(arm, sg.q[rows], sg.qd[rows], sg.qdd[rows], g)
+            out.append((Y, sg.wrench[rows], rows))
+        return out
+
+    weights = [np.ones(i.size) for i in idx]
+    Lc = np.eye(6)
+    pi = pi0.copy()
+    offset = np.zeros((n_s, 6))
+    cov = np.eye(6)
+    n_th = n_p + 6 * n_s
+    H = np.zeros((n_th, n_th))
+    it = 0
+    for it in range(1, max_iterations + 1):
+        # Normal equations in scaled parameters θ = (δπ / scale, b), rows whitened by the
+        # residual covariance: cov = Lc Lcᵀ, whitened A_t = Lc⁻¹ A_t.
+        H = np.zeros((n_th, n_th))
+        rhs = np.zeros(n_th)
+        Li = np.linalg.inv(Lc)
+        for k in range(n_s):
+            ob = n_p + 6 * k
+            pos = 0
+            for Y, wm, _ in seg_blocks(k):
+                sw = np.sqrt(weights[k][pos : pos + Y.shape[0]])
+                pos += Y.shape[0]
+                A = np.einsum("ij,tjp->tip", Li, Y * scale) * sw[:, None, None]
+                r = ((wm - Y @ pi0) @ Li.T) * sw[:, None]  # whitened residual at the prior
+                A2 = A.reshape(-1, n_p)
+                H[:n_p, :n_p] += A2.T @ A2
+                # The offset's whitened design is Li for every sample.
+                H[:n_p, ob : ob + 6] += np.einsum("tip,t->pi", A, sw) @ Li
+                H[ob : ob + 6, ob : ob + 6] += Li.T @ Li * float((sw**2).sum())
+                rhs[:n_p] += A2.T @ r.reshape(-1)
+                rhs[ob : ob + 6] += Li.T @ (r * sw[:, None]).sum(axis=0)
+        H[n_p:, :n_p] = H[:n_p, n_p:].T
+        # Information on π with the offsets marginalised (Schur complement).
+        Hbb = H[n_p:, n_p:]
+        Hpb = H[:n_p, n_p:]
+        Hbb_inv = np.linalg.inv(Hbb)
+        J = H[:n_p, :n_p] - Hpb @ Hbb_inv @ Hpb.T
+        gp = rhs[:n_p] - Hpb @ Hbb_inv @ rhs[n_p:]
+        J = 0.5 * (J + J.T)
+        lam, V = np.linalg.eigh(J)
+        lam, V = lam[::-1], V[:, ::-1]
+        ident = lam >= IDENTIFIED_INFO
+        Vi = V[:, ident]
+        # The prior adds 1 to every direction's information; unidentified directions do not move.
+        dz = Vi @ ((Vi.T @ gp) / (lam[ident] + 1.0))
+        db = Hbb_inv @ (rhs[n_p:] - Hpb.T @ dz)
+        pi_new = pi0 + scale * dz
+        offset_new = db.reshape(n_s, 6)
+        change = float(np.max(np.abs(pi_new - pi) / scale)) if it > 1 else np.inf
+        pi, offset = pi_new, offset_new
+        import os
+        if os.environ.get("CSDBG"): print("it", it, change, int(ident.sum()))
+        # Residuals, their robust covariance, new weights.
+        res = []
+        for k in range(n_s):
+            parts = [wm - Y @ pi - offset[k] for Y, wm, _ in seg_blocks(k)]
+            res.append(np.concatenate(parts) if parts else np.zeros((0, 6)))
+        allr = np.concatenate(res)
+        if not robust:
+            cov = np.atleast_2d(np.cov(allr, rowvar=False))
+            Lc = np.linalg.cholesky(cov)
+            if it >= 2:
+                break
+            continue
+        cov = robust_cov(allr)
+        Lc = np.linalg.cholesky(cov)
+        weights = [
+            robust_weights(np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0)) for r in res
+        ]
+        if change < tol:
+            break
+
+    # Covariance of π (scaled): identified directions from the data, the rest the prior's.
+    lam_c = np.where(ident, lam + 1.0, 1.0)
+    cov_z = (V / lam_c) @ V.T
+    pi_cov = cov_z * np.outer(scale, scale)
+    share = (V[:, ~ident] ** 2).sum(axis=1)
+    cond: float | None = None
+    if structure:
+        B = structural_basis(arm, scale, g)
+        if B.shape[1]:
+            ev = np.linalg.eigvalsh(B.T @ J @ B)
+            cond = float(np.sqrt(ev.max() / ev.min())) if ev.min() > 0 else float("inf")
+    full_w = []
+    for k, sg in enumerate(segments):
+        wf = np.zeros(sg.q.shape[0])
+        wf[idx[k]] = weights[k]
+        full_w.append(wf)
+    wall = np.concatenate(weights)
+    allr = np.concatenate(res)
+    rms = np.sqrt((wall[:, None] * allr**2).sum(axis=0) / max(wall.sum(), 1e-300))
+    return Identification(
+        pi=pi,
+        pi_prior=pi0,
+        pi_std=np.sqrt(np.diag(pi_cov)),
+        pi_cov=pi_cov,
+        offset=offset,
+        prior_std=scale,
+        info=lam,
+        directions=V,
+        identified=ident,
+        share_unidentified=share,
+        condition=cond,
+        noise_cov=cov,
+        weights=tuple(full_w),
+        residual_rms=rms,
+        consistent=physical_consistency(pi),
+        iterations=it,
+        n_samples=n_used,
+        held_joints=held,
+    )
+
+
+__all__ = [
+    "N_PARAM",
+    "PARAM_NAMES",
+    "PARAM_UNITS",
+    "Identification",
+    "arm_with_pi",
+    "hold_still_joints",
+    "Segment",
+    "body_inertials",
+    "identify",
+    "physical_consistency",
+    "pi_from_arm",
+    "prior_scales",
+    "regressor",
+    "robust_weights",
+    "structural_basis",
+]
