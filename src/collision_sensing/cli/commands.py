@@ -8,3 +8,4 @@ from . import (  # noqa: F401
     evaluate,
     paper,
 )
+from . import calibrate  # noqa: F401

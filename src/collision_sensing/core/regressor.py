@@ -438,8 +438,6 @@ def identify(
         offset_new = db.reshape(n_s, 6)
         change = float(np.max(np.abs(pi_new - pi) / scale)) if it > 1 else np.inf
         pi, offset = pi_new, offset_new
-        import os
-        if os.environ.get("CSDBG"): print("it", it, change, int(ident.sum()))
         # Residuals, their robust covariance, new weights.
         res = []
         for k in range(n_s):
