@@ -150,7 +150,7 @@ def test_identify_recovers_what_determines_the_wrench():
     z = np.abs(fit.pi - pi_true) / fit.pi_std
     assert (st == "i").sum() >= 8
     assert z[st == "i"].max() < 4.0
-    np.testing.assert_allclose(fit.pi[st == "n"], pi0[st == "n"], rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(fit.pi - pi0)[st == "n"] <= 1e-6 * fit.prior_std[st == "n"])
     # link0 sits on the sensor and link1 turns about the vertical: their weights are constants,
     # indistinguishable from the offset.
     assert all(st[k] == "n" for k in (0, 1, 2, 3, 10))
@@ -179,7 +179,8 @@ def test_a_joint_that_never_moves_leaves_its_link_unidentified():
     assert fit.n_identified < full.n_identified
     link1 = slice(N_PARAM * 1, N_PARAM * 2)  # body 1 is link1, moved by joint1 only
     assert np.all(fit.share_unidentified[link1] >= 0.99)
-    np.testing.assert_allclose(fit.pi[link1], pi0[link1], rtol=1e-9, atol=1e-12)
+    # (a physical-consistency repair may move it along the null space by round-off only)
+    assert np.all(np.abs(fit.pi - pi0)[link1] <= 1e-6 * fit.prior_std[link1])
     assert not np.all(full.share_unidentified[link1] >= 0.99)
     assert fit.condition == np.inf  # rank deficient on what a full motion identifies
 
@@ -195,7 +196,7 @@ def test_a_static_log_identifies_nothing():
     fit = identify(arm, [Segment(q, qd, qdd, w, np.ones(n, dtype=bool))])
     assert fit.n_identified == 0
     assert fit.held_joints == ((0, 1, 2),)
-    np.testing.assert_allclose(fit.pi, pi_from_arm(arm), rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(fit.pi - pi_from_arm(arm)) <= 1e-6 * fit.prior_std)
     assert np.all(fit.share_unidentified >= 0.99)
     assert fit.condition == np.inf
 

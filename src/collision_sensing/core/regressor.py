@@ -94,6 +94,48 @@ def physical_consistency(pi: Array, tol: float = 1e-12) -> Array:
     return ok
 
 
+def pseudo_inertia(pi_b: Array) -> Array:
+    """The 4 x 4 pseudo-inertia [[tr(I_o)/2 1 - I_o, h], [hᵀ, m]] of one body's π_b (10,): it is
+    positive definite exactly when the body is physically consistent (Wensing et al., 2017)."""
+    m, h, i = pi_b[0], pi_b[1:4], pi_b[4:]
+    I_o = np.array([[i[0], i[1], i[2]], [i[1], i[3], i[4]], [i[2], i[4], i[5]]])
+    J = np.empty((4, 4))
+    J[:3, :3] = 0.5 * np.trace(I_o) * np.eye(3) - I_o
+    J[:3, 3] = J[3, :3] = h
+    J[3, 3] = m
+    return J
+
+
+def make_consistent(
+    pi: Array, null: Array, scale: Array, bodies: Array, margin: float = 1e-4
+) -> Array | None:
+    """π moved along the unidentified directions `null` (10 B, K) (scaled units) as little as
+    possible so that every body in `bodies` (indices) has a positive definite pseudo-inertia; the
+    prediction Y π is unchanged (to the identification threshold). None when no such point is
+    found (the identified combinations themselves are not physical)."""
+    from scipy.optimize import minimize
+
+    if null.shape[1] == 0 or bodies.size == 0:
+        return None
+    ref = np.array([scale[N_PARAM * b + 4] for b in bodies])  # m ℓ² of each body's prior
+
+    def lam(c: Array) -> Array:
+        p = pi + scale * (null @ c)
+        return np.array(
+            [np.linalg.eigvalsh(pseudo_inertia(p[N_PARAM * b : N_PARAM * (b + 1)]))[0]
+             for b in bodies]
+        ) / ref - margin  # fmt: skip
+
+    res = minimize(
+        lambda c: float(c @ c), np.zeros(null.shape[1]), jac=lambda c: 2 * c, method="SLSQP",
+        constraints=[{"type": "ineq", "fun": lam}], options={"maxiter": 300, "ftol": 1e-12},
+    )  # fmt: skip
+    if not np.all(lam(res.x) >= -1e-9):
+        return None
+    out: Array = pi + scale * (null @ res.x)
+    return out
+
+
 def _inertia_map(v: Array) -> Array:
     """L(v) (T, 3, 6) with I v = L(v) (Ixx, Ixy, Ixz, Iyy, Iyz, Izz) for v (T, 3)."""
     n = v.shape[0]
@@ -344,6 +386,7 @@ def identify(
     tol: float = 1e-3,
     structure: bool = True,
     min_joint_range: float = MIN_JOINT_RANGE,
+    corr_samples: int = 1000,
 ) -> Identification:
     """Fit π and one offset per segment to the segments' contact-free samples.
 
@@ -352,7 +395,8 @@ def identify(
     of the whitened residual norm (iteratively reweighted; the residual covariance re-estimated
     robustly each iteration), so that contacts the detector missed get no weight. Only the
     directions the data identify (information above IDENTIFIED_INFO times the prior's) are moved;
-    the others keep the URDF's values and are reported as unidentified. Joints that move less than
+    the others keep the URDF's values and are reported as unidentified. The uncertainty allows for
+    residuals correlated over up to `corr_samples` consecutive samples. Joints that move less than
     `min_joint_range` (rad or m) in a segment are held at their median there (see
     `hold_still_joints`).
     """
@@ -459,8 +503,42 @@ def identify(
             break
 
     # Covariance of π (scaled): identified directions from the data, the rest the prior's.
-    lam_c = np.where(ident, lam + 1.0, 1.0)
-    cov_z = (V / lam_c) @ V.T
+    # The data part is a sandwich over blocks of `corr_samples`: errors of the smoothed q̈ in the
+    # regressor are correlated over the derivative window, and the plain inverse information
+    # would understate the uncertainty many times.
+    Om = np.zeros((n_p, n_p))
+    Li = np.linalg.inv(Lc)
+    G = Hpb @ Hbb_inv  # profiles the offsets out of each score
+    for k in range(n_s):
+        ob = 6 * k
+        pos = 0
+        carry = np.zeros(n_p)
+        filled = 0
+        for Y, wm, _ in seg_blocks(k):
+            n_c = Y.shape[0]
+            wt = weights[k][pos : pos + n_c]
+            pos += n_c
+            A = np.einsum("ij,tjp->tip", Li, Y * scale)
+            r = (wm - Y @ pi - offset[k]) @ Li.T
+            sc = np.einsum("tip,ti->tp", A, r) * wt[:, None]
+            sc -= (r @ Li * wt[:, None]) @ G[:, ob : ob + 6].T
+            # Sum the scores per block, carrying a partial block across chunks.
+            start = 0
+            while start < n_c:
+                take = min(corr_samples - filled, n_c - start)
+                carry += sc[start : start + take].sum(axis=0)
+                filled += take
+                start += take
+                if filled == corr_samples:
+                    Om += np.outer(carry, carry)
+                    carry[:] = 0.0
+                    filled = 0
+        if filled:
+            Om += np.outer(carry, carry)
+    Vi = V[:, ident]
+    Pi = Vi / (lam[ident] + 1.0)
+    cov_z = Pi @ (Vi.T @ Om @ Vi) @ Pi.T + V[:, ~ident] @ V[:, ~ident].T
+    cov_z = 0.5 * (cov_z + cov_z.T)
     pi_cov = cov_z * np.outer(scale, scale)
     share = (V[:, ~ident] ** 2).sum(axis=1)
     cond: float | None = None
@@ -469,6 +547,21 @@ def identify(
         if B.shape[1]:
             ev = np.linalg.eigvalsh(B.T @ J @ B)
             cond = float(np.sqrt(ev.max() / ev.min())) if ev.min() > 0 else float("inf")
+    consistent = physical_consistency(pi)
+    if not consistent.all():
+        # The data leave the unidentified directions free: use them to make the bodies physical.
+        prior_ok = np.flatnonzero(physical_consistency(pi0) & (pi0.reshape(-1, N_PARAM)[:, 0] > 0))
+        fixed = make_consistent(pi, V[:, ~ident], scale, prior_ok)
+        if fixed is not None:
+            pi = fixed
+            consistent = physical_consistency(pi)
+            # Constant parts of the move (weights on the sensor, on vertical axes) are the offset's.
+            db = Hbb_inv @ (rhs[n_p:] - Hpb.T @ ((pi - pi0) / scale))
+            offset = db.reshape(n_s, 6)
+            res = []
+            for k in range(n_s):
+                parts = [wm - Y @ pi - offset[k] for Y, wm, _ in seg_blocks(k)]
+                res.append(np.concatenate(parts) if parts else np.zeros((0, 6)))
     full_w = []
     for k, sg in enumerate(segments):
         wf = np.zeros(sg.q.shape[0])
@@ -492,7 +585,7 @@ def identify(
         noise_cov=cov,
         weights=tuple(full_w),
         residual_rms=rms,
-        consistent=physical_consistency(pi),
+        consistent=consistent,
         iterations=it,
         n_samples=n_used,
         held_joints=held,
@@ -509,7 +602,9 @@ __all__ = [
     "Segment",
     "body_inertials",
     "identify",
+    "make_consistent",
     "physical_consistency",
+    "pseudo_inertia",
     "pi_from_arm",
     "prior_scales",
     "regressor",

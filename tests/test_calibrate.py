@@ -1,0 +1,244 @@
+"""Calibration on simulated logs whose true masses and centres of mass differ from the URDF:
+residuals before and after on held-out motion, localisation with the calibrated arm, the file and
+its URDF check, auto-calibration, and `cs calibrate`."""
+
+from __future__ import annotations
+
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from collision_sensing.calibrate import (
+    auto_calibrate,
+    auto_calibrate_message,
+    calibrate,
+    load_calibration,
+    model_sha256,
+    prepare,
+    read_calibration,
+    write_calibration,
+)
+from collision_sensing.core.dynamics import sensor_wrench
+from collision_sensing.core.model import build_arm
+from collision_sensing.core.pipeline import run
+from collision_sensing.core.regressor import N_PARAM, pi_from_arm
+from collision_sensing.core.settings import Settings
+from collision_sensing.core.urdf import load_urdf
+from collision_sensing.errors import ConfigError
+from collision_sensing.evaluate import evaluate
+from collision_sensing.robots import builtin_urdf
+from collision_sensing.sim import simulate
+
+SENSOR = "ft_sensor"
+#: The simulator's F/T noise (sim.sensors.SensorModel defaults), 1-sigma per axis.
+NOISE = np.array([0.05] * 3 + [0.002] * 3)
+FLANGE_KG = 0.5
+
+
+def perturbed_urdf(text: str, rng: np.random.Generator) -> str:
+    """The "true" robot: every link's mass (and inertia with it) off by 10-20 %, its centre of
+    mass moved by 10-20 % of its distance from the link origin, plus a 0.5 kg flange the URDF
+    lacks, fixed to link1 off its axis (on the axis its weight would be a pure offset)."""
+    root = ET.fromstring(text)
+    for link in root.findall("link"):
+        inert = link.find("inertial")
+        if inert is None:
+            continue
+        f = float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.1, 0.2))
+        mass = inert.find("mass")
+        mass.set("value", repr(float(mass.get("value")) * f))
+        tensor = inert.find("inertia")
+        for k in tensor.attrib:
+            tensor.set(k, repr(float(tensor.get(k)) * f))
+        origin = inert.find("origin")
+        xyz = np.array([float(v) for v in origin.get("xyz").split()])
+        d = rng.normal(size=3)
+        xyz = xyz + d / np.linalg.norm(d) * rng.uniform(0.1, 0.2) * np.linalg.norm(xyz)
+        origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
+    flange = ET.SubElement(root, "link", {"name": "flange"})
+    inert = ET.SubElement(flange, "inertial")
+    ET.SubElement(inert, "origin", {"xyz": "0.03 0.02 0.1", "rpy": "0 0 0"})
+    ET.SubElement(inert, "mass", {"value": repr(FLANGE_KG)})
+    ET.SubElement(inert, "inertia", {k: v for k, v in zip(
+        ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), ("2e-4", "0", "0", "2e-4", "0", "2e-4"),
+        strict=True)})  # fmt: skip
+    joint = ET.SubElement(root, "joint", {"name": "flange_joint", "type": "fixed"})
+    ET.SubElement(joint, "parent", {"link": "link1"})
+    ET.SubElement(joint, "child", {"link": "flange"})
+    ET.SubElement(joint, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
+    return ET.tostring(root, encoding="unicode")
+
+
+def _arm(text: str):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return build_arm(load_urdf(text), SENSOR)
+
+
+@pytest.fixture(scope="module")
+def world():
+    """Nominal and true arms, the 60 s contact-free calibration log and its calibration."""
+    nominal = builtin_urdf("paper-arm")
+    true = perturbed_urdf(nominal, np.random.default_rng(3))
+    arm, true_arm = _arm(nominal), _arm(true)
+    sim = simulate("no-collision", urdf=true, sensor_link=SENSOR, seed=1, duration_s=60.0)
+    cal = calibrate([sim.recording], arm, Settings())
+    return {"nominal": nominal, "true": true, "arm": arm, "true_arm": true_arm, "sim": sim,
+            "cal": cal}  # fmt: skip
+
+
+def _residual_rms(rec, arm) -> np.ndarray:
+    """Per-axis RMS (6,) of the contact-free residual with `arm`, a constant offset removed."""
+    al = prepare(rec, arm, Settings()).aligned
+    r = (al.wrench - sensor_wrench(arm, al.q, al.qd, al.qdd))[al.valid]
+    r -= np.median(r, axis=0)
+    out: np.ndarray = np.sqrt((r**2).mean(axis=0))
+    return out
+
+
+def test_the_true_robot_differs_as_specified(world):
+    arm, true_arm = world["arm"], world["true_arm"]
+    links = true_arm.body_mass - np.array([0.0, FLANGE_KG, 0.0, 0.0])  # flange on link1
+    off = np.abs(links / arm.body_mass - 1.0)
+    assert np.all((off >= 0.1 - 1e-9) & (off <= 0.2 + 1e-9))
+    moved = np.linalg.norm(true_arm.body_com - arm.body_com, axis=1)
+    assert np.all(moved[[0, 2, 3]] >= 0.05 * np.linalg.norm(arm.body_com[[0, 2, 3]], axis=1))
+
+
+def test_calibration_brings_held_out_residual_to_the_noise(world):
+    cal, arm, true_arm = world["cal"], world["arm"], world["true_arm"]
+    held = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=2,
+                    duration_s=20.0).recording  # fmt: skip
+    before = _residual_rms(held, arm) / NOISE
+    after = _residual_rms(held, cal.apply(arm)) / NOISE
+    exact = _residual_rms(held, true_arm) / NOISE
+    print("held-out residual / noise: URDF", before.round(2), "calibrated", after.round(2),
+          "exact", exact.round(2))  # fmt: skip
+    assert before.max() > 10.0  # many times the noise before
+    assert np.all(after <= 1.5)
+    # In the fitted data too, as the calibration reports it.
+    assert np.all(cal.residual_rms_after / NOISE <= 1.5)
+    assert np.max(cal.residual_rms_before / NOISE) > 10.0
+    assert cal.excites_enough and cal.n_identified == cal.n_structural
+    assert cal.consistent.all()
+
+
+def test_identified_parameters_match_the_true_robot(world):
+    cal, true_arm = world["cal"], world["true_arm"]
+    pi_true = pi_from_arm(true_arm)
+    ident = np.array(cal.status()) == "identified"
+    assert ident.sum() >= 8
+    # Within 3 sigma, give or take the ~1 % by which q̈ smoothed over 0.5 s underestimates the
+    # accelerations (a bias, so outside the reported uncertainty; the held-out residual shows it
+    # is immaterial).
+    err = np.abs(cal.pi - pi_true)[ident]
+    z = (cal.pi - pi_true)[ident] / cal.pi_std[ident]
+    print("identified parameters: (estimate - truth) / sigma =", z.round(2))
+    assert np.all(err <= 3 * cal.pi_std[ident] + 0.015 * np.abs(pi_true[ident]))
+    assert np.median(np.abs(z)) < 2.0
+    # The flange's first moment on link1 (about its vertical axis) is recovered.
+    link1 = slice(N_PARAM, 2 * N_PARAM)
+    assert cal.pi[link1][1] == pytest.approx(pi_true[link1][1], rel=0.02)
+
+
+def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model(world):
+    mv = simulate("moving", urdf=world["true"], sensor_link=SENSOR, seed=5, duration_s=12.0)
+    truth = [te.event for te in mv.truth]
+    s = Settings(torque_constants=mv.torque_constants)
+    out = {}
+    for name, arm in (("exact", world["true_arm"]), ("calibrated", world["cal"].apply(world["arm"])),
+                      ("urdf", world["arm"])):  # fmt: skip
+        ev = evaluate(run(mv.recording, arm, s).events, truth)
+        assert len(ev.matches) == len(truth) and not ev.invented
+        out[name] = (
+            np.median([m.position_mm for m in ev.matches]),
+            np.median([m.direction_deg for m in ev.matches]),
+            sum(m.link_correct for m in ev.matches),
+        )
+    print("median position mm, direction deg, links right:", out)
+    assert out["calibrated"][0] <= 1.5 * out["exact"][0]
+    assert out["calibrated"][1] <= 1.5 * out["exact"][1]
+    assert out["calibrated"][2] == out["exact"][2] == len(truth)
+    assert out["urdf"][0] > 1.5 * out["exact"][0]  # the test can tell a wrong model
+
+
+def test_file_round_trip_and_refusal_for_another_urdf(world, tmp_path):
+    cal, arm = world["cal"], world["arm"]
+    path = tmp_path / "calib.toml"
+    write_calibration(path, cal)
+    back = read_calibration(path)
+    np.testing.assert_array_equal(back.pi, cal.pi)
+    np.testing.assert_array_equal(back.pi_std, cal.pi_std)
+    assert back.model_sha256 == model_sha256(arm.model) and back.status() == cal.status()
+    loaded = load_calibration(path, arm)
+    np.testing.assert_allclose(pi_from_arm(loaded), cal.pi, rtol=1e-12, atol=1e-15)
+    # Comments and formatting do not make another robot...
+    text = world["nominal"].replace("<robot", "<!-- reformatted -->\n<robot", 1)
+    load_calibration(path, _arm(text))
+    # ... another mass does.
+    other = world["nominal"].replace('<mass value="2.71433605"/>', '<mass value="2.8"/>')
+    with pytest.raises(ConfigError, match="another robot model.*recalibrate"):
+        load_calibration(path, _arm(other))
+    with pytest.raises(ConfigError, match="another robot model"):
+        load_calibration(path, _arm(world["true"]))
+    bad = tmp_path / "bad.toml"
+    bad.write_text('format = 1\nmodel_sha256 = "x"\n')
+    with pytest.raises(ConfigError, match="bad.toml: not a cs calibration file"):
+        read_calibration(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        read_calibration(tmp_path / "missing.toml")
+
+
+def test_auto_calibrate_says_when_the_log_does_not_excite_enough(world):
+    from collision_sensing.sim.scenarios import T0_NS, Scenario
+    from collision_sensing.sim.simulate import run_scenario
+    from collision_sensing.sim.trajectory import still
+
+    arm = world["arm"]
+    true_arm = world["true_arm"]
+    scen = Scenario("static", "still, no contact", 10.0, T0_NS, still(np.array([0.5, -0.4, 0.7])), ())
+    rec = run_scenario(scen, true_arm, world["true"], np.random.default_rng(0)).recording
+    out, cal = auto_calibrate(rec, arm)
+    assert out is arm and not cal.excites_enough and cal.n_identified == 0
+    assert "not auto-calibrated" in auto_calibrate_message(cal)
+    assert set(cal.status()) == {"not identified"}
+    # A log that moves every joint does.
+    out, cal = auto_calibrate(world["sim"].recording, arm)
+    assert out is not arm and cal.excites_enough
+    assert auto_calibrate_message(cal).startswith("auto-calibrated")
+
+
+def test_cs_calibrate_cli(world, tmp_path):
+    from typer.testing import CliRunner
+
+    from collision_sensing.cli.app import _register, app
+    from collision_sensing.sim import write_simulation
+
+    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=4, duration_s=20.0)
+    # The log carries the *true* URDF; the user calibrates the built-in nominal model.
+    sim = replace(sim, recording=replace(sim.recording, urdf=None))
+    log, _, _ = write_simulation(sim, tmp_path / "free.mcap")
+    out = tmp_path / "calib.toml"
+    _register()
+    res = CliRunner().invoke(
+        app, ["calibrate", str(log), "-o", str(out), "--robot", "paper-arm"],
+        env={"COLUMNS": "160"}, catch_exceptions=False,
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "Inertial parameters of 'paper_arm'" in res.output
+    assert "identified" in res.output and "Contact-free residual RMS" in res.output
+    assert "19 of 19 identifiable combinations" in res.output
+    assert f"wrote {out}" in res.output
+    cal = read_calibration(out)
+    assert np.all(cal.residual_rms_after / NOISE <= 1.5)
+    assert np.max(cal.residual_rms_before / NOISE) > 10.0
+    load_calibration(out, world["arm"])
+    # A log that is not there: one line, exit 1 (through the app's error edge).
+    from collision_sensing.cli.app import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", str(tmp_path / "none.mcap"), "-o", str(out), "--robot", "paper-arm"])
+    assert exc.value.code == 1
