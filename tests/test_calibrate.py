@@ -62,9 +62,8 @@ def perturbed_urdf(text: str, rng: np.random.Generator) -> str:
     inert = ET.SubElement(flange, "inertial")
     ET.SubElement(inert, "origin", {"xyz": "0.03 0.02 0.1", "rpy": "0 0 0"})
     ET.SubElement(inert, "mass", {"value": repr(FLANGE_KG)})
-    ET.SubElement(inert, "inertia", {k: v for k, v in zip(
-        ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), ("2e-4", "0", "0", "2e-4", "0", "2e-4"),
-        strict=True)})  # fmt: skip
+    tensor = {"ixx": "2e-4", "ixy": "0", "ixz": "0", "iyy": "2e-4", "iyz": "0", "izz": "2e-4"}
+    ET.SubElement(inert, "inertia", tensor)
     joint = ET.SubElement(root, "joint", {"name": "flange_joint", "type": "fixed"})
     ET.SubElement(joint, "parent", {"link": "link1"})
     ET.SubElement(joint, "child", {"link": "flange"})
@@ -180,13 +179,13 @@ def test_file_round_trip_and_refusal_for_another_urdf(world, tmp_path):
     load_calibration(path, _arm(text))
     # ... another mass does.
     other = world["nominal"].replace('<mass value="2.71433605"/>', '<mass value="2.8"/>')
-    with pytest.raises(ConfigError, match="another robot model.*recalibrate"):
+    with pytest.raises(ConfigError, match=r"another robot model.*recalibrate"):
         load_calibration(path, _arm(other))
     with pytest.raises(ConfigError, match="another robot model"):
         load_calibration(path, _arm(world["true"]))
     bad = tmp_path / "bad.toml"
     bad.write_text('format = 1\nmodel_sha256 = "x"\n')
-    with pytest.raises(ConfigError, match="bad.toml: not a cs calibration file"):
+    with pytest.raises(ConfigError, match=r"bad\.toml: not a cs calibration file"):
         read_calibration(bad)
     with pytest.raises(ConfigError, match="cannot read"):
         read_calibration(tmp_path / "missing.toml")
@@ -199,7 +198,9 @@ def test_auto_calibrate_says_when_the_log_does_not_excite_enough(world):
 
     arm = world["arm"]
     true_arm = world["true_arm"]
-    scen = Scenario("static", "still, no contact", 10.0, T0_NS, still(np.array([0.5, -0.4, 0.7])), ())
+    scen = Scenario(
+        "static", "still, no contact", 10.0, T0_NS, still(np.array([0.5, -0.4, 0.7])), ()
+    )
     rec = run_scenario(scen, true_arm, world["true"], np.random.default_rng(0)).recording
     out, cal = auto_calibrate(rec, arm)
     assert out is arm and not cal.excites_enough and cal.n_identified == 0

@@ -31,13 +31,12 @@ from .core.regressor import (
     Segment,
     arm_with_pi,
     identify,
-    pi_from_arm,
     structural_basis,
 )
 from .core.settings import Settings
 from .core.transforms import Array
 from .core.types import Recording
-from .errors import ConfigError, DataError, ModelError, OutputError
+from .errors import ConfigError, DataError, OutputError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -265,7 +264,6 @@ def calibrate_prepared(
                 "move; the parameters only their motion shows stay at the URDF's values"
             )
     # Residuals before (URDF model, best constant offset per log) and after, on the fitted samples.
-    pi0 = pi_from_arm(arm)
     before, after = [], []
     for p, sg, off in zip(prepared, segs, ident.offset, strict=True):
         al = p.aligned
@@ -273,14 +271,15 @@ def calibrate_prepared(
         r0 = al.wrench[u] - sensor_wrench(arm, al.q[u], al.qd[u], al.qdd[u], g)
         before.append(r0 - np.median(r0, axis=0))
         after.append(al.wrench[u] - sensor_wrench(current, al.q[u], al.qd[u], al.qdd[u], g) - off)
-    del pi0
     rb = np.concatenate(before)
     ra = np.concatenate(after)
     B = structural_basis(arm, ident.prior_std, g)
     if not all(ident.consistent):
         bad = [arm.link_names[arm.body_link[b]] for b in np.flatnonzero(~ident.consistent)]
-        notes.append(f"body/bodies {', '.join(bad)}: identified parameters are not physically "
-                     "consistent (mass > 0, inertia positive definite, triangle inequality)")
+        notes.append(
+            f"body/bodies {', '.join(bad)}: identified parameters are not physically "
+            "consistent (mass > 0, inertia positive definite, triangle inequality)"
+        )
     members = _body_members(arm)
     return Calibration(
         model_sha256=model_sha256(arm.model),
@@ -407,7 +406,7 @@ def calibration_toml(cal: Calibration) -> str:
         f"samples = {cal.n_samples}",
         f"identified_combinations = {cal.n_identified}",
         f"identifiable_combinations = {cal.n_structural}",
-        f"condition = {cal.condition!r}".replace("inf", "inf"),
+        f"condition = {cal.condition!r}",
         f"residual_rms_before = {_arr(cal.residual_rms_before)}  # N, N m per axis",
         f"residual_rms_after = {_arr(cal.residual_rms_after)}",
         f"noise_rms = {_arr(cal.noise_rms)}",
@@ -473,8 +472,6 @@ def read_calibration(path: str | Path) -> Calibration:
                 raise ValueError(f"[[body]] {key} needs {N_PARAM} numbers per body")
             return v
 
-        status = {"identified": 0.0, "combination": 0.5, "not identified": 1.0}
-        del status
         return Calibration(
             model_sha256=str(d["model_sha256"]),
             robot=str(d["robot"]),
@@ -503,7 +500,9 @@ def read_calibration(path: str | Path) -> Calibration:
     except ConfigError:
         raise
     except (KeyError, TypeError, ValueError) as err:
-        raise ConfigError(f"{path}: not a cs calibration file ({type(err).__name__}: {err}).") from None
+        raise ConfigError(
+            f"{path}: not a cs calibration file ({type(err).__name__}: {err})."
+        ) from None
 
 
 def load_calibration(path: str | Path, arm: Arm) -> Arm:
@@ -521,8 +520,17 @@ def parameter_rows(cal: Calibration) -> list[tuple[str, str, str, float, float, 
     for b, link in enumerate(cal.body_links):
         for k in range(N_PARAM):
             j = N_PARAM * b + k
-            rows.append((link, PARAM_NAMES[k], PARAM_UNITS[k], float(cal.pi_prior[j]),
-                         float(cal.pi[j]), float(cal.pi_std[j]), status[j]))
+            rows.append(
+                (
+                    link,
+                    PARAM_NAMES[k],
+                    PARAM_UNITS[k],
+                    float(cal.pi_prior[j]),
+                    float(cal.pi[j]),
+                    float(cal.pi_std[j]),
+                    status[j],
+                )
+            )
     return rows
 
 
@@ -543,5 +551,3 @@ __all__ = [
     "read_calibration",
     "write_calibration",
 ]
-
-_ = ModelError  # re-exported error tree for callers

@@ -29,7 +29,9 @@ def calibrate(
     out: Annotated[Path, typer.Option("-o", "--out", help="Calibration file to write (TOML).")],
     urdf: Annotated[
         Path | None,
-        typer.Option(help="URDF of the robot (default: --robot, else the log's /robot_description)."),
+        typer.Option(
+            help="URDF of the robot (default: --robot, else the log's /robot_description)."
+        ),
     ] = None,
     robot: Annotated[
         str | None, typer.Option(help="Built-in robot model, e.g. paper-arm (ignored with --urdf).")
@@ -76,10 +78,10 @@ def calibrate(
         sensor_frame=recs[0].ft_frame,
         origin=str(logs[0]),
     )
-    for p, r in zip(logs, recs, strict=True):
-        if r.ft_frame and r.ft_frame != arm.sensor_link and r.ft_frame in arm.model.links:
+    for p, rec in zip(logs, recs, strict=True):
+        if rec.ft_frame and rec.ft_frame != arm.sensor_link and rec.ft_frame in arm.model.links:
             raise typer.BadParameter(
-                f"{p}: the F/T frame '{r.ft_frame}' differs from the first log's "
+                f"{p}: the F/T frame '{rec.ft_frame}' differs from the first log's "
                 f"'{arm.sensor_link}'; calibrate logs of one sensor together."
             )
     cal = run(recs, arm, settings, derivative_window_s=derivative_window)

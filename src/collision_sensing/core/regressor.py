@@ -80,7 +80,7 @@ def body_inertials(pi: Array) -> tuple[Array, Array, Array]:
     return mass, com, I_c
 
 
-def physical_consistency(pi: Array, tol: float = 1e-12) -> Array:
+def physical_consistency(pi: Array, tol: float = 1e-12) -> np.ndarray:
     """Per body (B,) whether π is a real rigid body: m > 0 and the inertia about the CoM positive
     definite with the triangle inequalities (I_a + I_b >= I_c on its principal moments)."""
     mass, _, I_c = body_inertials(pi)
@@ -88,8 +88,8 @@ def physical_consistency(pi: Array, tol: float = 1e-12) -> Array:
     for b in range(mass.size):
         ev = np.linalg.eigvalsh(0.5 * (I_c[b] + I_c[b].T))
         scale = max(float(np.abs(ev).max()), 1e-300)
-        ok[b] = ok[b] and bool(ev.min() > -tol * scale) and bool(
-            2 * ev.max() <= ev.sum() + tol * scale
+        ok[b] = (
+            ok[b] and bool(ev.min() > -tol * scale) and bool(2 * ev.max() <= ev.sum() + tol * scale)
         )
     return ok
 
@@ -107,7 +107,7 @@ def pseudo_inertia(pi_b: Array) -> Array:
 
 
 def make_consistent(
-    pi: Array, null: Array, scale: Array, bodies: Array, margin: float = 1e-4
+    pi: Array, null: Array, scale: Array, bodies: np.ndarray, margin: float = 1e-4
 ) -> Array | None:
     """π moved along the unidentified directions `null` (10 B, K) (scaled units) as little as
     possible so that every body in `bodies` (indices) has a positive definite pseudo-inertia; the
@@ -345,7 +345,8 @@ def hold_still_joints(
     A still joint's q̇ and q̈ are pure differentiation noise: left in, that noise would pose as
     excitation (and, being noise in the regressor, pull the inertias it multiplies towards zero).
     """
-    out, held = [], []
+    out: list[Segment] = []
+    held: list[tuple[int, ...]] = []
     for sg in segments:
         qu = sg.q[sg.use]
         if qu.shape[0] == 0:
@@ -368,11 +369,16 @@ def arm_with_pi(arm: Arm, pi: Array) -> Arm:
     """A copy of `arm` whose bodies carry the inertial parameters π (10 B,). A body whose mass is
     not positive cannot be written as (m, c, I_c): ValueError naming it."""
     mass, com, I_c = body_inertials(pi)
-    bad = [arm.link_names[arm.body_link[b]] for b in np.flatnonzero(mass <= 0)
-           if np.any(np.asarray(pi).reshape(-1, N_PARAM)[b] != 0)]
+    bad = [
+        arm.link_names[arm.body_link[b]]
+        for b in np.flatnonzero(mass <= 0)
+        if np.any(np.asarray(pi).reshape(-1, N_PARAM)[b] != 0)
+    ]
     if bad:
         raise ValueError(f"non-positive mass for body {', '.join(bad)}")
-    return replace(arm, body_mass=mass, body_com=com, body_inertia=0.5 * (I_c + I_c.transpose(0, 2, 1)))
+    return replace(
+        arm, body_mass=mass, body_com=com, body_inertia=0.5 * (I_c + I_c.transpose(0, 2, 1))
+    )
 
 
 def identify(
@@ -428,17 +434,19 @@ def identify(
     def seg_blocks(k: int) -> list[tuple[Array, Array, np.ndarray]]:
         sg, ii = segments[k], idx[k]
         out = []
-        for c, (a, b) in enumerate([(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]):
+        for c, (a, b) in enumerate(
+            [(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]
+        ):
             rows = ii[a:b]
             Y = Ys[k][c] if cache else regressor(arm, sg.q[rows], sg.qd[rows], sg.qdd[rows], g)
             out.append((Y, sg.wrench[rows], rows))
         return out
 
     weights = [np.ones(i.size) for i in idx]
-    Lc = np.eye(6)
+    Lc: Array = np.eye(6)
     pi = pi0.copy()
     offset = np.zeros((n_s, 6))
-    cov = np.eye(6)
+    cov: Array = np.eye(6)
     n_th = n_p + 6 * n_s
     H = np.zeros((n_th, n_th))
     it = 0
@@ -490,15 +498,13 @@ def identify(
         allr = np.concatenate(res)
         if not robust:
             cov = np.atleast_2d(np.cov(allr, rowvar=False))
-            Lc = np.linalg.cholesky(cov)
+            Lc = np.asarray(np.linalg.cholesky(cov), dtype=float)
             if it >= 2:
                 break
             continue
         cov = robust_cov(allr)
-        Lc = np.linalg.cholesky(cov)
-        weights = [
-            robust_weights(np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0)) for r in res
-        ]
+        Lc = np.asarray(np.linalg.cholesky(cov), dtype=float)
+        weights = [robust_weights(np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0)) for r in res]
         if change < tol:
             break
 
@@ -597,16 +603,16 @@ __all__ = [
     "PARAM_NAMES",
     "PARAM_UNITS",
     "Identification",
-    "arm_with_pi",
-    "hold_still_joints",
     "Segment",
+    "arm_with_pi",
     "body_inertials",
+    "hold_still_joints",
     "identify",
     "make_consistent",
     "physical_consistency",
-    "pseudo_inertia",
     "pi_from_arm",
     "prior_scales",
+    "pseudo_inertia",
     "regressor",
     "robust_weights",
     "structural_basis",
