@@ -75,9 +75,22 @@ class ContactSpec:
             self.point_start[None] + s[:, None] * (self.point_end - self.point_start)[None]
         )
 
+    def window(self, t_ns: Array) -> tuple[int, int]:
+        """Index range [i0, i1) of the increasing stamps t_ns (T,) where the force is non-zero,
+        i.e. t_start < t < t_stop; found by bisection, O(log T)."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        i0 = int(np.searchsorted(t, self.t_start_ns, side="right"))
+        i1 = int(np.searchsorted(t, self.t_stop_ns, side="left"))
+        return i0, max(i0, i1)
+
     def sampled(self, t_ns: Array) -> Contact:
-        """The contact as the physics takes it, at stamps t_ns (T,)."""
-        return Contact(self.link, self.point(t_ns), self.size(t_ns)[:, None] * self.direction[None])
+        """The contact as the physics takes it, at the increasing stamps t_ns (T,): sampled over
+        its window only, O(window) time and memory."""
+        i0, i1 = self.window(t_ns)
+        t = np.asarray(t_ns)[i0:i1]
+        return Contact(
+            self.link, self.point(t), self.size(t)[:, None] * self.direction[None], start=i0
+        )
 
 
 def push_direction(normal: Array, rng: np.random.Generator, max_angle_deg: float) -> Array:

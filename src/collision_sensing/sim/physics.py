@@ -4,6 +4,8 @@ joint torques of an arm following a trajectory while point forces push on it.
 Independent of the estimator's compensation (`core/dynamics.py` is never used here), so that tests
 comparing the two are not circular. Pinocchio has no batched RNEA in Python, so the samples are
 looped over in C++ calls: about 15 µs per sample, i.e. about a second for a 30 s log at 1 kHz.
+Contacts are held over their active windows only, so a long log with many short contacts costs
+O(T + Σ contact durations), not O(T × contacts).
 """
 
 from __future__ import annotations
@@ -72,26 +74,49 @@ def subtree_urdf(urdf_text: str, sensor_link: str) -> str:
 
 @dataclass(frozen=True, eq=False)
 class Contact:
-    """Point forces acting over T samples on one link (rows where force is zero are inactive).
+    """Point forces on one link over a window of the T instants: rows start .. start + m - 1.
 
-    link: URDF link name. point_link (T, 3) m and force_link (T, 3) N, both in the link's frame.
+    link: URDF link name. point_link (m, 3) m and force_link (m, 3) N, both in the link's frame,
+    row r at instant start + r. Outside the window the contact is inactive, and so are the rows
+    whose force is zero. start 0 with m = T covers the whole log.
     """
 
     link: str
     point_link: Array
     force_link: Array
+    start: int = 0
+
+    @property
+    def stop(self) -> int:
+        """One past the window's last instant."""
+        return self.start + int(self.point_link.shape[0])
 
 
 @dataclass(frozen=True, eq=False)
 class PhysicsResult:
     """Physics at T instants. wrench_on_sensor (T, 6) N, N m in S (CONTRACT.md sign, no noise);
-    tau (T, n) N m motor torques of `Arm.joint_names`; points (K, T, 3) m and forces (K, T, 3) N:
-    each contact's point and force in S."""
+    tau (T, n) N m motor torques of `Arm.joint_names`; points[k] (m_k, 3) m and forces[k] (m_k, 3)
+    N: contact k's point and force in S over its window, row r at instant starts[k] + r."""
 
     wrench_on_sensor: Array
     tau: Array
-    points: Array
-    forces: Array
+    points: tuple[Array, ...] = ()
+    forces: tuple[Array, ...] = ()
+    starts: tuple[int, ...] = ()
+
+    def point_at(self, k: int, i: int) -> Array:
+        """Contact k's point (3,) m in S at instant i (inside its window)."""
+        return np.asarray(self.points[k][self._row(k, i)])
+
+    def force_at(self, k: int, i: int) -> Array:
+        """Contact k's force (3,) N in S at instant i (inside its window)."""
+        return np.asarray(self.forces[k][self._row(k, i)])
+
+    def _row(self, k: int, i: int) -> int:
+        r = i - self.starts[k]
+        if not 0 <= r < len(self.points[k]):
+            raise IndexError(f"instant {i} is outside contact {k}'s window.")
+        return r
 
 
 class ArmPhysics:
@@ -156,55 +181,105 @@ class ArmPhysics:
         return R, p
 
     def compute(
-        self, q: Array, qd: Array, qdd: Array, contacts: tuple[Contact, ...] = ()
+        self,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        contacts: tuple[Contact, ...] = (),
+        free: PhysicsResult | None = None,
     ) -> PhysicsResult:
         """Wrench on the sensor, joint torques and contact points/forces in S at T instants.
 
-        q (T, n) rad or m, qd (T, n), qdd (T, n): the arm's exact state; contacts sampled at the
-        same instants. The contact forces are external forces in the RNEA, so the root's torque is
-        the support wrench needed against gravity, inertia and the contacts; the sensor reads its
+        q (T, n) rad or m, qd (T, n), qdd (T, n): the arm's exact state; contacts over windows of
+        the same instants. The contact forces are external forces in the RNEA, so the root's torque
+        is the support wrench needed against gravity, inertia and the contacts; the sensor reads its
         negative. tau is the motor torque: inverse dynamics minus J^T of the contact forces.
+        `free`, the contact-free result at the same instants, is reused where no contact is active.
+
+        Cost: one RNEA per instant (none where `free` serves), plus one RNEA and one forward
+        kinematics per instant inside some contact's window, and per (contact, instant) pair of
+        the windows a few 3-vector products: O(T + Σ window lengths) time and memory.
         """
         pin, model, data = self.pin, self.model, self.data
         n_t = q.shape[0]
+        for c in contacts:
+            if c.start < 0 or c.stop > n_t or c.force_link.shape != c.point_link.shape:
+                raise ValueError(
+                    f"contact on '{c.link}': rows {c.start}..{c.stop} with point {c.point_link.shape}"
+                    f" and force {c.force_link.shape} do not fit {n_t} instants."
+                )
+        if free is not None and free.wrench_on_sensor.shape[0] != n_t:
+            raise ValueError(f"free: {free.wrench_on_sensor.shape[0]} instants, not {n_t}.")
         qs, vs, accs = self._configuration(q), self._tangent(qd), self._tangent(qdd)
         frames = [model.frames[model.getFrameId(c.link)] for c in contacts]
         # Constant per contact: the link frame's placement in its Pinocchio joint frame.
-        joint_of = [f.parentJoint for f in frames]
+        joint_of = [int(f.parentJoint) for f in frames]
         R_jl = [np.array(f.placement.rotation) for f in frames]
         p_jl = [np.array(f.placement.translation) for f in frames]
         pt_j = [
             c.point_link @ R.T + p for c, R, p in zip(contacts, R_jl, p_jl, strict=True)
-        ]  # (T, 3) in the joint frame
+        ]  # (m, 3) in the joint frame
         f_j = [c.force_link @ R.T for c, R in zip(contacts, R_jl, strict=True)]
         m_j = [np.cross(pt, f) for pt, f in zip(pt_j, f_j, strict=True)]
         active = [np.any(c.force_link != 0.0, axis=1) for c in contacts]
 
-        wrench = np.empty((n_t, 6))
-        tau = np.empty((n_t, self.arm.n_joints))
-        points = np.empty((len(contacts), n_t, 3))
-        forces = np.empty((len(contacts), n_t, 3))
+        # (instant, contact, row) of every window row, ordered by instant then contact: the
+        # forces add up in contact order, as one pass over the contacts per instant would.
+        inst = np.concatenate(
+            [np.arange(c.start, c.stop, dtype=np.int64) for c in contacts] + [np.zeros(0, np.int64)]
+        )
+        kk = np.concatenate(
+            [np.full(len(c.point_link), k, np.int64) for k, c in enumerate(contacts)]
+            + [np.zeros(0, np.int64)]
+        )
+        rows = inst - np.array([c.start for c in contacts], np.int64)[kk]
+        on = np.concatenate([*active, np.zeros(0, bool)])
+        order = np.argsort(inst, kind="stable")
+        inst, kk, rows, on = inst[order], kk[order], rows[order], on[order]
+        touched, first = np.unique(inst, return_index=True)
+        bounds = np.append(first, inst.size)
+        hit = np.zeros(n_t, bool)
+        hit[inst[on]] = True
+
+        nv = self.model.nv
         zero = pin.Force.Zero()
         fext = pin.StdVec_Force()
         for _ in range(model.njoints):
             fext.append(zero)
-        for t in range(n_t):
-            for j in range(model.njoints):
-                fext[j] = zero
-            for k in range(len(contacts)):
-                if active[k][t]:
-                    jk = joint_of[k]
-                    fext[jk] = fext[jk] + pin.Force(f_j[k][t], m_j[k][t])
-            out = pin.rnea(model, data, qs[t], vs[t], accs[t], fext)
-            wrench[t] = -out[:6]
-            for k, iv in enumerate(self._idx_v):
-                tau[t, k] = out[iv]
-            if contacts:
-                # rnea works in local frames and leaves data.oMi stale: place the joints first.
-                pin.forwardKinematics(model, data, qs[t])
-                for k in range(len(contacts)):
-                    oMi = data.oMi[joint_of[k]]
-                    R = np.asarray(oMi.rotation)
-                    points[k, t] = R @ pt_j[k][t] + np.asarray(oMi.translation)
-                    forces[k, t] = R @ f_j[k][t]
-        return PhysicsResult(wrench, tau, points, forces)
+        if free is None:
+            full = np.empty((n_t, nv))
+            for t in np.flatnonzero(~hit).tolist():
+                full[t] = pin.rnea(model, data, qs[t], vs[t], accs[t], fext)
+            wrench = -full[:, :6]
+            tau = full[:, self._idx_v]
+        else:
+            wrench = free.wrench_on_sensor.copy()
+            tau = free.tau.copy()
+        points = [np.empty((len(c.point_link), 3)) for c in contacts]
+        forces = [np.empty((len(c.point_link), 3)) for c in contacts]
+        idx_v = np.array(self._idx_v, np.int64)
+        kk_l, rows_l, on_l = kk.tolist(), rows.tolist(), on.tolist()
+        for g, t in enumerate(touched.tolist()):
+            lo, hi = int(bounds[g]), int(bounds[g + 1])
+            if hit[t]:
+                for a in range(lo, hi):
+                    if on_l[a]:
+                        k, r = kk_l[a], rows_l[a]
+                        jk = joint_of[k]
+                        fext[jk] = fext[jk] + pin.Force(f_j[k][r], m_j[k][r])
+                out = pin.rnea(model, data, qs[t], vs[t], accs[t], fext)
+                wrench[t] = -out[:6]
+                tau[t] = out[idx_v]
+                for a in range(lo, hi):
+                    fext[joint_of[kk_l[a]]] = zero
+            # rnea works in local frames and leaves data.oMi stale: place the joints first.
+            pin.forwardKinematics(model, data, qs[t])
+            for a in range(lo, hi):
+                k, r = kk_l[a], rows_l[a]
+                oMi = data.oMi[joint_of[k]]
+                R = np.asarray(oMi.rotation)
+                points[k][r] = R @ pt_j[k][r] + np.asarray(oMi.translation)
+                forces[k][r] = R @ f_j[k][r]
+        return PhysicsResult(
+            wrench, tau, tuple(points), tuple(forces), tuple(c.start for c in contacts)
+        )

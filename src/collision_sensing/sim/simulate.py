@@ -110,9 +110,8 @@ def run_scenario(
         return scen.trajectory((t_ns - scen.t0_ns) * 1e-9)
 
     q, qd, qdd = state(t_ft)
-    contacts = tuple(c.sampled(t_ft) for c in scen.contacts)
-    ft = physics.compute(q, qd, qdd, contacts)
     free = physics.compute(q, qd, qdd)
+    ft = physics.compute(q, qd, qdd, tuple(c.sampled(t_ft) for c in scen.contacts), free=free)
     n = arm.n_joints
     kt_lo, kt_hi = sm.torque_constant_nm_per_a
     kt = rng.uniform(kt_lo, kt_hi, size=n)
@@ -187,12 +186,16 @@ def _truth(
     out = []
     links = contact_links(arm)
     for k, c in enumerate(scen.contacts):
-        on = np.flatnonzero(c.size(t_ft) > 0)
-        if on.size == 0:
+        i0, i1 = c.window(t_ft)
+        if i1 == i0:
             continue
-        i_peak = int(np.argmin(np.abs(t_ft - c.t_mid_hold_ns)))
-        point = ft.points[k, i_peak]
-        force = ft.forces[k, i_peak]
+        # The stamp nearest the middle of the hold (the first of two as near): by bisection, as
+        # argmin |t - t_mid| over the whole log would cost O(T) per contact.
+        j = int(np.searchsorted(t_ft, c.t_mid_hold_ns))
+        lo = max(j - 1, 0)
+        i_peak = lo + int(np.argmin(np.abs(t_ft[lo : j + 1] - c.t_mid_hold_ns)))
+        point = ft.point_at(k, i_peak)
+        force = ft.force_at(k, i_peak)
         R, p = physics.link_poses(q[i_peak][None], [c.link, *links])
         normal = R[0, 0] @ c.normal
         cands = [
@@ -203,8 +206,8 @@ def _truth(
         ev = Event(
             event=k + 1,
             log="",
-            t_onset_ns=int(t_ft[on[0]]),
-            t_end_ns=int(t_ft[on[-1]]),
+            t_onset_ns=int(t_ft[i0]),
+            t_end_ns=int(t_ft[i1 - 1]),
             t_peak_ns=int(t_ft[i_peak]),
             link=c.link,
             frame=arm.sensor_link,
