@@ -116,7 +116,7 @@ def test_sliding_contact_is_followed():
         assert x.found.link == x.truth.link
         assert x.position_mm < 2.0
     # the per-sample track moves along the link by about the slide length
-    sl = [te for te in simulate("sliding", urdf=URDF, sensor_link="ft_sensor", seed=61).truth]
+    sl = simulate("sliding", urdf=URDF, sensor_link="ft_sensor", seed=61).truth
     assert max(te.slide_mm for te in sl) > 30
 
 

@@ -15,12 +15,17 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.stats import chi2
 
 from .transforms import Array
 
 #: Rows further than this many robust sigmas from the median are left out of a noise estimate.
 TRIM_SIGMAS = 5.0
+#: Rows used for the robust centre and spread of a noise estimate.
+MEDIAN_ROWS = 50_000
+#: Rows used for a covariance (evenly spread): plenty for a 6x6 estimate.
+COV_ROWS = 200_000
 #: Smallest variance any channel is given, relative to the largest (keeps Σ invertible).
 MIN_RELATIVE_VARIANCE = 1e-8
 
@@ -50,9 +55,12 @@ def robust_cov(x: Array, floor: Array | None = None) -> Array:
     if x.shape[0] < 3:
         c = np.eye(x.shape[1])
     else:
-        med = np.median(x, axis=0)
-        mad = np.median(np.abs(x - med), axis=0) * 1.4826
+        # The centre and spread from at most MEDIAN_ROWS evenly spread rows: as good, much cheaper.
+        sub = x[:: max(1, x.shape[0] // MEDIAN_ROWS)]
+        med = np.median(sub, axis=0)
+        mad = np.median(np.abs(sub - med), axis=0) * 1.4826
         mad = np.where(mad > 0, mad, np.abs(x - med).mean(axis=0) + 1e-300)
+        x = x[:: max(1, x.shape[0] // COV_ROWS)]
         keep = (np.abs(x - med) <= TRIM_SIGMAS * mad).all(axis=1)
         y = x[keep] if keep.sum() > x.shape[1] + 2 else x
         c = np.atleast_2d(np.cov(y, rowvar=False))
@@ -117,6 +125,30 @@ def quad(x: Array, cov: Array) -> Array:
     return out
 
 
+def quad_chol(x: Array, L: Array) -> Array:
+    """x_t^T (L L^T)^-1 x_t for rows x (T, C), given the Cholesky factor L of the covariance."""
+    y = solve_triangular(L, x.T, lower=True, check_finite=False)
+    out: Array = np.einsum("ct,ct->t", y, y)
+    return out
+
+
+def _masked_lagged_mean(x: Array, mask: np.ndarray, idx: np.ndarray, window: int,
+                        gap: int) -> tuple[Array, np.ndarray]:
+    """For each t in idx (ascending, contiguous), the mean of the masked rows t-gap-window ..
+    t-gap-1 of x, and how many rows that was."""
+    lo = max(0, int(idx[0]) - gap - window)
+    hi = max(lo + 1, int(idx[-1]) - gap)
+    m = mask[lo:hi]
+    cs = np.zeros((hi - lo + 1, x.shape[1]))
+    np.cumsum(x[lo:hi] * m[:, None], axis=0, out=cs[1:])
+    cn = np.concatenate([[0], np.cumsum(m)])
+    b = np.clip(idx - gap, lo, hi) - lo
+    a = np.clip(idx - gap - window, lo, hi) - lo
+    cnt = cn[b] - cn[a]
+    mean = (cs[b] - cs[a]) / np.maximum(cnt, 1)[:, None]
+    return mean, cnt
+
+
 def first_quiet(below: np.ndarray, run: int) -> int:
     """Index of the first sample that starts `run` consecutive True values in `below`; -1 if none."""
     if below.size < run:
@@ -168,6 +200,7 @@ def detect(
     stat = np.zeros(n)
     cov = np.eye(n_c)
     offset = np.zeros_like(residual)
+    prev_events: np.ndarray | None = None
     for _ in range(iterations):
         offset = block_offset(t_ns, residual, free, offset_window_s)
         e = residual - offset
@@ -186,30 +219,40 @@ def detect(
         stat[~valid] = 0.0
         stat[: min(n, gap + max(3, W // 4))] = 0.0  # no baseline yet at the very start
         cand = np.flatnonzero(stat > thr_on)
+        L_j: Array = np.linalg.cholesky(cov_j)
         ev: list[tuple[int, int]] = []
         trig: list[int] = []
         base: list[Array] = []
         i_next = 0
+        zone_end = 0  # samples before this have a recent contact inside their baseline window
         in_event = np.zeros(n, dtype=bool)
         B_last = np.zeros(n_c)
-        for c in cand:
+        need = max(3, W // 4)
+        pos = 0
+        while pos < cand.size:
+            c = int(cand[pos])
             if c < i_next:
+                pos = int(np.searchsorted(cand, i_next))
                 continue
             # The local baseline, leaving out earlier contacts (right after one, the lagged mean
-            # still holds it; its pre-onset baseline stands in until the window is clear).
-            lo = max(0, c - gap - W)
-            hi = max(lo + 1, c - gap)
-            sel = valid[lo:hi] & ~in_event[lo:hi]
-            B = e[lo:hi][sel].mean(axis=0) if sel.sum() >= max(3, W // 4) else B_last
-            if quad((ea[c] - B)[None], cov_j)[0] <= thr_on:
+            # still holds it; its pre-onset baseline stands in until the window is clear). The
+            # samples of that zone are re-tested together, not one by one.
+            blk = np.arange(c, max(c + 1, min(n, zone_end)))
+            B_blk, cnt = _masked_lagged_mean(e, valid & ~in_event, blk, W, gap)
+            B_blk[cnt < need] = B_last
+            hit = np.flatnonzero(quad_chol(ea[blk] - B_blk, L_j) > thr_on)
+            if hit.size == 0:
+                pos = int(np.searchsorted(cand, blk[-1] + 1))
                 continue
+            c = int(blk[hit[0]])
+            B = B_blk[hit[0]]
             # Follow the contact with its baseline frozen, in growing windows.
             end = -1
             stop = c
             span = max(4 * quiet, int(1.0 / dt_s))
             while end < 0 and stop < n:
                 stop = min(n, stop + span)
-                d2 = quad(ea[c:stop] - B, cov_j)
+                d2 = quad_chol(ea[c:stop] - B, L_j)
                 below = (d2 < thr_off) | ~valid[c:stop]
                 q0 = first_quiet(below, quiet)
                 if q0 >= 0:
@@ -218,17 +261,23 @@ def detect(
             if end < 0:
                 end = n
             # The averaged statistic lags by up to k samples: release at the raw level.
-            onset = _refine_onset(e, B, cov, int(c), end, search)
+            onset = _refine_onset(e, B, cov, c, end, search)
             if end - onset >= min_len:
                 ev.append((onset, end))
-                trig.append(int(c))
+                trig.append(c)
                 base.append(B + offset[max(0, onset - 1)])
                 in_event[onset:end] = True
                 B_last = B
+                zone_end = end + gap + W
             i_next = end + 1
+            pos = int(np.searchsorted(cand, i_next))
         events = np.array(ev, dtype=np.int64).reshape(-1, 2)
         triggers = np.array(trig, dtype=np.int64)
         baselines = np.array(base).reshape(-1, n_c)
+        if prev_events is not None and prev_events.shape == events.shape and (
+                np.abs(prev_events - events).max(initial=0) <= 1):
+            break  # the same contacts again: offset and noise will not change
+        prev_events = events
         new_free = valid.copy()
         pad = gap + k
         for a, b in events:

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import PurePath
+from typing import cast
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
@@ -18,12 +19,12 @@ from .align import Aligned, align
 from .detect import Detection, detect
 from .dynamics import joint_torques, sensor_wrench
 from .kinematics import LinkPoses, forward_kinematics
-from .localize import localize
+from .localize import Solver, localize
 from .model import Arm
 from .settings import Settings
 from .surfaces import arm_surfaces, nearest_on_link
 from .transforms import Array
-from .types import Event, Recording
+from .types import ContactEstimate, Event, Recording
 
 #: A current jump counts when it exceeds this many noise sigmas (the scale-free rule).
 JUMP_SIGMAS = 6.0
@@ -162,11 +163,23 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     sos, var_gain = _lowpass_gain(s.contact_lowpass_hz, 1.0 / dt_s)
     cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
     log_name = PurePath(rec.source).name if rec.source else ""
-    for k, (a, b) in enumerate(det.events):
-        ev = _event(arm, al, residual, det, k, int(a), int(b), sos, var_gain, kt, cur_sigma, s,
-                    track, log_name, len(events) + 1)
-        if ev is not None:
-            events.append(ev)
+    # Every contact sample of every event in one vectorised localisation, then one summary each.
+    # Zero-phase low-pass once over the whole log (linear: filtering then taking each event's
+    # pre-onset level off equals filtering each event's own wrench).
+    smooth = (sosfiltfilt(sos, residual, axis=0) if sos is not None and residual.shape[0] > 15
+              else residual)
+    preps = [p for k, (a, b) in enumerate(det.events)
+             if (p := _prepare(al, smooth, det, k, int(a), int(b), s)) is not None]
+    if preps:
+        est, poses = _localise_all(arm, al, det, preps, var_gain, kt, cur_sigma, s)
+        start = 0
+        for p in preps:
+            sl = slice(start, start + p.sub.size)
+            start = sl.stop
+            ev = _summarise(arm, al, p, _slice(est, sl), LinkPoses(poses.R[sl], poses.p[sl]),
+                            var_gain, dt_s, s, track, log_name, len(events) + 1)
+            if ev is not None:
+                events.append(ev)
     timings["localise"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
@@ -184,65 +197,100 @@ def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> A
     return np.maximum(mad, 1e-9)
 
 
-def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: int, b: int,
-           sos: np.ndarray | None, var_gain: float, kt: Array, cur_sigma: Array | None,
-           s: Settings, track: SampleTrack, log_name: str, number: int) -> Event | None:
-    n = al.t_ns.size
-    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """One event before localisation: its samples `sub` (m,) with the contact's own wrench w (m, 6)
+    (against the pre-onset level, low-passed) and force norms fn (m,); the pre-onset window."""
+
+    a: int
+    b: int
+    sub: np.ndarray
+    w: Array
+    fn: Array
+    peak: float
+    base_lo: int
+    base_hi: int
+
+
+def _prepare(al: Aligned, smooth: Array, det: Detection, k: int, a: int, b: int,
+             s: Settings) -> _Prepared | None:
+    dt_s = float(al.t_ns[min(b, al.t_ns.size - 1)] - al.t_ns[max(0, a - 1)]) * 1e-9 / max(
+        1, min(b, al.t_ns.size - 1) - max(0, a - 1))
     W = max(5, round(s.baseline_window_s / dt_s))
     gap = max(1, round(s.baseline_gap_s / dt_s))
-    pad = max(10, round(0.05 / dt_s))
-    # The contact's own wrench: the residual against the level just before it (which also takes
-    # out slowly varying model error), zero-phase filtered over a padded window.
-    lo, hi = max(0, a - pad), min(n, b + pad)
-    base = det.baseline[k]
-    w = residual[lo:hi] - base
-    if sos is not None and w.shape[0] > 15:
-        w = sosfiltfilt(sos, w, axis=0)
-    w = w[a - lo : b - lo]
-    idx = np.arange(a, b)
+    # The contact's own wrench: the (low-passed) residual against the level just before it,
+    # which also takes out slowly varying model error.
+    w = smooth[a:b] - det.baseline[k]
     fn = np.linalg.norm(w[:, :3], axis=1)
     peak = float(fn.max(initial=0.0))
     if peak < s.min_force_n:
         return None
     use = fn >= max(s.min_force_n, 0.2 * peak)
-    sub = idx[use]
-    q = al.q[sub]
-    poses = forward_kinematics(arm, q)
-    cov = det.cov * var_gain
+    return _Prepared(a, b, np.arange(a, b)[use], w[use], fn[use], peak, max(0, a - gap - W),
+                     max(1, a - gap))
 
-    # External joint torques from the currents (model-based), or which joints jumped (scale-free).
+
+def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared], var_gain: float,
+                  kt: Array, cur_sigma: Array | None, s: Settings
+                  ) -> tuple[ContactEstimate, LinkPoses]:
+    """Localise the samples of all events at once, with the joint-torque (or current-jump)
+    evidence of each event against its own pre-onset window."""
+    sub = np.concatenate([p.sub for p in preps])
+    w = np.concatenate([p.w for p in preps])
+    poses = forward_kinematics(arm, al.q[sub])
     jt, tcov, jumps = None, None, None
     if al.current is not None and cur_sigma is not None:
-        b_lo, b_hi = max(0, a - gap - W), max(1, a - gap)
         if np.isfinite(kt).any():
             known = np.isfinite(kt)
             kk = np.where(known, kt, 0.0)
-            rows = np.concatenate([np.arange(b_lo, b_hi), sub])
+            base_rows = [np.arange(p.base_lo, p.base_hi) for p in preps]
+            rows = np.concatenate([*base_rows, sub])
             tau_model = joint_torques(arm, al.q[rows], al.qd[rows], al.qdd[rows],
                                       np.asarray(s.gravity, dtype=float))
             rho = al.current[rows] * kk - tau_model
-            bias = rho[: b_hi - b_lo].mean(axis=0)
-            jt = -(rho[b_hi - b_lo :] - bias)
-            var = (cur_sigma * kk) ** 2 * (1.0 + 1.0 / max(1, b_hi - b_lo))
-            tcov = np.diag(np.where(known, np.maximum(var, 1e-12), 1e6))
+            n_base = sum(r.size for r in base_rows)
+            bias_parts, at = [], 0
+            for p, r in zip(preps, base_rows, strict=True):
+                bias_parts.append(np.broadcast_to(rho[at : at + r.size].mean(axis=0),
+                                                  (p.sub.size, rho.shape[1])))
+                at += r.size
+            jt = -(rho[n_base:] - np.concatenate(bias_parts))
             jt[:, ~known] = 0.0
+            m_base = min(r.size for r in base_rows)
+            var = (cur_sigma * kk) ** 2 * (1.0 + 1.0 / max(1, m_base))
+            tcov = np.diag(np.where(known, np.maximum(var, 1e-12), 1e6))
         else:
-            before = al.current[b_lo:b_hi].mean(axis=0)
+            before = np.concatenate([np.broadcast_to(al.current[p.base_lo : p.base_hi].mean(axis=0),
+                                                     (p.sub.size, al.current.shape[1]))
+                                     for p in preps])
             jumps = np.abs(al.current[sub] - before) > JUMP_SIGMAS * cur_sigma
-    est = localize(arm, poses, w[use], cov=cov, solver=s.solver, joint_torque=jt,
-                   torque_cov=tcov, joint_jump=jumps)
+    est = localize(arm, poses, w, cov=det.cov * var_gain, solver=cast(Solver, s.solver),
+                   joint_torque=jt, torque_cov=tcov, joint_jump=jumps)
+    if jt is None:  # the scores are chi-squares only with joint torques
+        est = replace(est, candidate_score=None)
+    return est, poses
+
+
+def _slice(est: ContactEstimate, sl: slice) -> ContactEstimate:
+    vals = {f.name: (getattr(est, f.name)[sl] if isinstance(getattr(est, f.name), np.ndarray)
+                     else getattr(est, f.name)) for f in fields(est)}
+    return ContactEstimate(**vals)
+
+
+def _summarise(arm: Arm, al: Aligned, p: _Prepared, est: ContactEstimate, poses: LinkPoses,
+               var_gain: float, dt_s: float, s: Settings, track: SampleTrack, log_name: str,
+               number: int) -> Event | None:
     if not est.valid.any():
         return None
-
+    fn, peak, sub, w = p.fn, p.peak, p.sub, p.w
     # The link: joint-torque evidence summed over the contact, else the per-sample majority.
-    central = fn[use] >= s.central_fraction * peak
-    votes = est.valid & central if (est.valid & central).any() else est.valid
+    valid = np.asarray(est.valid, dtype=bool)
+    central = fn >= s.central_fraction * peak
+    votes = valid & central if (valid & central).any() else valid
     links = est.link[votes]
     ambiguous = bool(np.mean(est.ambiguous[votes]) > 0.5)
     candidates: tuple[str, ...] = ()
-    if jt is not None and est.candidate_score is not None and np.isfinite(
-            est.candidate_score[votes]).any():
+    if est.candidate_score is not None and np.isfinite(est.candidate_score[votes]).any():
         score = np.where(np.isfinite(est.candidate_score[votes]), est.candidate_score[votes], 0.0)
         seen = np.isfinite(est.candidate_score[votes]).all(axis=0)
         total = np.where(seen, score.sum(axis=0), np.inf)
@@ -261,7 +309,7 @@ def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: in
     on_link = est.valid & (est.link == link)
     if not on_link.any():
         on_link = est.valid
-    # Points and forces in the link's own frame: constant for a contact that holds still.
+    # Points and normals in the link's own frame: constant for a contact that holds still.
     R_l = poses.R[:, link]
     p_l = poses.p[:, link]
     pt_l = np.einsum("tji,tj->ti", R_l, est.point - p_l)
@@ -270,8 +318,8 @@ def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: in
     cen = np.flatnonzero(central & on_link)
     if cen.size == 0:
         cen = np.flatnonzero(on_link)
-    i_peak = int(cen[(cen.size - 1) // 2]) if _is_plateau(fn[use][cen], peak) else int(
-        cen[np.argmax(fn[use][cen])])
+    i_peak = (int(cen[(cen.size - 1) // 2]) if _is_plateau(fn[cen], peak)
+              else int(cen[np.argmax(fn[cen])]))
     t_peak = int(t_sub[i_peak])
     std_m = np.nan_to_num(est.point_std_mm[cen], nan=1.0) * 1e-3
     spread = np.linalg.norm(pt_l[cen] - np.median(pt_l[cen], axis=0), axis=1)
@@ -290,17 +338,18 @@ def _event(arm: Arm, al: Aligned, residual: Array, det: Detection, k: int, a: in
         point_S = proj[0]
         pt = pose_pk.R[0, link].T @ (point_S - pose_pk.p[0, link])
     normal_S = pose_pk.R[0, link] @ nrm
-    win = np.abs(np.arange(use.sum()) - i_peak) <= half
-    force_S = w[use][win, :3].mean(axis=0)
+    win = np.abs(np.arange(sub.size) - i_peak) <= half
+    force_S = w[win, :3].mean(axis=0)
     n_eff = max(1.0, near.size * var_gain)
     point_std = float(np.nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
-    dir_std = float(np.nanmedian(est.direction_std_deg[near]) / np.sqrt(max(1.0, win.sum() * var_gain)))
+    dir_std = float(np.nanmedian(est.direction_std_deg[near])
+                    / np.sqrt(max(1.0, win.sum() * var_gain)))
 
     track.link[sub[est.valid]] = est.link[est.valid]
     track.point[sub[est.valid]] = est.point[est.valid]
-    track.force[sub[est.valid]] = w[use][est.valid, :3]
+    track.force[sub[est.valid]] = w[est.valid, :3]
     return Event(
-        event=number, log=log_name, t_onset_ns=int(al.t_ns[a]), t_end_ns=int(al.t_ns[b - 1]),
+        event=number, log=log_name, t_onset_ns=int(al.t_ns[p.a]), t_end_ns=int(al.t_ns[p.b - 1]),
         t_peak_ns=t_peak, link=arm.link_names[link], frame=arm.sensor_link,
         point=_tup(point_S), force=_tup(force_S), normal=_tup(normal_S), link_point=_tup(pt),
         point_std_mm=point_std, ambiguous=ambiguous, direction_std_deg=dir_std,
