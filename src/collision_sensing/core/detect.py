@@ -219,7 +219,7 @@ def detect(
         stat[~valid] = 0.0
         stat[: min(n, gap + max(3, W // 4))] = 0.0  # no baseline yet at the very start
         cand = np.flatnonzero(stat > thr_on)
-        L_j: Array = np.linalg.cholesky(cov_j)
+        L_j = np.asarray(np.linalg.cholesky(cov_j), dtype=np.float64)
         ev: list[tuple[int, int]] = []
         trig: list[int] = []
         base: list[Array] = []
