@@ -26,6 +26,8 @@ TRIM_SIGMAS = 5.0
 MEDIAN_ROWS = 50_000
 #: Rows used for a covariance (evenly spread): plenty for a 6x6 estimate.
 COV_ROWS = 200_000
+#: Rows per offset block used for its median (evenly spread).
+BLOCK_MEDIAN_ROWS = 1000
 #: Smallest variance any channel is given, relative to the largest (keeps Σ invertible).
 MIN_RELATIVE_VARIANCE = 1e-8
 
@@ -86,7 +88,8 @@ def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) 
     for a, b in itertools.pairwise(edges):
         f = free[a:b]
         if f.sum() >= max(10, (b - a) // 10):
-            meds.append(np.median(x[a:b][f], axis=0))
+            rows = x[a:b][f]
+            meds.append(np.median(rows[:: max(1, rows.shape[0] // BLOCK_MEDIAN_ROWS)], axis=0))
             centres.append(0.5 * (t_ns[a] + t_ns[b - 1]))
     if not meds:
         return np.broadcast_to(np.median(x[free], axis=0), x.shape).copy()
@@ -174,7 +177,7 @@ def detect(
     merge_gap_s: float = 0.02,
     onset_search_s: float = 0.1,
     offset_window_s: float = 5.0,
-    iterations: int = 3,
+    iterations: int = 2,
 ) -> Detection:
     """Find contacts in a residual (T, C) sampled at t_ns (T,); valid (T,) marks analysable samples.
 
@@ -220,6 +223,7 @@ def detect(
         stat[: min(n, gap + max(3, W // 4))] = 0.0  # no baseline yet at the very start
         cand = np.flatnonzero(stat > thr_on)
         L_j = np.asarray(np.linalg.cholesky(cov_j), dtype=np.float64)
+        L_e = np.asarray(np.linalg.cholesky(cov), dtype=np.float64)
         ev: list[tuple[int, int]] = []
         trig: list[int] = []
         base: list[Array] = []
@@ -261,7 +265,7 @@ def detect(
             if end < 0:
                 end = n
             # The averaged statistic lags by up to k samples: release at the raw level.
-            onset = _refine_onset(e, B, cov, c, end, search)
+            onset = _refine_onset(e, B, L_e, c, end, search)
             if end - onset >= min_len:
                 ev.append((onset, end))
                 trig.append(c)
@@ -291,17 +295,18 @@ def detect(
     return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact)
 
 
-def _refine_onset(e: Array, B: Array, cov: Array, trig: int, end: int, search: int) -> int:
+def _refine_onset(e: Array, B: Array, L: Array, trig: int, end: int, search: int) -> int:
     """Walk back from the trigger to where the raw residual, projected on the contact's direction,
-    leaves the noise (the last sample within one sigma of the baseline)."""
-    L = np.linalg.cholesky(cov)
+    leaves the noise (the last sample within one sigma of the baseline). L: Cholesky factor of
+    the per-sample noise covariance."""
     seg_end = min(end, trig + 20)
-    mean_dir = np.linalg.solve(L, (e[trig:seg_end] - B).mean(axis=0))
+    mean_dir = solve_triangular(L, (e[trig:seg_end] - B).mean(axis=0), lower=True,
+                                check_finite=False)
     norm = float(np.linalg.norm(mean_dir))
     if norm == 0.0:
         return trig
     u = mean_dir / norm
     lo = max(0, trig - search)
-    s = np.linalg.solve(L, (e[lo : trig + 1] - B).T).T @ u  # unit-variance projection
+    s = solve_triangular(L, (e[lo : trig + 1] - B).T, lower=True, check_finite=False).T @ u
     inside = np.flatnonzero(s <= 1.0)
     return lo + int(inside[-1]) + 1 if inside.size else lo
