@@ -30,6 +30,8 @@ class Options:
     solver: str | None = None
     wrench_sign: float | None = None
     gravity: tuple[float, float, float] | None = None
+    calibration: str | None = None
+    auto_calibrate: bool = False
 
 
 def settings_for(opts: Options) -> Settings:
@@ -54,7 +56,21 @@ def analyse(path: str | os.PathLike[str], opts: Options,
                    current_topic=opts.current_topic)
     arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
                    sensor_frame=rec.ft_frame, origin=str(path))
-    return rec, run(rec, arm, s, progress)
+    notes: list[str] = []
+    if opts.calibration is not None:
+        from .calibrate import load_calibration
+
+        arm = load_calibration(opts.calibration, arm)
+    elif opts.auto_calibrate:
+        from .calibrate import auto_calibrate, auto_calibrate_message
+
+        say("calibrate")
+        arm, cal = auto_calibrate(rec, arm, s)
+        notes.append(auto_calibrate_message(cal))
+    res = run(rec, arm, s, progress)
+    if notes:
+        res = replace(res, notes=(*res.notes, *notes))
+    return rec, res
 
 
 def default_output(path: str | os.PathLike[str]) -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Iterator
+from dataclasses import replace
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
@@ -36,6 +37,11 @@ SolverOpt = Annotated[str | None, typer.Option(
 SignOpt = Annotated[float | None, typer.Option(
     "--wrench-sign", help="-1 for sensors that publish the wrench on the robot instead of on the "
     "sensor.")]
+CalibrationOpt = Annotated[Path | None, typer.Option(
+    "--calibration", help="Inertial calibration from `cs calibrate` (refused for another URDF).")]
+AutoCalOpt = Annotated[bool, typer.Option(
+    "--auto-calibrate", help="Fit the arm's inertial parameters on this log's contact-free "
+    "samples first, when they excite the arm enough (says so when they do not).")]
 GravityOpt = Annotated[str | None, typer.Option(
     "--gravity", help="Gravity in the URDF root frame, m/s², as 'x,y,z' (default 0,0,-9.81).")]
 
@@ -108,6 +114,8 @@ def localize(
     solver: SolverOpt = None,
     wrench_sign: SignOpt = None,
     gravity: GravityOpt = None,
+    calibration: CalibrationOpt = None,
+    auto_calibrate: AutoCalOpt = False,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
 ) -> None:
@@ -117,6 +125,10 @@ def localize(
 
     opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
                     wrench_sign, gravity)
+    if calibration is not None and auto_calibrate:
+        raise typer.BadParameter("give --calibration or --auto-calibrate, not both")
+    opts = replace(opts, calibration=None if calibration is None else str(calibration),
+                   auto_calibrate=auto_calibrate)
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
         _, res = analyse(log, opts, say)
