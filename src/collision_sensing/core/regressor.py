@@ -42,6 +42,9 @@ PARAM_SHARE = 0.01
 #: Tukey taper to zero at twice that.
 ROBUST_FULL = float(np.sqrt(chi2.ppf(0.99, 6)))
 ROBUST_ZERO = 2.0 * ROBUST_FULL
+#: Huber iterations before the redescending weights, at most, and the change that ends them.
+HUBER_ITERATIONS = 6
+HUBER_TOL = 1e-2
 #: A joint whose range over a segment is below this (rad or m) counts as not moving there.
 MIN_JOINT_RANGE = 0.02
 
@@ -388,7 +391,7 @@ def identify(
     gravity_root: Array | None = None,
     prior_relative: float = 0.5,
     robust: bool = True,
-    max_iterations: int = 12,
+    max_iterations: int = 20,
     tol: float = 1e-3,
     structure: bool = True,
     min_joint_range: float = MIN_JOINT_RANGE,
@@ -450,6 +453,7 @@ def identify(
     n_th = n_p + 6 * n_s
     H = np.zeros((n_th, n_th))
     it = 0
+    huber = True
     for it in range(1, max_iterations + 1):
         # Normal equations in scaled parameters θ = (δπ / scale, b), rows whitened by the
         # residual covariance: cov = Lc Lcᵀ, whitened A_t = Lc⁻¹ A_t.
@@ -475,7 +479,7 @@ def identify(
         # Information on π with the offsets marginalised (Schur complement).
         Hbb = H[n_p:, n_p:]
         Hpb = H[:n_p, n_p:]
-        Hbb_inv = np.linalg.inv(Hbb)
+        Hbb_inv = np.linalg.pinv(Hbb)  # a log whose every sample is rejected has no offset
         J = H[:n_p, :n_p] - Hpb @ Hbb_inv @ Hpb.T
         gp = rhs[:n_p] - Hpb @ Hbb_inv @ rhs[n_p:]
         J = 0.5 * (J + J.T)
@@ -504,8 +508,15 @@ def identify(
             continue
         cov = robust_cov(allr)
         Lc = np.asarray(np.linalg.cholesky(cov), dtype=float)
-        weights = [robust_weights(np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0)) for r in res]
-        if change < tol:
+        # Huber weights (never zero) until the fit settles, then the redescending ones: started
+        # from a fit that contacts still spoil, a redescending weight could reject good data.
+        if huber and (change < HUBER_TOL or it >= HUBER_ITERATIONS):
+            huber = False
+            change = np.inf
+        d = [np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0) for r in res]
+        weights = [np.minimum(1.0, ROBUST_FULL / np.maximum(x, 1e-300)) if huber
+                   else robust_weights(x) for x in d]  # fmt: skip
+        if not huber and change < tol:
             break
 
     # Covariance of π (scaled): identified directions from the data, the rest the prior's.
