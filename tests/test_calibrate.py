@@ -24,7 +24,7 @@ from collision_sensing.calibrate import (
 from collision_sensing.core.dynamics import sensor_wrench
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.pipeline import run
-from collision_sensing.core.regressor import N_PARAM, pi_from_arm
+from collision_sensing.core.regressor import N_PARAM, Segment, identify, pi_from_arm
 from collision_sensing.core.settings import Settings
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import ConfigError
@@ -243,3 +243,41 @@ def test_cs_calibrate_cli(world, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", str(tmp_path / "none.mcap"), "-o", str(out), "--robot", "paper-arm"])
     assert exc.value.code == 1
+
+
+def test_a_contact_in_a_calibration_log_moves_the_parameters_less_than_their_uncertainty(world):
+    from collision_sensing.core.dynamics import contact_wrench
+    from collision_sensing.core.kinematics import forward_kinematics
+
+    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=6, duration_s=20.0)
+    rec = sim.recording
+    t = (rec.ft_t_ns - rec.ft_t_ns[0]) * 1e-9
+    # 80 N on link3's surface, 30 ms ramps and a 0.2 s hold at 10 s, where the true arm is then.
+    size = np.interp(t, [10.0, 10.03, 10.23, 10.26], [0.0, 80.0, 80.0, 0.0])
+    true_arm = world["true_arm"]
+    poses = forward_kinematics(true_arm, sim.q)
+    i3 = true_arm.link_index("link3")
+    point = poses.R[:, i3] @ np.array([0.1, 0.0, 0.04]) + poses.p[:, i3]
+    force = poses.R[:, i3] @ np.array([0.3, 0.2, -1.0]) / np.sqrt(1.13) * size[:, None]
+    hit = replace(rec, wrench=rec.wrench + contact_wrench(point, force))
+    ref = calibrate([rec], world["arm"])
+    fit = calibrate([hit], world["arm"])
+    assert "1 detected contact(s) left out of the fit" in fit.notes
+    moved = ref.share_unidentified < 0.99
+    shift = np.abs(fit.pi - ref.pi)[moved] / ref.pi_std[moved]
+    print("contact in the log: largest parameter shift / sigma", shift.max().round(3))
+    assert shift.max() < 1.0
+
+    # Nor with detection left out, the robust weights alone keeping the contact out; plain least
+    # squares moves by many sigmas.
+    def fit_all(r, robust):
+        p = prepare(r, world["arm"], Settings())
+        use = np.ones(p.aligned.t_ns.size, dtype=bool)
+        al = p.aligned
+        return identify(world["arm"], [Segment(al.q, al.qd, al.qdd, al.wrench, use & al.valid)],
+                        robust=robust)  # fmt: skip
+
+    a, b = fit_all(rec, True), fit_all(hit, True)
+    assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() < 1.0
+    a, b = fit_all(rec, False), fit_all(hit, False)
+    assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() > 5.0
