@@ -281,3 +281,35 @@ def test_a_contact_in_a_calibration_log_moves_the_parameters_less_than_their_unc
     assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() < 1.0
     a, b = fit_all(rec, False), fit_all(hit, False)
     assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() > 5.0
+
+
+def test_the_determined_combinations_are_the_base_parameters(world):
+    cal, true_arm = world["cal"], world["true_arm"]
+    ident = cal.identification
+    Vi = ident.directions[:, ident.identified]
+
+    def outside(c):  # share of a functional of π (physical coefficients) the data do not see
+        a = c * ident.prior_std
+        return np.linalg.norm(a - Vi @ (Vi.T @ a)) / np.linalg.norm(a)
+
+    def functional(**terms):
+        c = np.zeros(ident.pi.size)
+        for key, coef in terms.items():
+            body, par = key.split("_")
+            c[N_PARAM * int(body) + ("m", "mcx", "mcy", "mcz").index(par)] = coef
+        return c
+
+    # link3 hangs 0.2 m out along link2's x: its mass moves with link2 like a point mass there, so
+    # only link2.mcx + 0.2 link3.m is seen, not link3.m alone (body 2 is link2, body 3 link3).
+    base = functional(**{"2_mcx": 1.0, "3_m": 0.2})
+    assert outside(base) < 1e-6
+    assert outside(functional(**{"3_m": 1.0})) > 0.1
+    assert outside(functional(**{"1_m": 1.0})) > 0.99  # link1 turns about the vertical
+    assert outside(functional(**{"3_mcx": 1.0})) < 1e-6
+    truth = base @ pi_from_arm(true_arm)
+    est, std = base @ cal.pi, np.sqrt(base @ ident.pi_cov @ base)
+    assert abs(est - truth) <= 3 * std + 0.01 * abs(truth)
+    # The text form says the same, written on the proximal parameter.
+    assert len(cal.combinations) == cal.n_identified
+    assert any(c.startswith("link2.mcx + 0.2 link3.m = ") for c in cal.combinations)
+    assert not any("link0." in c for c in cal.combinations)  # fixed on the sensor: an offset

@@ -148,6 +148,7 @@ class Calibration:
     n_samples: int
     logs: tuple[str, ...]
     notes: tuple[str, ...] = ()
+    combinations: tuple[str, ...] = ()
     identification: Identification | None = field(default=None, repr=False)
 
     @property
@@ -281,11 +282,12 @@ def calibrate_prepared(
             "consistent (mass > 0, inertia positive definite, triangle inequality)"
         )
     members = _body_members(arm)
+    body_links = tuple(arm.link_names[i] for i in arm.body_link)
     return Calibration(
         model_sha256=model_sha256(arm.model),
         robot=arm.model.name,
         sensor_link=arm.sensor_link,
-        body_links=tuple(arm.link_names[i] for i in arm.body_link),
+        body_links=body_links,
         body_members=members,
         pi=ident.pi,
         pi_prior=ident.pi_prior,
@@ -303,8 +305,52 @@ def calibrate_prepared(
         n_samples=ident.n_samples,
         logs=tuple(p.name for p in prepared),
         notes=tuple(notes),
+        combinations=identified_combinations(ident, body_links),
         identification=ident,
     )
+
+
+#: Terms whose coefficient is below this (the pivot's is 1) are left out of a combination's text.
+COMBINATION_TERM = 1e-3
+
+
+def identified_combinations(ident: Identification, body_links: tuple[str, ...]) -> tuple[str, ...]:
+    """The identified subspace as base parameters: one combination per identified direction,
+    ``π_p + Σ_j c_j π_j`` with a different leading parameter π_p each, its value and 1-sigma.
+
+    Leading parameters are taken greedily in file order (bodies from the sensor out), so a
+    combination is written on its most proximal parameter, as base parameters usually are, and
+    no leading parameter appears in another combination."""
+    Vi = ident.directions[:, ident.identified]
+    r = Vi.shape[1]
+    if r == 0:
+        return ()
+    s = ident.prior_std
+    M = Vi.T  # r x P, acting on scaled parameters z = δπ / s
+    lead_l: list[int] = []
+    Q = np.zeros((r, 0))
+    for j in range(M.shape[1]):
+        v = M[:, j] - Q @ (Q.T @ M[:, j])
+        if np.linalg.norm(v) > 1e-6:
+            Q = np.column_stack([Q, v / np.linalg.norm(v)])
+            lead_l.append(j)
+            if len(lead_l) == r:
+                break
+    lead = np.array(lead_l)
+    E = np.linalg.solve(M[:, lead], M)  # identity on the leading columns
+    out = []
+    for i, p in enumerate(lead):
+        c = E[i] * s[p] / s  # in physical units, coefficient 1 on π_p
+        c[np.abs(c) < COMBINATION_TERM] = 0.0
+        terms = [f"{body_links[p // N_PARAM]}.{PARAM_NAMES[p % N_PARAM]}"]
+        for j in np.flatnonzero(c):
+            if j != p:
+                name = f"{body_links[j // N_PARAM]}.{PARAM_NAMES[j % N_PARAM]}"
+                terms.append(f"{'+' if c[j] > 0 else '-'} {abs(c[j]):.4g} {name}")
+        value = float(c @ ident.pi)
+        std = float(np.sqrt(max(c @ ident.pi_cov @ c, 0.0)))
+        out.append(f"{' '.join(terms)} = {value:.6g} ± {std:.2g}")
+    return tuple(out)
 
 
 def _apply_or_keep(arm: Arm, pi: Array, notes: list[str]) -> Arm:
@@ -411,6 +457,10 @@ def calibration_toml(cal: Calibration) -> str:
         f"residual_rms_after = {_arr(cal.residual_rms_after)}",
         f"noise_rms = {_arr(cal.noise_rms)}",
         f"notes = [{', '.join(_str(n) for n in cal.notes)}]",
+        "# what the data determine: base combinations of parameters (coefficients in SI units)",
+        "identified = [",
+        *(f"  {_str(c)}," for c in cal.combinations),
+        "]",
     ]
     from .core.regressor import body_inertials
 
@@ -496,6 +546,7 @@ def read_calibration(path: str | Path) -> Calibration:
             n_samples=int(d["samples"]),
             logs=tuple(str(x) for x in d["logs"]),
             notes=tuple(str(x) for x in d.get("notes", [])),
+            combinations=tuple(str(x) for x in d.get("identified", [])),
         )
     except ConfigError:
         raise

@@ -110,6 +110,10 @@ def calibrate(
         f"{cal.n_samples} samples; {cal.n_identified} of {cal.n_structural} identifiable "
         f"combinations determined; condition number {cal.condition:.3g}"
     )
+    if cal.combinations:
+        con.print("combinations the data determine:")
+        for c in cal.combinations:
+            con.print(f"  {c}")
     for note in cal.notes:
         con.print(f"note: {note}")
     if not all(cal.consistent):
