@@ -9,6 +9,15 @@ whose frame is that of link ``body_link[b]``) π_b holds ten numbers, all in the
 m kg, c the centre of mass m, I kg m² the inertia tensor about the body frame's **origin** (not the
 CoM: that is what makes the model linear; I_o = I_c + m (|c|² 1 - c cᵀ)). `identify` fits π and the
 sensor offsets by robust, regularised least squares and says which combinations the data determine.
+
+Identification in brief: whitened least squares with a Gaussian prior at the URDF's values; the
+offsets are profiled out (their constant is indistinguishable from the weight of a body fixed on
+the sensor or turning about a vertical axis, so those parameters are reported unidentified and
+their constant is carried by the offset); the eigen-decomposition of the remaining information in
+prior-scaled units separates the directions the data determine (moved) from the numerical null
+space (kept at the URDF's values); Huber then redescending weights on the whitened residual norm
+keep contacts out; when the result is not a physical body, the null space is used to make it one
+without changing the prediction; the uncertainty is a sandwich over blocks of samples.
 """
 
 from __future__ import annotations
@@ -254,7 +263,8 @@ class Identification:
     number of the scaled, whitened regressor on the structurally identifiable subspace (inf when it
     is rank deficient there), None when no structure was given; noise_cov (6, 6) the robust
     residual covariance; weights: per segment the final robust weights (T,) (0 outside `use`);
-    residual_rms (6,) of the weighted fit; consistent (B,) physical consistency; iterations.
+    residual_rms (6,) of the weighted fit; consistent (B,) physical consistency; iterations;
+    n_samples used; held_joints: per segment the columns of q held still (`hold_still_joints`).
     """
 
     pi: Array
