@@ -183,6 +183,11 @@ def test_file_round_trip_and_refusal_for_another_urdf(world, tmp_path):
         load_calibration(path, _arm(other))
     with pytest.raises(ConfigError, match="another robot model"):
         load_calibration(path, _arm(world["true"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        on_link0 = build_arm(load_urdf(world["nominal"]), "link0")  # same URDF, another sensor
+    with pytest.raises(ConfigError, match="made for the sensor link 'ft_sensor'"):
+        load_calibration(path, on_link0)
     bad = tmp_path / "bad.toml"
     bad.write_text('format = 1\nmodel_sha256 = "x"\n')
     with pytest.raises(ConfigError, match=r"bad\.toml: not a cs calibration file"):

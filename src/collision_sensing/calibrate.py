@@ -22,7 +22,7 @@ from .core.align import Aligned, align
 from .core.detect import detect
 from .core.dynamics import sensor_wrench
 from .core.model import Arm, RobotModel
-from .core.pipeline import _take, joint_columns, noise_cov
+from .core.pipeline import joint_columns, noise_cov
 from .core.regressor import (
     N_PARAM,
     PARAM_NAMES,
@@ -92,6 +92,16 @@ class Prepared:
 
     aligned: Aligned
     name: str
+
+
+def _take(x: Array | None, cols: np.ndarray) -> Array | None:
+    """Columns `cols` of x (-1: a joint the channel lacks, taken as 0), as the pipeline does."""
+    if x is None:
+        return None
+    out = np.zeros((x.shape[0], cols.size))
+    ok = cols >= 0
+    out[:, ok] = x[:, cols[ok]]
+    return out
 
 
 def prepare(
