@@ -349,11 +349,11 @@ def identified_combinations(ident: Identification, body_links: tuple[str, ...]) 
     lead = np.array(lead_l)
     E = np.linalg.solve(M[:, lead], M)  # identity on the leading columns
     out = []
-    for i, p in enumerate(lead):
+    for i, p in enumerate(lead_l):
         c = E[i] * s[p] / s  # in physical units, coefficient 1 on π_p
         c[np.abs(c) < COMBINATION_TERM] = 0.0
         terms = [f"{body_links[p // N_PARAM]}.{PARAM_NAMES[p % N_PARAM]}"]
-        for j in np.flatnonzero(c):
+        for j in map(int, np.flatnonzero(c)):
             if j != p:
                 name = f"{body_links[j // N_PARAM]}.{PARAM_NAMES[j % N_PARAM]}"
                 terms.append(f"{'+' if c[j] > 0 else '-'} {abs(c[j]):.4g} {name}")
