@@ -242,6 +242,9 @@ def test_cs_calibrate_cli(world, tmp_path):
     assert np.all(cal.residual_rms_after / NOISE <= 1.5)
     assert np.max(cal.residual_rms_before / NOISE) > 10.0
     load_calibration(out, world["arm"])
+    assert "link0" not in res.output.split("Contact-free")[0]  # nothing of it moved: not shown
+    bad = CliRunner().invoke(app, ["calibrate", str(log), "-o", str(out), "--show", "some"])
+    assert bad.exit_code == 2
     # A log that is not there: one line, exit 1 (through the app's error edge).
     from collision_sensing.cli.app import main
 

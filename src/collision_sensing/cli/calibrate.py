@@ -47,6 +47,16 @@ def calibrate(
             min=0.005,
         ),
     ] = 0.5,
+    ft_topic: Annotated[
+        str | None, typer.Option("--ft-topic", help="Topic of the F/T sensor (WrenchStamped).")
+    ] = None,
+    joint_topic: Annotated[
+        str | None, typer.Option("--joint-topic", help="Topic of the joint states (JointState).")
+    ] = None,
+    wrench_sign: Annotated[
+        float | None,
+        typer.Option(help="-1 for a sensor that publishes the opposite sign (overrides --config)."),
+    ] = None,
     show: Annotated[
         str,
         typer.Option(
@@ -70,7 +80,14 @@ def calibrate(
     if show not in ("moved", "all"):
         raise typer.BadParameter("--show must be 'moved' or 'all'.")
     settings = settings_from_toml(config) if config is not None else Settings()
-    recs = [open_log(p) for p in logs]
+    if wrench_sign is not None:
+        if wrench_sign not in (1.0, -1.0):
+            raise typer.BadParameter("--wrench-sign must be 1 or -1.")
+        settings = settings.with_values({"wrench_sign": wrench_sign})
+    con = Console(highlight=False)
+    # The sign is applied once, in alignment (as cs localize does), so the logs are read as logged.
+    with con.status("reading logs"):
+        recs = [open_log(p, ft_topic=ft_topic, joint_topic=joint_topic) for p in logs]
     arm = load_arm(
         urdf_path=None if urdf is None else str(urdf),
         robot=robot,
@@ -84,10 +101,10 @@ def calibrate(
                 f"{p}: the F/T frame '{rec.ft_frame}' differs from the first log's "
                 f"'{arm.sensor_link}'; calibrate logs of one sensor together."
             )
-    cal = run(recs, arm, settings, derivative_window_s=derivative_window)
+    with con.status("calibrating: detecting contacts and fitting"):
+        cal = run(recs, arm, settings, derivative_window_s=derivative_window)
     write_calibration(out, cal)
 
-    con = Console(highlight=False)
     t = Table(title=f"Inertial parameters of '{cal.robot}' above '{cal.sensor_link}'")
     for col in ("body", "parameter", "unit", "URDF", "calibrated", "±1σ", "status"):
         t.add_column(col, justify="right" if col in ("URDF", "calibrated", "±1σ") else "left")
