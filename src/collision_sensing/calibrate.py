@@ -31,6 +31,7 @@ from .core.regressor import (
     Segment,
     arm_with_pi,
     identify,
+    regressor,
     structural_basis,
 )
 from .core.settings import Settings
@@ -281,7 +282,9 @@ def calibrate_prepared(
         u = sg.use
         r0 = al.wrench[u] - sensor_wrench(arm, al.q[u], al.qd[u], al.qdd[u], g)
         before.append(r0 - np.median(r0, axis=0))
-        after.append(al.wrench[u] - sensor_wrench(current, al.q[u], al.qd[u], al.qdd[u], g) - off)
+        after.append(
+            al.wrench[u] - _model_wrench(arm, ident.pi, al.q[u], al.qd[u], al.qdd[u], g) - off
+        )
     rb = np.concatenate(before)
     ra = np.concatenate(after)
     B = structural_basis(arm, ident.prior_std, g)
@@ -361,6 +364,18 @@ def identified_combinations(ident: Identification, body_links: tuple[str, ...]) 
         std = float(np.sqrt(max(c @ ident.pi_cov @ c, 0.0)))
         out.append(f"{' '.join(terms)} = {value:.6g} ± {std:.2g}")
     return tuple(out)
+
+
+def _model_wrench(arm: Arm, pi: Array, q: Array, qd: Array, qdd: Array, g: Array) -> Array:
+    """Y π (T, 6): through the compiled compensation when π is a body the Arm can hold."""
+    try:
+        return sensor_wrench(arm_with_pi(arm, pi), q, qd, qdd, g)
+    except ValueError:  # a non-positive mass: only the regressor can evaluate it
+        chunks = [
+            regressor(arm, q[a : a + 4096], qd[a : a + 4096], qdd[a : a + 4096], g) @ pi
+            for a in range(0, q.shape[0], 4096)
+        ]
+        return np.concatenate(chunks) if chunks else np.zeros((0, 6))
 
 
 def _apply_or_keep(arm: Arm, pi: Array, notes: list[str]) -> Arm:
