@@ -131,16 +131,34 @@ def make_consistent(
         return None
     ref = np.array([scale[N_PARAM * b + 4] for b in bodies])  # m ℓ² of each body's prior
 
-    def lam(c: Array) -> Array:
+    dpi_dc = scale[:, None] * null
+
+    def eig(c: Array) -> list[tuple[float, Array]]:
         p = pi + scale * (null @ c)
-        return np.array(
-            [np.linalg.eigvalsh(pseudo_inertia(p[N_PARAM * b : N_PARAM * (b + 1)]))[0]
-             for b in bodies]
-        ) / ref - margin  # fmt: skip
+        out = []
+        for b in bodies:
+            w, v = np.linalg.eigh(pseudo_inertia(p[N_PARAM * b : N_PARAM * (b + 1)]))
+            out.append((float(w[0]), v[:, 0]))
+        return out
+
+    def lam(c: Array) -> Array:
+        return np.array([w for w, _ in eig(c)]) / ref - margin
+
+    def lam_jac(c: Array) -> Array:
+        # d λ_min = vᵀ dJ v, and J is linear in π_b.
+        jac = np.zeros((bodies.size, null.shape[1]))
+        for k, (b, (_, v)) in enumerate(zip(bodies, eig(c), strict=True)):
+            x, n3 = v[:3], float(v[:3] @ v[:3])
+            g = np.array([v[3] ** 2, *(2 * x * v[3]), 0.5 * n3 - x[0] ** 2, -2 * x[0] * x[1],
+                          -2 * x[0] * x[2], 0.5 * n3 - x[1] ** 2, -2 * x[1] * x[2],
+                          0.5 * n3 - x[2] ** 2])  # fmt: skip
+            jac[k] = g @ dpi_dc[N_PARAM * b : N_PARAM * (b + 1)] / ref[k]
+        return jac
 
     res = minimize(
         lambda c: float(c @ c), np.zeros(null.shape[1]), jac=lambda c: 2 * c, method="SLSQP",
-        constraints=[{"type": "ineq", "fun": lam}], options={"maxiter": 300, "ftol": 1e-12},
+        constraints=[{"type": "ineq", "fun": lam, "jac": lam_jac}],
+        options={"maxiter": 300, "ftol": 1e-12},
     )  # fmt: skip
     if not np.all(lam(res.x) >= -1e-9):
         return None
