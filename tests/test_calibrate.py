@@ -321,3 +321,44 @@ def test_the_determined_combinations_are_the_base_parameters(world):
     assert len(cal.combinations) == cal.n_identified
     assert any(c.startswith("link2.mcx + 0.2 link3.m = ") for c in cal.combinations)
     assert not any("link0." in c for c in cal.combinations)  # fixed on the sensor: an offset
+
+
+def test_a_six_joint_arm_calibrates_to_the_exact_model():
+    from .pin_reference import ERD_ROBOTS
+
+    assert ERD_ROBOTS is not None, "example-robot-data is not installed"
+    nominal = (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text()
+    # Every link's mass and inertia 10-20 % off, every CoM 15 % further out plus 1 cm per axis.
+    root = ET.fromstring(nominal)
+    rng = np.random.default_rng(1)
+    for link in root.findall("link"):
+        inert = link.find("inertial")
+        if inert is None:
+            continue
+        f = float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.1, 0.2))
+        mass = inert.find("mass")
+        mass.set("value", repr(float(mass.get("value")) * f))
+        tensor = inert.find("inertia")
+        for k in tensor.attrib:
+            tensor.set(k, repr(float(tensor.get(k)) * f))
+        origin = inert.find("origin")
+        xyz = np.array([float(v) for v in origin.get("xyz").split()]) * 1.15 + 0.01
+        origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
+    true = ET.tostring(root, encoding="unicode")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm, true_arm = build_arm(load_urdf(nominal), "world"), build_arm(load_urdf(true), "world")
+    assert arm.n_joints == 6
+    sim = simulate("no-collision", urdf=true, sensor_link="world", seed=1, duration_s=60.0)
+    cal = calibrate([sim.recording], arm)
+    assert cal.consistent.all()
+    held = simulate("no-collision", urdf=true, sensor_link="world", seed=2, duration_s=10.0)
+    before = _residual_rms(held.recording, arm) / NOISE
+    after = _residual_rms(held.recording, cal.apply(arm)) / NOISE
+    exact = _residual_rms(held.recording, true_arm) / NOISE
+    print("UR5 held-out residual / noise: URDF", before.round(2), "calibrated", after.round(2),
+          "exact", exact.round(2))  # fmt: skip
+    # With this arm's inertias, q̈ noise keeps even the exact model above the F/T noise in two
+    # torque axes: the calibrated model must reach the exact model's level.
+    assert np.all(after <= 1.1 * exact + 0.1)
+    assert np.max(before / exact) > 50.0
