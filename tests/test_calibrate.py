@@ -147,9 +147,13 @@ def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model
     mv = simulate("moving", urdf=world["true"], sensor_link=SENSOR, seed=5, duration_s=12.0)
     truth = [te.event for te in mv.truth]
     s = Settings(torque_constants=mv.torque_constants)
+    # --auto-calibrate: fitted on this log's own contact-free samples (its contacts left out).
+    auto_arm, auto = auto_calibrate(mv.recording, world["arm"], s)
+    assert auto.excites_enough and "contact(s) left out" in " ".join(auto.notes)
     out = {}
-    for name, arm in (("exact", world["true_arm"]), ("calibrated", world["cal"].apply(world["arm"])),
-                      ("urdf", world["arm"])):  # fmt: skip
+    arms = {"exact": world["true_arm"], "calibrated": world["cal"].apply(world["arm"]),
+            "auto": auto_arm, "urdf": world["arm"]}  # fmt: skip
+    for name, arm in arms.items():
         ev = evaluate(run(mv.recording, arm, s).events, truth)
         assert len(ev.matches) == len(truth) and not ev.invented
         out[name] = (
@@ -161,6 +165,7 @@ def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model
     assert out["calibrated"][0] <= 1.5 * out["exact"][0]
     assert out["calibrated"][1] <= 1.5 * out["exact"][1]
     assert out["calibrated"][2] == out["exact"][2] == len(truth)
+    assert out["auto"][0] <= 1.5 * out["exact"][0] and out["auto"][2] == len(truth)
     assert out["urdf"][0] > 1.5 * out["exact"][0]  # the test can tell a wrong model
 
 
