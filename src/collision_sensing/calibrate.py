@@ -26,6 +26,7 @@ from .core.pipeline import joint_columns, noise_cov
 from .core.regressor import (
     N_PARAM,
     PARAM_NAMES,
+    PARAM_SHARE,
     PARAM_UNITS,
     Identification,
     Segment,
@@ -173,7 +174,11 @@ class Calibration:
         out = []
         for s in self.share_unidentified:
             out.append(
-                "identified" if s <= 0.01 else "not identified" if s >= 0.99 else "combination"
+                "identified"
+                if s <= PARAM_SHARE
+                else "not identified"
+                if s >= 1.0 - PARAM_SHARE
+                else "combination"
             )
         return out
 
