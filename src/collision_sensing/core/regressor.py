@@ -446,14 +446,14 @@ def identify(
     scale = prior_scales(arm, prior_relative)
     g = None if gravity_root is None else np.asarray(gravity_root, float)
 
-    # The regressor is recomputed per chunk and iteration rather than stored: 60 B doubles per
-    # sample would be ~1 GB for an hour of 1 kHz data.
+    # The regressor (60 B doubles per sample) is kept when it fits in 256 MB, else recomputed per
+    # chunk and iteration: an hour of 1 kHz data would need ~1 GB per body.
     idx = [np.flatnonzero(sg.use) for sg in segments]
     n_used = int(sum(i.size for i in idx))
     if n_used < 10:
         raise ValueError("identify needs at least 10 usable samples")
     Ys: list[list[Array]] = [[] for _ in segments]
-    cache = n_used * 6 * n_p * 8 < 256e6  # keep the scaled regressor when it fits in memory
+    cache = n_used * 6 * n_p * 8 < 256e6
     if cache:
         for k, sg in enumerate(segments):
             ii = idx[k]
