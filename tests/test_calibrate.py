@@ -24,7 +24,7 @@ from collision_sensing.calibrate import (
 from collision_sensing.core.dynamics import sensor_wrench
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.pipeline import run
-from collision_sensing.core.regressor import N_PARAM, pi_from_arm
+from collision_sensing.core.regressor import N_PARAM, Segment, identify, pi_from_arm
 from collision_sensing.core.settings import Settings
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import ConfigError
@@ -147,9 +147,13 @@ def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model
     mv = simulate("moving", urdf=world["true"], sensor_link=SENSOR, seed=5, duration_s=12.0)
     truth = [te.event for te in mv.truth]
     s = Settings(torque_constants=mv.torque_constants)
+    # --auto-calibrate: fitted on this log's own contact-free samples (its contacts left out).
+    auto_arm, auto = auto_calibrate(mv.recording, world["arm"], s)
+    assert auto.excites_enough and "contact(s) left out" in " ".join(auto.notes)
     out = {}
-    for name, arm in (("exact", world["true_arm"]), ("calibrated", world["cal"].apply(world["arm"])),
-                      ("urdf", world["arm"])):  # fmt: skip
+    arms = {"exact": world["true_arm"], "calibrated": world["cal"].apply(world["arm"]),
+            "auto": auto_arm, "urdf": world["arm"]}  # fmt: skip
+    for name, arm in arms.items():
         ev = evaluate(run(mv.recording, arm, s).events, truth)
         assert len(ev.matches) == len(truth) and not ev.invented
         out[name] = (
@@ -161,6 +165,7 @@ def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model
     assert out["calibrated"][0] <= 1.5 * out["exact"][0]
     assert out["calibrated"][1] <= 1.5 * out["exact"][1]
     assert out["calibrated"][2] == out["exact"][2] == len(truth)
+    assert out["auto"][0] <= 1.5 * out["exact"][0] and out["auto"][2] == len(truth)
     assert out["urdf"][0] > 1.5 * out["exact"][0]  # the test can tell a wrong model
 
 
@@ -183,6 +188,11 @@ def test_file_round_trip_and_refusal_for_another_urdf(world, tmp_path):
         load_calibration(path, _arm(other))
     with pytest.raises(ConfigError, match="another robot model"):
         load_calibration(path, _arm(world["true"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        on_link0 = build_arm(load_urdf(world["nominal"]), "link0")  # same URDF, another sensor
+    with pytest.raises(ConfigError, match="made for the sensor link 'ft_sensor'"):
+        load_calibration(path, on_link0)
     bad = tmp_path / "bad.toml"
     bad.write_text('format = 1\nmodel_sha256 = "x"\n')
     with pytest.raises(ConfigError, match=r"bad\.toml: not a cs calibration file"):
@@ -237,9 +247,123 @@ def test_cs_calibrate_cli(world, tmp_path):
     assert np.all(cal.residual_rms_after / NOISE <= 1.5)
     assert np.max(cal.residual_rms_before / NOISE) > 10.0
     load_calibration(out, world["arm"])
+    assert "link0" not in res.output.split("Contact-free")[0]  # nothing of it moved: not shown
+    bad = CliRunner().invoke(app, ["calibrate", str(log), "-o", str(out), "--show", "some"])
+    assert bad.exit_code == 2
     # A log that is not there: one line, exit 1 (through the app's error edge).
     from collision_sensing.cli.app import main
 
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", str(tmp_path / "none.mcap"), "-o", str(out), "--robot", "paper-arm"])
     assert exc.value.code == 1
+
+
+def test_a_contact_in_a_calibration_log_moves_the_parameters_less_than_their_uncertainty(world):
+    from collision_sensing.core.dynamics import contact_wrench
+    from collision_sensing.core.kinematics import forward_kinematics
+
+    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=6, duration_s=20.0)
+    rec = sim.recording
+    t = (rec.ft_t_ns - rec.ft_t_ns[0]) * 1e-9
+    # 80 N on link3's surface, 30 ms ramps and a 0.2 s hold at 10 s, where the true arm is then.
+    size = np.interp(t, [10.0, 10.03, 10.23, 10.26], [0.0, 80.0, 80.0, 0.0])
+    true_arm = world["true_arm"]
+    poses = forward_kinematics(true_arm, sim.q)
+    i3 = true_arm.link_index("link3")
+    point = poses.R[:, i3] @ np.array([0.1, 0.0, 0.04]) + poses.p[:, i3]
+    force = poses.R[:, i3] @ np.array([0.3, 0.2, -1.0]) / np.sqrt(1.13) * size[:, None]
+    hit = replace(rec, wrench=rec.wrench + contact_wrench(point, force))
+    ref = calibrate([rec], world["arm"])
+    fit = calibrate([hit], world["arm"])
+    assert "1 detected contact(s) left out of the fit" in fit.notes
+    moved = ref.share_unidentified < 0.99
+    shift = np.abs(fit.pi - ref.pi)[moved] / ref.pi_std[moved]
+    print("contact in the log: largest parameter shift / sigma", shift.max().round(3))
+    assert shift.max() < 1.0
+
+    # Nor with detection left out, the robust weights alone keeping the contact out; plain least
+    # squares moves by many sigmas.
+    def fit_all(r, robust):
+        p = prepare(r, world["arm"], Settings())
+        use = np.ones(p.aligned.t_ns.size, dtype=bool)
+        al = p.aligned
+        return identify(world["arm"], [Segment(al.q, al.qd, al.qdd, al.wrench, use & al.valid)],
+                        robust=robust)  # fmt: skip
+
+    a, b = fit_all(rec, True), fit_all(hit, True)
+    assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() < 1.0
+    a, b = fit_all(rec, False), fit_all(hit, False)
+    assert (np.abs(b.pi - a.pi)[moved] / a.pi_std[moved]).max() > 5.0
+
+
+def test_the_determined_combinations_are_the_base_parameters(world):
+    cal, true_arm = world["cal"], world["true_arm"]
+    ident = cal.identification
+    Vi = ident.directions[:, ident.identified]
+
+    def outside(c):  # share of a functional of π (physical coefficients) the data do not see
+        a = c * ident.prior_std
+        return np.linalg.norm(a - Vi @ (Vi.T @ a)) / np.linalg.norm(a)
+
+    def functional(**terms):
+        c = np.zeros(ident.pi.size)
+        for key, coef in terms.items():
+            body, par = key.split("_")
+            c[N_PARAM * int(body) + ("m", "mcx", "mcy", "mcz").index(par)] = coef
+        return c
+
+    # link3 hangs 0.2 m out along link2's x: its mass moves with link2 like a point mass there, so
+    # only link2.mcx + 0.2 link3.m is seen, not link3.m alone (body 2 is link2, body 3 link3).
+    base = functional(**{"2_mcx": 1.0, "3_m": 0.2})
+    assert outside(base) < 1e-6
+    assert outside(functional(**{"3_m": 1.0})) > 0.1
+    assert outside(functional(**{"1_m": 1.0})) > 0.99  # link1 turns about the vertical
+    assert outside(functional(**{"3_mcx": 1.0})) < 1e-6
+    truth = base @ pi_from_arm(true_arm)
+    est, std = base @ cal.pi, np.sqrt(base @ ident.pi_cov @ base)
+    assert abs(est - truth) <= 3 * std + 0.01 * abs(truth)
+    # The text form says the same, written on the proximal parameter.
+    assert len(cal.combinations) == cal.n_identified
+    assert any(c.startswith("link2.mcx + 0.2 link3.m = ") for c in cal.combinations)
+    assert not any("link0." in c for c in cal.combinations)  # fixed on the sensor: an offset
+
+
+def test_a_six_joint_arm_calibrates_to_the_exact_model():
+    from .pin_reference import ERD_ROBOTS
+
+    assert ERD_ROBOTS is not None, "example-robot-data is not installed"
+    nominal = (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text()
+    # Every link's mass and inertia 10-20 % off, every CoM 15 % further out plus 1 cm per axis.
+    root = ET.fromstring(nominal)
+    rng = np.random.default_rng(1)
+    for link in root.findall("link"):
+        inert = link.find("inertial")
+        if inert is None:
+            continue
+        f = float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.1, 0.2))
+        mass = inert.find("mass")
+        mass.set("value", repr(float(mass.get("value")) * f))
+        tensor = inert.find("inertia")
+        for k in tensor.attrib:
+            tensor.set(k, repr(float(tensor.get(k)) * f))
+        origin = inert.find("origin")
+        xyz = np.array([float(v) for v in origin.get("xyz").split()]) * 1.15 + 0.01
+        origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
+    true = ET.tostring(root, encoding="unicode")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm, true_arm = build_arm(load_urdf(nominal), "world"), build_arm(load_urdf(true), "world")
+    assert arm.n_joints == 6
+    sim = simulate("no-collision", urdf=true, sensor_link="world", seed=1, duration_s=60.0)
+    cal = calibrate([sim.recording], arm)
+    assert cal.consistent.all()
+    held = simulate("no-collision", urdf=true, sensor_link="world", seed=2, duration_s=10.0)
+    before = _residual_rms(held.recording, arm) / NOISE
+    after = _residual_rms(held.recording, cal.apply(arm)) / NOISE
+    exact = _residual_rms(held.recording, true_arm) / NOISE
+    print("UR5 held-out residual / noise: URDF", before.round(2), "calibrated", after.round(2),
+          "exact", exact.round(2))  # fmt: skip
+    # With this arm's inertias, q̈ noise keeps even the exact model above the F/T noise in two
+    # torque axes: the calibrated model must reach the exact model's level.
+    assert np.all(after <= 1.1 * exact + 0.1)
+    assert np.max(before / exact) > 50.0

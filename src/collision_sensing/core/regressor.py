@@ -9,6 +9,15 @@ whose frame is that of link ``body_link[b]``) π_b holds ten numbers, all in the
 m kg, c the centre of mass m, I kg m² the inertia tensor about the body frame's **origin** (not the
 CoM: that is what makes the model linear; I_o = I_c + m (|c|² 1 - c cᵀ)). `identify` fits π and the
 sensor offsets by robust, regularised least squares and says which combinations the data determine.
+
+Identification in brief: whitened least squares with a Gaussian prior at the URDF's values; the
+offsets are profiled out (their constant is indistinguishable from the weight of a body fixed on
+the sensor or turning about a vertical axis, so those parameters are reported unidentified and
+their constant is carried by the offset); the eigen-decomposition of the remaining information in
+prior-scaled units separates the directions the data determine (moved) from the numerical null
+space (kept at the URDF's values); Huber then redescending weights on the whitened residual norm
+keep contacts out; when the result is not a physical body, the null space is used to make it one
+without changing the prediction; the uncertainty is a sandwich over blocks of samples.
 """
 
 from __future__ import annotations
@@ -42,6 +51,9 @@ PARAM_SHARE = 0.01
 #: Tukey taper to zero at twice that.
 ROBUST_FULL = float(np.sqrt(chi2.ppf(0.99, 6)))
 ROBUST_ZERO = 2.0 * ROBUST_FULL
+#: Huber iterations before the redescending weights, at most, and the change that ends them.
+HUBER_ITERATIONS = 6
+HUBER_TOL = 1e-2
 #: A joint whose range over a segment is below this (rad or m) counts as not moving there.
 MIN_JOINT_RANGE = 0.02
 
@@ -119,16 +131,34 @@ def make_consistent(
         return None
     ref = np.array([scale[N_PARAM * b + 4] for b in bodies])  # m ℓ² of each body's prior
 
-    def lam(c: Array) -> Array:
+    dpi_dc = scale[:, None] * null
+
+    def eig(c: Array) -> list[tuple[float, Array]]:
         p = pi + scale * (null @ c)
-        return np.array(
-            [np.linalg.eigvalsh(pseudo_inertia(p[N_PARAM * b : N_PARAM * (b + 1)]))[0]
-             for b in bodies]
-        ) / ref - margin  # fmt: skip
+        out = []
+        for b in bodies:
+            w, v = np.linalg.eigh(pseudo_inertia(p[N_PARAM * b : N_PARAM * (b + 1)]))
+            out.append((float(w[0]), v[:, 0]))
+        return out
+
+    def lam(c: Array) -> Array:
+        return np.array([w for w, _ in eig(c)]) / ref - margin
+
+    def lam_jac(c: Array) -> Array:
+        # d λ_min = vᵀ dJ v, and J is linear in π_b.
+        jac = np.zeros((bodies.size, null.shape[1]))
+        for k, (b, (_, v)) in enumerate(zip(bodies, eig(c), strict=True)):
+            x, n3 = v[:3], float(v[:3] @ v[:3])
+            g = np.array([v[3] ** 2, *(2 * x * v[3]), 0.5 * n3 - x[0] ** 2, -2 * x[0] * x[1],
+                          -2 * x[0] * x[2], 0.5 * n3 - x[1] ** 2, -2 * x[1] * x[2],
+                          0.5 * n3 - x[2] ** 2])  # fmt: skip
+            jac[k] = g @ dpi_dc[N_PARAM * b : N_PARAM * (b + 1)] / ref[k]
+        return jac
 
     res = minimize(
         lambda c: float(c @ c), np.zeros(null.shape[1]), jac=lambda c: 2 * c, method="SLSQP",
-        constraints=[{"type": "ineq", "fun": lam}], options={"maxiter": 300, "ftol": 1e-12},
+        constraints=[{"type": "ineq", "fun": lam, "jac": lam_jac}],
+        options={"maxiter": 300, "ftol": 1e-12},
     )  # fmt: skip
     if not np.all(lam(res.x) >= -1e-9):
         return None
@@ -251,7 +281,8 @@ class Identification:
     number of the scaled, whitened regressor on the structurally identifiable subspace (inf when it
     is rank deficient there), None when no structure was given; noise_cov (6, 6) the robust
     residual covariance; weights: per segment the final robust weights (T,) (0 outside `use`);
-    residual_rms (6,) of the weighted fit; consistent (B,) physical consistency; iterations.
+    residual_rms (6,) of the weighted fit; consistent (B,) physical consistency; iterations;
+    n_samples used; held_joints: per segment the columns of q held still (`hold_still_joints`).
     """
 
     pi: Array
@@ -388,7 +419,7 @@ def identify(
     gravity_root: Array | None = None,
     prior_relative: float = 0.5,
     robust: bool = True,
-    max_iterations: int = 12,
+    max_iterations: int = 20,
     tol: float = 1e-3,
     structure: bool = True,
     min_joint_range: float = MIN_JOINT_RANGE,
@@ -415,14 +446,14 @@ def identify(
     scale = prior_scales(arm, prior_relative)
     g = None if gravity_root is None else np.asarray(gravity_root, float)
 
-    # The regressor is recomputed per chunk and iteration rather than stored: 60 B doubles per
-    # sample would be ~1 GB for an hour of 1 kHz data.
+    # The regressor (60 B doubles per sample) is kept when it fits in 256 MB, else recomputed per
+    # chunk and iteration: an hour of 1 kHz data would need ~1 GB per body.
     idx = [np.flatnonzero(sg.use) for sg in segments]
     n_used = int(sum(i.size for i in idx))
     if n_used < 10:
         raise ValueError("identify needs at least 10 usable samples")
     Ys: list[list[Array]] = [[] for _ in segments]
-    cache = n_used * 6 * n_p * 8 < 256e6  # keep the scaled regressor when it fits in memory
+    cache = n_used * 6 * n_p * 8 < 256e6
     if cache:
         for k, sg in enumerate(segments):
             ii = idx[k]
@@ -450,6 +481,7 @@ def identify(
     n_th = n_p + 6 * n_s
     H = np.zeros((n_th, n_th))
     it = 0
+    huber = True
     for it in range(1, max_iterations + 1):
         # Normal equations in scaled parameters θ = (δπ / scale, b), rows whitened by the
         # residual covariance: cov = Lc Lcᵀ, whitened A_t = Lc⁻¹ A_t.
@@ -475,7 +507,7 @@ def identify(
         # Information on π with the offsets marginalised (Schur complement).
         Hbb = H[n_p:, n_p:]
         Hpb = H[:n_p, n_p:]
-        Hbb_inv = np.linalg.inv(Hbb)
+        Hbb_inv = np.linalg.pinv(Hbb)  # a log whose every sample is rejected has no offset
         J = H[:n_p, :n_p] - Hpb @ Hbb_inv @ Hpb.T
         gp = rhs[:n_p] - Hpb @ Hbb_inv @ rhs[n_p:]
         J = 0.5 * (J + J.T)
@@ -504,8 +536,15 @@ def identify(
             continue
         cov = robust_cov(allr)
         Lc = np.asarray(np.linalg.cholesky(cov), dtype=float)
-        weights = [robust_weights(np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0)) for r in res]
-        if change < tol:
+        # Huber weights (never zero) until the fit settles, then the redescending ones: started
+        # from a fit that contacts still spoil, a redescending weight could reject good data.
+        if huber and (change < HUBER_TOL or it >= HUBER_ITERATIONS):
+            huber = False
+            change = np.inf
+        d = [np.linalg.norm(np.linalg.solve(Lc, r.T), axis=0) for r in res]
+        weights = [np.minimum(1.0, ROBUST_FULL / np.maximum(x, 1e-300)) if huber
+                   else robust_weights(x) for x in d]  # fmt: skip
+        if not huber and change < tol:
             break
 
     # Covariance of π (scaled): identified directions from the data, the rest the prior's.
