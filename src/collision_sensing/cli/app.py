@@ -77,3 +77,9 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:
         err_console.print("interrupted", markup=False)
         sys.exit(130)
+    except Exception as err:  # a bug, not bad input: still one line, and how to learn more
+        if debug:
+            raise
+        err_console.print(f"internal error: {type(err).__name__}: {err} (rerun with --debug for "
+                          "the traceback, and please report it)", markup=False)
+        sys.exit(1)
