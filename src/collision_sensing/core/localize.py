@@ -145,9 +145,23 @@ def _apply_w(W: Array, x: Array) -> Array:
 
 
 def _chi2(W: Array, w: Array, c: Array, p: Array) -> Array:
-    h = np.concatenate([p, cross(c, p)], axis=1)
-    rw = _apply_w(W, w - h)
-    return np.asarray((rw * rw).sum(axis=1))
+    """|W (w − (p, c × p))|² per row, (T,)."""
+    if W.ndim == 3:
+        h = np.concatenate([p, cross(c, p)], axis=1)
+        rw = _apply_w(W, w - h)
+        return np.asarray((rw * rw).sum(axis=1))
+    cs, ps = _split3(c), _split3(p)
+    cp = (
+        cs[1] * ps[2] - cs[2] * ps[1],
+        cs[2] * ps[0] - cs[0] * ps[2],
+        cs[0] * ps[1] - cs[1] * ps[0],
+    )
+    r = [w[:, i] - ps[i] for i in range(3)] + [w[:, 3 + i] - cp[i] for i in range(3)]
+    out = np.zeros(w.shape[0])
+    for i in range(6):
+        rw = sum(W[i, j] * r[j] for j in range(6) if W[i, j] != 0.0)
+        out += np.asarray(rw) ** 2
+    return out
 
 
 # --- the two solvers -----------------------------------------------------------------------------
@@ -216,8 +230,8 @@ def _chol_solve(L: list[list[Array]], g: list[Array]) -> list[Array]:
     return x
 
 
-def _chol_inverse(L: list[list[Array]]) -> Array:
-    """(L Lᵀ)⁻¹ as (T, n, n)."""
+def _chol_inverse_lists(L: list[list[Array]]) -> list[list[Array]]:
+    """(L Lᵀ)⁻¹ as its lower triangle, out[a][b] (b <= a)."""
     n = len(L)
     zero = np.zeros_like(L[0][0])
     M: list[list[Array]] = [[zero] * n for _ in range(n)]
@@ -228,13 +242,13 @@ def _chol_inverse(L: list[list[Array]]) -> Array:
             for k in range(j, i):
                 s += L[i][k] * M[k][j]
             M[i][j] = -s / L[i][i]
-    out = np.empty((zero.shape[0], n, n))
+    out: list[list[Array]] = [[zero] * n for _ in range(n)]
     for a in range(n):
-        for b in range(a, n):
-            s = zero.copy()
-            for k in range(b, n):
-                s += M[k][a] * M[k][b]
-            out[:, a, b] = out[:, b, a] = s
+        for b in range(a + 1):
+            s = M[a][a] * M[a][b]
+            for k in range(a + 1, n):
+                s = s + M[k][a] * M[k][b]
+            out[a][b] = s
     return out
 
 
@@ -432,27 +446,30 @@ def solve_wls(
         normal[rows] = np.stack(geo.normal(_split3(c)), axis=1)
         iters = max(iters, it)
     rows_l = [[N_store[i * (i + 1) // 2 + j] for j in range(i + 1)] for i in range(5)]
-    cov5 = _chol_inverse(_chol(rows_l))
+    cov = _chol_inverse_lists(_chol(rows_l))
     t1a, t2a = t_store[:3].T, t_store[3:].T
     # Position: the 2x2 tangent block, in the basis (t1, t2) of the last linearisation.
-    cuu = cov5[:, :2, :2]
-    o11 = t1a[:, :, None] * t1a[:, None, :]
+    c11, c12, c22 = cov[0][0], cov[1][0], cov[1][1]
     o12 = t1a[:, :, None] * t2a[:, None, :]
-    o22 = t2a[:, :, None] * t2a[:, None, :]
     point_cov = (
-        cuu[:, 0, 0, None, None] * o11
-        + cuu[:, 1, 1, None, None] * o22
-        + cuu[:, 0, 1, None, None] * (o12 + o12.transpose(0, 2, 1))
+        c11[:, None, None] * (t1a[:, :, None] * t1a[:, None, :])
+        + c22[:, None, None] * (t2a[:, :, None] * t2a[:, None, :])
+        + c12[:, None, None] * (o12 + o12.transpose(0, 2, 1))
     )
-    big, small_v = _sym2_eig(cuu[:, 0, 0], cuu[:, 0, 1], cuu[:, 1, 1])
+    big, small_v = _sym2_eig(c11, c12, c22)
     point_std_mm = equivalent_sigma(big, small_v) * 1000.0
     # Direction: the force covariance across the force, over |p|², in rad².
-    pn = np.sqrt((p_out * p_out).sum(axis=1))
-    e1, e2 = _soa_tangents(_split3(p_out / pn[:, None]))
-    cpp = cov5[:, 2:, 2:]
+    pc = _split3(p_out)
+    pn2 = pc[0] ** 2 + pc[1] ** 2 + pc[2] ** 2
+    inv_pn = 1.0 / np.sqrt(pn2)
+    e1, e2 = _soa_tangents((pc[0] * inv_pn, pc[1] * inv_pn, pc[2] * inv_pn))
+
+    def cpp(i: int, j: int) -> Array:
+        return cov[2 + max(i, j)][2 + min(i, j)]
+
     q = [
         [
-            sum(ea[i] * cpp[:, i, j] * eb[j] for i in range(3) for j in range(3)) / pn**2
+            sum(ea[i] * cpp(i, j) * eb[j] for i in range(3) for j in range(3)) / pn2
             for eb in (e1, e2)
         ]
         for ea in (e1, e2)

@@ -278,7 +278,9 @@ def line_quadric_roots(a: Array, c0: Array, d: Array) -> tuple[Array, Array, Arr
     safe_q = np.where(np.abs(q) > 0.0, q, 1.0)
     safe_a = np.where(ok, A, 1.0)
     r1 = q / safe_a
-    r2 = np.where(np.abs(q) > 0.0, C / safe_q, r1)
+    with np.errstate(over="ignore"):  # q ~ 0: a double root at ~0, r1 already holds it
+        r2 = np.where(np.abs(q) > 0.0, C / safe_q, r1)
+    r2 = np.where(np.isfinite(r2), r2, r1)
     lam1 = np.minimum(r1, r2)
     lam2 = np.maximum(r1, r2)
     return lam1, lam2, ok
@@ -408,7 +410,9 @@ def _roots3(a: Array, c: Vec3, d: Vec3) -> tuple[Array, Array, BoolArray, Array,
     sq = np.sqrt(np.where(ok, disc, 0.0))
     q = -(B + np.where(B >= 0.0, sq, -sq))
     r1 = q / np.where(ok, A, 1.0)
-    r2 = np.where(q != 0.0, C / np.where(q != 0.0, q, 1.0), r1)
+    with np.errstate(over="ignore"):  # q ~ 0: a double root at ~0, r1 already holds it
+        r2 = np.where(q != 0.0, C / np.where(q != 0.0, q, 1.0), r1)
+    r2 = np.where(np.isfinite(r2), r2, r1)
     return np.minimum(r1, r2), np.maximum(r1, r2), ok, A, B
 
 
