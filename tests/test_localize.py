@@ -407,6 +407,10 @@ def test_zero_force_is_invalid_and_bad_input_raises() -> None:
     est = localize(arm, poses, np.zeros((2, 6)))
     assert not est.valid.any()
     assert np.isnan(est.point).all()
+    w = np.array([[np.nan] * 6, [0.0, 0.0, -50.0, 0.0, 0.0, 0.0]])
+    est = localize(arm, poses, w, joint_torque=np.zeros((2, 3)))
+    assert not est.valid[0]
+    assert np.isnan(est.point[0]).all()
     with pytest.raises(LocalizationError, match=r"wrench_ext has shape \(3, 6\)"):
         localize(arm, poses, np.zeros((3, 6)))
     with pytest.raises(LocalizationError, match="unknown solver"):

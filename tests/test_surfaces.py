@@ -21,6 +21,7 @@ from collision_sensing.core.surfaces import (
     outward_normal,
     plane_pair_quadric,
     project_to_patch,
+    retract,
     sample_surface,
     sphere_quadric,
 )
@@ -180,6 +181,9 @@ def test_nearest_points() -> None:
     pt, k = nearest_on_link(surf, poses, np.array([[0.3, 0.4, 0.0]]), np.array([li]))
     np.testing.assert_allclose(pt[0], [0.03, 0.04, 0.0], atol=1e-15)
     assert k[0] == 0
+    # a point on a cylinder's axis still lands on the surface (and so has a normal)
+    q = cylinder_quadric(0.02, 0.1)
+    np.testing.assert_allclose(retract(q.a, np.array([0.0, 0.0, 0.03])), [0.02, 0.0, 0.03])
     # projection onto a bounded cylinder patch clamps to the end
     q = cylinder_quadric(0.02, 0.1)
     y = project_to_patch(q.a, q.lo, q.hi, np.array(q.rad2), np.array([0.1, 0.0, 0.3]))

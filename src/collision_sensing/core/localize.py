@@ -898,9 +898,11 @@ def _localize_chunk(
     n_t, n_l = w.shape[0], len(arm.link_names)
     rows = np.arange(n_t)
     c0, d, fn, consistency = line_of_action(w)
-    valid = fn > min_force_n
-    d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
-    w = np.where(valid[:, None], w, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    valid = fn > min_force_n  # False for NaN rows too
+    if not valid.all():  # placeholders keep the invalid rows out of harm's way
+        d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
+        c0 = np.where(valid[:, None], c0, 0.0)
+        w = np.where(valid[:, None], w, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
     has_link = np.zeros(n_l, dtype=bool)
     has_link[list(surf.links)] = True
 
@@ -969,7 +971,9 @@ def _localize_chunk(
         best = sc[rows, chosen]
         sc2 = sc.copy()
         sc2[rows, chosen] = np.inf
-        ambiguous = np.isfinite(best) & (sc2.min(axis=1) - best < torque_margin)
+        with np.errstate(invalid="ignore"):  # inf - inf on rows without any candidate
+            gap = sc2.min(axis=1) - best
+        ambiguous = np.isfinite(best) & ~(gap >= torque_margin)
     elif jj is not None and arm.n_joints > 0:
         mask = support_mask(arm)
         # Which joints should show a jump: the line's moment about them is a real fraction of

@@ -239,11 +239,19 @@ def retract(a: Array, x: Array) -> Array:
     """Move patch-frame points x (..., 3) onto their quadric along its finite axes (radial scaling).
 
     Exact closest point for a sphere, a cylinder's lateral surface and a plane pair; components
-    along infinite axes (a = 0) are kept. A point at the quadric's centre is left where it is.
+    along infinite axes (a = 0) are kept. A point at the quadric's centre (or on a cylinder's
+    axis) goes to the surface along the first finite axis.
     """
     s2 = (a * x * x).sum(axis=-1, keepdims=True)
-    s = np.sqrt(np.where(s2 > 1e-300, s2, 1.0))
-    return np.asarray(np.where(a > 0.0, x / s, x))
+    centre = s2 <= 1e-300
+    s = np.sqrt(np.where(centre, 1.0, s2))
+    y = np.where(a > 0.0, x / s, x)
+    if centre.any():
+        fin = np.broadcast_to(a > 0.0, y.shape)
+        first = fin & (np.cumsum(fin, axis=-1) == 1)
+        on = np.where(first, 1.0 / np.sqrt(np.where(a > 0.0, a, 1.0)), 0.0)
+        y = np.where(centre & fin, on, y)
+    return np.asarray(y)
 
 
 def clamp(x: Array, lo: Array, hi: Array, rad2: Array) -> Array:
@@ -336,9 +344,17 @@ def _qsum(a: Array, x: Vec3, y: Vec3) -> Array:
 
 
 def _retract3(a: Array, x: Vec3) -> Vec3:
+    """SoA `retract`; a point on the quadric's centre (or axis) goes to the surface along the
+    first finite axis, so that every output has a normal."""
     s2 = _qsum(a, x, x)
-    inv = 1.0 / np.sqrt(np.where(s2 > 1e-300, s2, 1.0))
-    return tuple(x[i] * inv if a[i] != 0.0 else x[i] for i in range(3))  # type: ignore[return-value]
+    centre = s2 <= 1e-300
+    inv = 1.0 / np.sqrt(np.where(centre, 1.0, s2))
+    out = [x[i] * inv if a[i] != 0.0 else x[i] for i in range(3)]
+    if centre.any():
+        first = int(np.flatnonzero(a)[0])
+        for i in np.flatnonzero(a):
+            out[i] = np.where(centre, 1.0 / np.sqrt(a[i]) if i == first else 0.0, out[i])
+    return out[0], out[1], out[2]
 
 
 def _clamp3(lo: Array, hi: Array, rad2: float, x: Vec3) -> Vec3:
