@@ -54,15 +54,6 @@ def default_wrench_cov(
 # --- small vectorised helpers --------------------------------------------------------------------
 
 
-def tangent_basis(n: Array) -> tuple[Array, Array]:
-    """Two unit vectors (T, 3) completing the unit normals n (T, 3) to a right-handed frame."""
-    helper = np.zeros_like(n)
-    helper[np.arange(n.shape[0]), np.argmin(np.abs(n), axis=1)] = 1.0
-    t1 = cross(n, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    return t1, cross(n, t1)
-
-
 def _sym2_eig(c11: Array, c12: Array, c22: Array) -> tuple[Array, Array]:
     """Eigenvalues (large, small) of symmetric 2x2 matrices, (T,) each, clipped at 0."""
     m = 0.5 * (c11 + c22)
@@ -703,9 +694,8 @@ def _check(arm: Arm, poses: LinkPoses, wrench: Array, name: str, cols: int) -> A
         x = x[None]
     if x.ndim != 2 or x.shape[1] != cols or x.shape[0] != poses.R.shape[0]:
         raise LocalizationError(
-            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}), "
-            "one "
-            f"row per pose of the arm above '{arm.sensor_link}'."
+            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}): "
+            f"one row per pose of the arm above '{arm.sensor_link}'."
         )
     return x
 
@@ -747,7 +737,9 @@ def localize(
     at least `jump_rel` of the largest), and it is ambiguous when there is no such link or
     several. Without either, or on a tie, the first candidate along the force is reported and
     marked ambiguous when there are several. Two entries on the chosen link are also
-    ambiguous (the wrench cannot tell them apart).
+    ambiguous (the wrench cannot tell them apart). A line that meets no surface at all starts
+    from the surface point nearest it (near_miss True; its residual tells how well it fits).
+    Rows with |f| <= min_force_n (or NaN) are not valid and hold NaN.
 
     Uncertainty (wls only; NaN for paper): point_std_mm is the equivalent 1-sigma of the 2-D
     position error in the tangent plane: the circle of radius 2·point_std_mm about the estimate
@@ -1065,5 +1057,4 @@ __all__ = [
     "solve_paper",
     "solve_wls",
     "support_mask",
-    "tangent_basis",
 ]
