@@ -54,15 +54,6 @@ def default_wrench_cov(
 # --- small vectorised helpers --------------------------------------------------------------------
 
 
-def tangent_basis(n: Array) -> tuple[Array, Array]:
-    """Two unit vectors (T, 3) completing the unit normals n (T, 3) to a right-handed frame."""
-    helper = np.zeros_like(n)
-    helper[np.arange(n.shape[0]), np.argmin(np.abs(n), axis=1)] = 1.0
-    t1 = cross(n, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    return t1, cross(n, t1)
-
-
 def _sym2_eig(c11: Array, c12: Array, c22: Array) -> tuple[Array, Array]:
     """Eigenvalues (large, small) of symmetric 2x2 matrices, (T,) each, clipped at 0."""
     m = 0.5 * (c11 + c22)
@@ -145,9 +136,23 @@ def _apply_w(W: Array, x: Array) -> Array:
 
 
 def _chi2(W: Array, w: Array, c: Array, p: Array) -> Array:
-    h = np.concatenate([p, cross(c, p)], axis=1)
-    rw = _apply_w(W, w - h)
-    return np.asarray((rw * rw).sum(axis=1))
+    """|W (w − (p, c × p))|² per row, (T,)."""
+    if W.ndim == 3:
+        h = np.concatenate([p, cross(c, p)], axis=1)
+        rw = _apply_w(W, w - h)
+        return np.asarray((rw * rw).sum(axis=1))
+    cs, ps = _split3(c), _split3(p)
+    cp = (
+        cs[1] * ps[2] - cs[2] * ps[1],
+        cs[2] * ps[0] - cs[0] * ps[2],
+        cs[0] * ps[1] - cs[1] * ps[0],
+    )
+    r = [w[:, i] - ps[i] for i in range(3)] + [w[:, 3 + i] - cp[i] for i in range(3)]
+    out = np.zeros(w.shape[0])
+    for i in range(6):
+        rw = sum(W[i, j] * r[j] for j in range(6) if W[i, j] != 0.0)
+        out += np.asarray(rw) ** 2
+    return out
 
 
 # --- the two solvers -----------------------------------------------------------------------------
@@ -216,8 +221,8 @@ def _chol_solve(L: list[list[Array]], g: list[Array]) -> list[Array]:
     return x
 
 
-def _chol_inverse(L: list[list[Array]]) -> Array:
-    """(L Lᵀ)⁻¹ as (T, n, n)."""
+def _chol_inverse_lists(L: list[list[Array]]) -> list[list[Array]]:
+    """(L Lᵀ)⁻¹ as its lower triangle, out[a][b] (b <= a)."""
     n = len(L)
     zero = np.zeros_like(L[0][0])
     M: list[list[Array]] = [[zero] * n for _ in range(n)]
@@ -228,13 +233,13 @@ def _chol_inverse(L: list[list[Array]]) -> Array:
             for k in range(j, i):
                 s += L[i][k] * M[k][j]
             M[i][j] = -s / L[i][i]
-    out = np.empty((zero.shape[0], n, n))
+    out: list[list[Array]] = [[zero] * n for _ in range(n)]
     for a in range(n):
-        for b in range(a, n):
-            s = zero.copy()
-            for k in range(b, n):
-                s += M[k][a] * M[k][b]
-            out[:, a, b] = out[:, b, a] = s
+        for b in range(a + 1):
+            s = M[a][a] * M[a][b]
+            for k in range(a + 1, n):
+                s = s + M[k][a] * M[k][b]
+            out[a][b] = s
     return out
 
 
@@ -432,27 +437,30 @@ def solve_wls(
         normal[rows] = np.stack(geo.normal(_split3(c)), axis=1)
         iters = max(iters, it)
     rows_l = [[N_store[i * (i + 1) // 2 + j] for j in range(i + 1)] for i in range(5)]
-    cov5 = _chol_inverse(_chol(rows_l))
+    cov = _chol_inverse_lists(_chol(rows_l))
     t1a, t2a = t_store[:3].T, t_store[3:].T
     # Position: the 2x2 tangent block, in the basis (t1, t2) of the last linearisation.
-    cuu = cov5[:, :2, :2]
-    o11 = t1a[:, :, None] * t1a[:, None, :]
+    c11, c12, c22 = cov[0][0], cov[1][0], cov[1][1]
     o12 = t1a[:, :, None] * t2a[:, None, :]
-    o22 = t2a[:, :, None] * t2a[:, None, :]
     point_cov = (
-        cuu[:, 0, 0, None, None] * o11
-        + cuu[:, 1, 1, None, None] * o22
-        + cuu[:, 0, 1, None, None] * (o12 + o12.transpose(0, 2, 1))
+        c11[:, None, None] * (t1a[:, :, None] * t1a[:, None, :])
+        + c22[:, None, None] * (t2a[:, :, None] * t2a[:, None, :])
+        + c12[:, None, None] * (o12 + o12.transpose(0, 2, 1))
     )
-    big, small_v = _sym2_eig(cuu[:, 0, 0], cuu[:, 0, 1], cuu[:, 1, 1])
+    big, small_v = _sym2_eig(c11, c12, c22)
     point_std_mm = equivalent_sigma(big, small_v) * 1000.0
     # Direction: the force covariance across the force, over |p|², in rad².
-    pn = np.sqrt((p_out * p_out).sum(axis=1))
-    e1, e2 = _soa_tangents(_split3(p_out / pn[:, None]))
-    cpp = cov5[:, 2:, 2:]
+    pc = _split3(p_out)
+    pn2 = pc[0] ** 2 + pc[1] ** 2 + pc[2] ** 2
+    inv_pn = 1.0 / np.sqrt(pn2)
+    e1, e2 = _soa_tangents((pc[0] * inv_pn, pc[1] * inv_pn, pc[2] * inv_pn))
+
+    def cpp(i: int, j: int) -> Array:
+        return cov[2 + max(i, j)][2 + min(i, j)]
+
     q = [
         [
-            sum(ea[i] * cpp[:, i, j] * eb[j] for i in range(3) for j in range(3)) / pn**2
+            sum(ea[i] * cpp(i, j) * eb[j] for i in range(3) for j in range(3)) / pn2
             for eb in (e1, e2)
         ]
         for ea in (e1, e2)
@@ -686,9 +694,8 @@ def _check(arm: Arm, poses: LinkPoses, wrench: Array, name: str, cols: int) -> A
         x = x[None]
     if x.ndim != 2 or x.shape[1] != cols or x.shape[0] != poses.R.shape[0]:
         raise LocalizationError(
-            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}), "
-            "one "
-            f"row per pose of the arm above '{arm.sensor_link}'."
+            f"{name} has shape {np.shape(wrench)}; localize needs ({poses.R.shape[0]}, {cols}): "
+            f"one row per pose of the arm above '{arm.sensor_link}'."
         )
     return x
 
@@ -730,7 +737,9 @@ def localize(
     at least `jump_rel` of the largest), and it is ambiguous when there is no such link or
     several. Without either, or on a tie, the first candidate along the force is reported and
     marked ambiguous when there are several. Two entries on the chosen link are also
-    ambiguous (the wrench cannot tell them apart).
+    ambiguous (the wrench cannot tell them apart). A line that meets no surface at all starts
+    from the surface point nearest it (near_miss True; its residual tells how well it fits).
+    Rows with |f| <= min_force_n (or NaN) are not valid and hold NaN.
 
     Uncertainty (wls only; NaN for paper): point_std_mm is the equivalent 1-sigma of the 2-D
     position error in the tangent plane: the circle of radius 2·point_std_mm about the estimate
@@ -881,9 +890,11 @@ def _localize_chunk(
     n_t, n_l = w.shape[0], len(arm.link_names)
     rows = np.arange(n_t)
     c0, d, fn, consistency = line_of_action(w)
-    valid = fn > min_force_n
-    d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
-    w = np.where(valid[:, None], w, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    valid = fn > min_force_n  # False for NaN rows too
+    if not valid.all():  # placeholders keep the invalid rows out of harm's way
+        d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
+        c0 = np.where(valid[:, None], c0, 0.0)
+        w = np.where(valid[:, None], w, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
     has_link = np.zeros(n_l, dtype=bool)
     has_link[list(surf.links)] = True
 
@@ -952,7 +963,9 @@ def _localize_chunk(
         best = sc[rows, chosen]
         sc2 = sc.copy()
         sc2[rows, chosen] = np.inf
-        ambiguous = np.isfinite(best) & (sc2.min(axis=1) - best < torque_margin)
+        with np.errstate(invalid="ignore"):  # inf - inf on rows without any candidate
+            gap = sc2.min(axis=1) - best
+        ambiguous = np.isfinite(best) & ~(gap >= torque_margin)
     elif jj is not None and arm.n_joints > 0:
         mask = support_mask(arm)
         # Which joints should show a jump: the line's moment about them is a real fraction of
@@ -1044,5 +1057,4 @@ __all__ = [
     "solve_paper",
     "solve_wls",
     "support_mask",
-    "tangent_basis",
 ]
