@@ -189,6 +189,35 @@ class Messages:
     sequence: np.ndarray | None = None
 
 
+def _fixed_rows(
+    payload: np.ndarray | Sequence[bytes] | tuple[np.ndarray, np.ndarray, np.ndarray],
+    rows: np.ndarray,
+) -> np.ndarray | None:
+    """The selected payloads as an (n, width) array when they all have one width, else None."""
+    if isinstance(payload, np.ndarray):
+        return payload[rows]
+    if isinstance(payload, tuple):
+        src_buf, starts, lens = payload
+        sel = np.asarray(lens, np.int64)[rows]
+        if len(sel) and np.all(sel == sel[0]):
+            from .rosmsg import rows_view
+
+            return rows_view(src_buf, np.asarray(starts, np.int64)[rows], int(sel[0]))
+    return None
+
+
+def _scatter_rows(buf: np.ndarray, starts: np.ndarray, rows: np.ndarray) -> None:
+    """buf[starts[i] : starts[i] + width] = rows[i]; a strided view when evenly spaced."""
+    n, width = rows.shape
+    if n > 1:
+        step = int(starts[1] - starts[0])
+        if step >= width and bool(np.all(np.diff(starts) == step)):
+            view = np.lib.stride_tricks.as_strided(buf[int(starts[0]) :], (n, width), (step, 1))
+            view[:] = rows
+            return
+    buf[np.asarray(starts, np.int64)[:, None] + np.arange(width)] = rows
+
+
 def _compressor(compression: str):  # type: ignore[no-untyped-def]
     if compression == "zstd":
         import zstandard
@@ -369,23 +398,33 @@ class McapWriter:
         off[1:] = np.cumsum(size)[:-1]
         total = int(off[-1] + size[-1])
         buf = np.empty(total, np.uint8)
-        hdr = np.empty(n, MESSAGE_HEADER)
-        hdr["op"] = OP_MESSAGE
-        hdr["len"] = size - 9
         channel_ids = np.empty(n, np.int64)
+        hsize = MESSAGE_HEADER.itemsize
         for i, g in enumerate(groups):
             sel = np.nonzero(src == i)[0]
             if not len(sel):
                 continue
             rows = row[sel]
             channel_ids[sel] = g.channel_id
-            hdr["pub"][sel] = (g.publish_time if g.publish_time is not None else g.log_time)[rows]
-            hdr["seq"][sel] = 0 if g.sequence is None else g.sequence[rows]
-            start = off[sel] + MESSAGE_HEADER.itemsize
-            if isinstance(g.payload, np.ndarray):
-                width = g.payload.shape[1]
-                buf[start[:, None] + np.arange(width)] = g.payload[rows]
-            elif isinstance(g.payload, tuple):
+            hdr = np.empty(len(sel), MESSAGE_HEADER)
+            hdr["op"] = OP_MESSAGE
+            hdr["len"] = size[sel] - 9
+            hdr["ch"] = g.channel_id
+            hdr["seq"] = 0 if g.sequence is None else g.sequence[rows]
+            hdr["log"] = log[sel]
+            hdr["pub"] = (g.publish_time if g.publish_time is not None else g.log_time)[rows]
+            hbytes = hdr.view(np.uint8).reshape(len(sel), hsize)
+            fixed = _fixed_rows(g.payload, rows)
+            if fixed is not None:
+                # Whole records of one width: one (strided, when evenly spaced) row copy.
+                rec = np.empty((len(sel), hsize + fixed.shape[1]), np.uint8)
+                rec[:, :hsize] = hbytes
+                rec[:, hsize:] = fixed
+                _scatter_rows(buf, off[sel], rec)
+                continue
+            _scatter_rows(buf, off[sel], hbytes)
+            start = off[sel] + hsize
+            if isinstance(g.payload, tuple):
                 src_buf, src_starts, src_lens = g.payload
                 lens = np.asarray(src_lens, np.int64)[rows]
                 first = np.zeros(len(lens), np.int64)
@@ -394,12 +433,10 @@ class McapWriter:
                 src_idx = np.repeat(np.asarray(src_starts, np.int64)[rows], lens) + within
                 buf[np.repeat(start, lens) + within] = src_buf[src_idx]
             else:
-                for s, r in zip(start.tolist(), rows.tolist(), strict=True):
+                assert not isinstance(g.payload, np.ndarray)
+                for s_, r in zip(start.tolist(), rows.tolist(), strict=True):
                     p = g.payload[r]
-                    buf[s : s + len(p)] = np.frombuffer(p, np.uint8)
-        hdr["ch"] = channel_ids
-        hdr["log"] = log
-        buf[off[:, None] + np.arange(MESSAGE_HEADER.itemsize)] = hdr.view(np.uint8).reshape(n, -1)
+                    buf[s_ : s_ + len(p)] = np.frombuffer(p, np.uint8)
         indexes = {}
         for cid in np.unique(channel_ids).tolist():
             sel = channel_ids == cid

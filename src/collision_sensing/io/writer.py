@@ -15,6 +15,7 @@ import struct
 import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +70,9 @@ class AnnotationWarning(UserWarning):
 # --------------------------------------------------------------------------- messages
 
 
+@lru_cache(maxsize=2)
 def _store(encoding: str) -> Any:
+    """A rosbags typestore that knows CollisionEvent (built once: it costs ~0.3 s)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
@@ -279,9 +282,13 @@ class _Batch:
             self.flush()
 
     def flush(self) -> None:
-        groups = [
-            Messages(cid, np.asarray(ts, np.int64), ps) for cid, (ts, ps) in self.items.items()
-        ]
+        groups = []
+        for cid, (ts, ps) in self.items.items():
+            lens = np.fromiter((len(p) for p in ps), np.int64, len(ps))
+            starts = np.zeros(len(ps), np.int64)
+            starts[1:] = np.cumsum(lens)[:-1]
+            joined = np.frombuffer(b"".join(ps), np.uint8)
+            groups.append(Messages(cid, np.asarray(ts, np.int64), (joined, starts, lens)))
         self.w.write_messages(groups)
         self.items.clear()
         self.n = 0
