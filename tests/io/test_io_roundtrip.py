@@ -248,3 +248,21 @@ def test_bulk_and_fallback_agree_on_odd_payloads(tmp_path: Path) -> None:
         fields["position"], np.outer(np.arange(1, n + 1), [1.0, 2.0, 3.0])
     )
     assert jd.n_generic == 0  # both orders decoded in bulk
+
+
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_mcap_chunk_compressions(tmp_path: Path, compression: str) -> None:
+    from mcap.reader import make_reader
+
+    n = 2000
+    t = np.arange(n, dtype=np.int64) * 1_000_000
+    w = np.random.default_rng(6).normal(size=(n, 6))
+    p = write_log(tmp_path / "c.mcap", "mcap", ft_t_ns=t, wrench=w, ft_frame="s", joint_t_ns=t,
+                  joint_names=["a"], joint_position=w[:, :1], compression=compression,
+                  chunk_size=8192)  # fmt: skip
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        comps = {c.compression for c in reader.get_summary().chunk_indexes}
+        assert sum(1 for _ in reader.iter_messages()) == 2 * n
+    assert comps == {"" if compression == "none" else compression}
+    np.testing.assert_array_equal(open_log(p).wrench, w)
