@@ -266,3 +266,35 @@ def test_mcap_chunk_compressions(tmp_path: Path, compression: str) -> None:
         assert sum(1 for _ in reader.iter_messages()) == 2 * n
     assert comps == {"" if compression == "none" else compression}
     np.testing.assert_array_equal(open_log(p).wrench, w)
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "bz2"])
+def test_our_ros1_bags_read_by_rosbags(tmp_path: Path, compression: str) -> None:
+    """write_log's own ROS 1 writer: rosbags' reader sees the connections, counts, stamps and
+    values written (an independent check of the bag layout)."""
+    from rosbags.highlevel import AnyReader
+
+    rng = np.random.default_rng(12)
+    n = 3000
+    t = 5 * 10**9 + np.cumsum(rng.integers(900_000, 1_100_000, n))
+    w = rng.normal(size=(n, 6))
+    jt = t[::3] + 77
+    q = rng.normal(size=(len(jt), 2))
+    p = write_log(tmp_path / "x.bag", "ros1", ft_t_ns=t, wrench=w, ft_frame="ft",
+                  joint_t_ns=jt, joint_names=["a", "b"], joint_position=q, urdf="<robot/>",
+                  chunk_size=20_000, compression=compression)  # fmt: skip
+    with AnyReader([p]) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        assert counts == {"/robot_description": 1, "/ft_sensor": n, "/joint_states": len(jt)}
+        ft = [c for c in r.connections if c.topic == "/ft_sensor"]
+        got_t, got_w = [], []
+        for conn, stamp, raw in r.messages(ft):
+            m = r.deserialize(raw, conn.msgtype)
+            got_t.append(stamp)
+            got_w.append([m.wrench.force.x, m.wrench.torque.z])
+            assert m.header.frame_id == "ft"
+        js = [c for c in r.connections if c.topic == "/joint_states"]
+        got_q = [list(r.deserialize(raw, c.msgtype).position) for c, _, raw in r.messages(js)]
+    assert got_t == t.tolist()
+    np.testing.assert_array_equal(np.array(got_w), w[:, [0, 5]])
+    np.testing.assert_array_equal(np.array(got_q), q)

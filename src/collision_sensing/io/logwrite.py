@@ -1,7 +1,9 @@
 """Write a robot log (F/T, joints, currents, URDF) as MCAP, a ROS 2 bag or a ROS 1 bag, fast.
 
-Payloads are laid out in bulk with numpy (`rosmsg`); message times are the header stamps. The file
-is written beside its target under a temporary name and renamed into place when complete.
+Payloads are laid out in bulk with numpy (`rosmsg`); message times are the header stamps. MCAP and
+ROS 1 files are laid out chunk by chunk with numpy too (`mcap_raw`, `ros1_write`); a ROS 2 sqlite3
+bag goes through rosbags' writer (one insert per message: the slow format to write). The file is
+written beside its target under a temporary name and renamed into place when complete.
 """
 
 from __future__ import annotations
@@ -11,7 +13,6 @@ import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -128,8 +129,10 @@ def write_log(
     try:
         if fmt == "mcap":
             _write_mcap(target, streams, chunk_size, compression)
+        elif fmt == "ros1":
+            _write_ros1(target, streams, chunk_size, compression)
         else:
-            _write_bag(target, fmt, streams, chunk_size, compression)
+            _write_ros2(target, streams)
     except OSError as err:
         raise OutputError(f"Could not write {target}: {err}.") from err
     return target
@@ -162,40 +165,47 @@ def _write_mcap(
         raise
 
 
-def _write_bag(
+def _write_ros1(
     target: Path,
-    fmt: str,
     streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]],
     chunk_size: int,
     compression: str,
 ) -> None:
-    from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import Writer as Writer2
+    from . import ros1_write
+
+    store = rosmsg.typestore("ros1")
+    conns = []
+    for i, (topic, msgtype, _t, _p) in enumerate(streams):
+        text, md5 = store.generate_msgdef(msgtype, ros_version=1)
+        conns.append(ros1_write.Connection(i, topic, msgtype.replace("/msg/", "/"), md5, text))
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w+b") as f:
+            ros1_write.write_bag(
+                f, conns, [(s[2], s[3]) for s in streams], chunk_size=chunk_size,
+                compression=compression if compression in ("lz4", "bz2") else "none",
+            )  # fmt: skip
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _write_ros2(
+    target: Path, streams: list[tuple[str, str, np.ndarray, np.ndarray | list[bytes]]]
+) -> None:
+    from rosbags.rosbag2 import Writer
 
     tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
-        if fmt == "ros1":
-            inner = tmpdir / target.name
-            writer_cm: Any = Writer1(inner)
-            writer_cm.chunk_threshold = int(chunk_size)
-            if compression in ("lz4", "bz2"):  # ROS 1 has no zstd: other choices mean uncompressed
-                fmt_enum = (
-                    Writer1.CompressionFormat.LZ4
-                    if compression == "lz4"
-                    else Writer1.CompressionFormat.BZ2
-                )
-                writer_cm.set_compression(fmt_enum)
-            store = rosmsg.typestore("ros1")
-        else:
-            inner = tmpdir / "bag"
-            writer_cm = Writer2(inner, version=9)
-            store = rosmsg.typestore("cdr")
+        inner = tmpdir / "bag"
+        store = rosmsg.typestore("cdr")
         # Merge by time so a player sees the messages in order.
         t_all = np.concatenate([s[2] for s in streams])
         src = np.concatenate([np.full(len(s[2]), i) for i, s in enumerate(streams)])
         row = np.concatenate([np.arange(len(s[2])) for s in streams])
         order = np.argsort(t_all, kind="stable")
-        with writer_cm as writer:
+        with Writer(inner, version=9) as writer:
             conns = [writer.add_connection(s[0], s[1], typestore=store) for s in streams]
             payloads = [s[3] for s in streams]
             write = writer.write
@@ -209,12 +219,9 @@ def _write_bag(
                 shutil.rmtree(target)
             else:
                 target.unlink()
-        if fmt == "ros1":
-            os.replace(inner, target)
-        else:
-            os.replace(inner, target)
-            # rosbags names the storage file after the directory; keep metadata consistent.
-            _rename_bag_storage(target)
+        os.replace(inner, target)
+        # rosbags names the storage file after the directory; keep metadata consistent.
+        _rename_bag_storage(target)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
 
