@@ -34,6 +34,8 @@ PREFETCH = 2
 TOP_LEVEL_BATCH = 4096
 
 DecoderFactory = Callable[[ChannelInfo], "Decoder | None"]
+#: What unpacking a chunk gives: (records or None, note, fatal).
+Unpacked = tuple["bytes | memoryview | None", str, bool]
 
 
 @dataclass
@@ -176,7 +178,7 @@ class _Scanner:
             self.out.n_messages += len(pairs)
         return True
 
-    def unpack(self, body: bytes, at: int) -> tuple[bytes | memoryview | None, str, bool]:
+    def unpack(self, body: bytes, at: int) -> Unpacked:
         """(records, note, fatal) of a Chunk record: decompressed and checked. Runs on the
         prefetch thread, so it touches no shared state but its own decompressor."""
         mv = memoryview(body)
@@ -355,9 +357,9 @@ def _by_channel(
 
 
 def _done(
-    value: tuple[bytes | memoryview | None, str, bool],
-) -> Future[tuple[bytes | memoryview | None, str, bool]]:
-    fut: Future[tuple[bytes | memoryview | None, str, bool]] = Future()
+    value: Unpacked,
+) -> Future[Unpacked]:
+    fut: Future[Unpacked] = Future()
     fut.set_result(value)
     return fut
 
@@ -413,9 +415,7 @@ def scan_mcap(
 
         # Decompression (and CRC) of the next chunks runs on a helper thread while this one
         # decodes: both release the GIL, so on two cores they overlap.
-        inflight: deque[tuple[Future[tuple[bytes | memoryview | None, str, bool]], list, int]] = (
-            deque()
-        )
+        inflight: deque[tuple[Future[Unpacked], list[tuple[int, np.ndarray]], int]] = deque()
         failed = False
 
         def consume_one() -> bool:

@@ -195,7 +195,8 @@ def _fixed_rows(
 ) -> np.ndarray | None:
     """The selected payloads as an (n, width) array when they all have one width, else None."""
     if isinstance(payload, np.ndarray):
-        return payload[rows]
+        out: np.ndarray = payload[rows]
+        return out
     if isinstance(payload, tuple):
         src_buf, starts, lens = payload
         sel = np.asarray(lens, np.int64)[rows]
