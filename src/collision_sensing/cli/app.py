@@ -46,14 +46,8 @@ def _root(
     STATE["debug"] = debug
 
 
-def _show_warning(
-    message: warnings.WarningMessage | Warning | str,
-    category: type[Warning],
-    filename: str,
-    lineno: int,
-    file: object = None,
-    line: str | None = None,
-) -> None:
+def _show_warning(message: warnings.WarningMessage | Warning | str, category: type[Warning],
+                  filename: str, lineno: int, file: object = None, line: str | None = None) -> None:
     err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
 
 
