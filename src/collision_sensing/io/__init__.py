@@ -1,4 +1,16 @@
-"""Log I/O: read MCAP / ROS 1 / ROS 2 logs into a `Recording`, write logs, annotated MCAP, CSVs."""
+"""Log I/O: read MCAP / ROS 1 / ROS 2 logs into a `Recording`, write logs, annotated MCAP, CSVs.
+
+Reading (`open_log`): the format comes from the content (MCAP magic, `#ROSBAG V2.0`, a directory
+with metadata.yaml, the sqlite3 header). MCAP chunks and ROS 1 chunks are streamed once; each
+channel's payloads are located from the message / index-data records as numpy offsets and
+decoded in bulk when their layout is fixed (`rosmsg`, `decode`), falling back to rosbags per
+message otherwise. Damage at the end is read up to, with a `LogWarning`.
+
+Annotated MCAP (`write_annotated`): MCAP inputs are copied record by record (chunks and message
+indexes byte-for-byte); ROS 2 bags become ros2-profile MCAP (CDR). A ROS 1 bag becomes a
+ros1-profile MCAP: copied messages keep their ROS 1 bytes and the new channels are ROS 1 encoded
+too (Foxglove and the mcap readers take it; rosbags' AnyReader reads only ros2-profile MCAP).
+"""
 
 from __future__ import annotations
 
