@@ -298,3 +298,28 @@ def test_our_ros1_bags_read_by_rosbags(tmp_path: Path, compression: str) -> None
     assert got_t == t.tolist()
     np.testing.assert_array_equal(np.array(got_w), w[:, [0, 5]])
     np.testing.assert_array_equal(np.array(got_q), q)
+
+
+def test_our_ros2_bags_read_by_rosbags(tmp_path: Path) -> None:
+    """write_log's ROS 2 bag: metadata.yaml counts and start, and the values rosbags reads."""
+    import yaml
+    from rosbags.highlevel import AnyReader
+
+    rng = np.random.default_rng(13)
+    n = 2000
+    t = 7 * 10**9 + np.cumsum(rng.integers(900_000, 1_100_000, n))
+    w = rng.normal(size=(n, 6))
+    jt = t[::2] + 5
+    p = write_log(tmp_path / "bag", "ros2", ft_t_ns=t, wrench=w, ft_frame="ft", joint_t_ns=jt,
+                  joint_names=["a"], joint_position=rng.normal(size=(len(jt), 1)))  # fmt: skip
+    meta = yaml.safe_load((p / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {
+        x["topic_metadata"]["name"]: x["message_count"] for x in meta["topics_with_message_count"]
+    }
+    assert counts == {"/ft_sensor": n, "/joint_states": len(jt)}
+    assert meta["message_count"] == n + len(jt)
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == int(t[0])
+    with AnyReader([p]) as r:
+        ft = [c for c in r.connections if c.topic == "/ft_sensor"]
+        got = [r.deserialize(raw, c.msgtype).wrench.torque.x for c, _, raw in r.messages(ft)]
+    np.testing.assert_array_equal(got, w[:, 3])

@@ -208,12 +208,28 @@ def _write_ros2(
         with Writer(inner, version=9) as writer:
             conns = [writer.add_connection(s[0], s[1], typestore=store) for s in streams]
             payloads = [s[3] for s in streams]
-            write = writer.write
-            for i, r, t in zip(
-                src[order].tolist(), row[order].tolist(), t_all[order].tolist(), strict=True
-            ):
-                p = payloads[i][r]
-                write(conns[i], t, p if isinstance(p, bytes) else p.tobytes())
+            rows = zip(src[order].tolist(), row[order].tolist(), t_all[order].tolist(), strict=True)
+            cursor = getattr(getattr(writer, "storage", None), "cursor", None)
+            if cursor is not None and isinstance(getattr(writer, "counts", None), dict):
+                # One executemany instead of a Python-level insert per message; the writer's own
+                # counters are kept right, so its metadata.yaml is as if it wrote them.
+                def records():  # type: ignore[no-untyped-def]
+                    for i, r, t in rows:
+                        p = payloads[i][r]
+                        yield conns[i].id, t, p if isinstance(p, bytes) else p.tobytes()
+
+                cursor.executemany(
+                    "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)", records()
+                )
+                for c, s in zip(conns, streams, strict=True):
+                    writer.counts[c.id] += len(s[2])
+                if len(t_all):
+                    writer.min_timestamp = min(writer.min_timestamp, int(t_all.min()))
+                    writer.max_timestamp = max(writer.max_timestamp, int(t_all.max()))
+            else:
+                for i, r, t in rows:
+                    p = payloads[i][r]
+                    writer.write(conns[i], t, p if isinstance(p, bytes) else p.tobytes())
         if target.exists():
             if target.is_dir():
                 shutil.rmtree(target)
