@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -213,7 +213,7 @@ def _write_ros2(
             if cursor is not None and isinstance(getattr(writer, "counts", None), dict):
                 # One executemany instead of a Python-level insert per message; the writer's own
                 # counters are kept right, so its metadata.yaml is as if it wrote them.
-                def records():  # type: ignore[no-untyped-def]
+                def records() -> Iterator[tuple[int, int, bytes]]:
                     for i, r, t in rows:
                         p = payloads[i][r]
                         yield conns[i].id, t, p if isinstance(p, bytes) else p.tobytes()
