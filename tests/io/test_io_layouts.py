@@ -95,3 +95,57 @@ def test_wrench_bulk_with_changing_frames(encoding, frame_list, seed):
     np.testing.assert_array_equal(got_w, w)
     assert sum(counts.values()) == n
     assert dec.n_generic == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n_batches=st.integers(1, 5),
+    encoding=st.sampled_from(["cdr", "ros1"]),
+)
+def test_joint_states_with_varying_shapes_across_batches(seed, n_batches, encoding):
+    """Messages whose joint sets, orders and optional fields change, split over several batches:
+    the union of names in first-seen order, NaN wherever a message lacks a value."""
+    rng = np.random.default_rng(seed)
+    pool = ["j1", "j2", "j3", "gripper", "wrist_extra"]
+    msgs = []
+    for i in range(int(rng.integers(1, 40))):
+        k = int(rng.integers(1, len(pool) + 1))
+        nm = [pool[x] for x in rng.permutation(len(pool))[:k]]
+        q = rng.normal(size=k)
+        v = rng.normal(size=k) if rng.random() < 0.5 else None
+        e = rng.normal(size=k) if rng.random() < 0.3 else None
+        msgs.append((i * 1000 + 5, nm, q, v, e))
+    payloads = [
+        R.serialize_joint_state(
+            np.array([t]),
+            nm,
+            q[None],
+            None if v is None else v[None],
+            None if e is None else e[None],
+            encoding,
+        )[0].tobytes()
+        for t, nm, q, v, e in msgs
+    ]
+    names: list[str] = []
+    for _, nm, *_ in msgs:
+        names += [x for x in nm if x not in names]
+    col = {x: i for i, x in enumerate(names)}
+    want = {
+        key: np.full((len(msgs), len(names)), np.nan) for key in ("position", "velocity", "effort")
+    }
+    for i, (_, nm, q, v, e) in enumerate(msgs):
+        for key, vals in (("position", q), ("velocity", v), ("effort", e)):
+            if vals is not None:
+                want[key][i, [col[x] for x in nm]] = vals
+    dec = JointDecoder("/j", encoding)
+    cuts = sorted(rng.integers(0, len(payloads) + 1, n_batches - 1).tolist())
+    for a, b in zip([0, *cuts], [*cuts, len(payloads)], strict=True):
+        if b > a:
+            dec.add(*_batch(payloads[a:b]))
+    _t, got_names, fields = dec.result()
+    assert got_names == tuple(names)
+    for key in ("position", "velocity", "effort"):
+        if np.isnan(want[key]).all() and fields[key] is None:
+            continue
+        np.testing.assert_array_equal(fields[key], want[key])

@@ -26,7 +26,9 @@ def _grow(arr: np.ndarray, rows: int, fill: float | None = None) -> np.ndarray:
     old = arr.shape[0]
     if rows <= old:
         return arr
-    if arr.flags.owndata and arr.flags.c_contiguous and arr.base is None:
+    if old == 0:  # first allocation: np.empty does not touch the pages (resize would zero them)
+        out = np.empty((rows, *arr.shape[1:]), arr.dtype)
+    elif arr.flags.owndata and arr.flags.c_contiguous and arr.base is None:
         arr.resize((rows, *arr.shape[1:]), refcheck=False)
         out = arr
     else:
@@ -62,6 +64,7 @@ class Decoder:
         self.n_generic = 0
         self.t_ns = np.empty(0, np.int64)
         self.valid = np.empty(0, bool)
+        self._hi = 0
 
     # -- storage
     def _reserve(self, rows: int) -> None:
@@ -87,6 +90,7 @@ class Decoder:
         lengths = np.asarray(lengths, np.int64)
         base = self.n
         self._reserve(base + n)
+        self._hi = base + n  # rows up to here may be written by this batch
         self.valid[base : base + n] = True
         pending = np.arange(n, dtype=np.int64)
         for layout in list(self.layouts):
@@ -226,9 +230,10 @@ class JointDecoder(Decoder):
         }
 
     def _grow_fields(self, cap: int) -> None:
+        # New rows stay uninitialised: each batch writes every column of its rows or NaN.
         for key, arr in self.fields.items():
             if arr is not None:
-                self.fields[key] = _grow(arr, cap, np.nan)
+                self.fields[key] = _grow(arr, cap)
 
     def _columns(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
         new = [nm for nm in dict.fromkeys(names) if nm not in self.col]
@@ -245,7 +250,9 @@ class JointDecoder(Decoder):
     def _field(self, key: str) -> np.ndarray:
         arr = self.fields[key]
         if arr is None:
-            arr = np.full((self.cap, len(self.names)), np.nan)
+            # Rows decoded before this field first appeared lack it: NaN up to this batch's end.
+            arr = np.empty((self.cap, len(self.names)))
+            arr[: self._hi] = np.nan
             self.fields[key] = arr
         return arr
 
@@ -258,13 +265,16 @@ class JointDecoder(Decoder):
         for key in ("position", "velocity", "effort"):
             count = layout.fields[key][2]
             if count == 0:
+                if self.fields[key] is not None:
+                    self.fields[key][r] = np.nan  # type: ignore[index]
                 continue
             vals = rosmsg.block_field(block, layout, key)
             k = min(count, n_names)  # arrays longer than the name list carry no name: drop
             arr = self._field(key)
-            if identity and k == n_names and isinstance(r, slice):
-                arr[r] = vals
+            if identity and k == n_names:
+                arr[r] = vals[:, :k]
             else:
+                arr[r] = np.nan
                 arr[np.asarray(rows)[:, None], cols[None, :k]] = vals[:, :k]
 
     def _store_msg(self, msg: Any, row: int) -> None:
@@ -275,7 +285,11 @@ class JointDecoder(Decoder):
             vals = np.asarray(getattr(msg, key), np.float64)
             k = min(len(vals), len(cols))
             if k:
-                self._field(key)[row, cols[:k]] = vals[:k]
+                arr = self._field(key)
+                arr[row] = np.nan
+                arr[row, cols[:k]] = vals[:k]
+            elif self.fields[key] is not None:
+                self.fields[key][row] = np.nan  # type: ignore[index]
 
     def result(
         self,
