@@ -148,6 +148,8 @@ def main() -> None:
         ]
         t_ours = min(runs["ours"])
 
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"machine: {os.cpu_count()} cores, load average {load:.2f} (timings scale with it)")
         print(f"\n{'reader':40s} {'best [s]':>9s} {'us/msg':>8s} {'x floor':>8s}  (median ratio)")
         for name, key in rows:
             t = min(runs[key])
