@@ -248,3 +248,78 @@ def test_bulk_and_fallback_agree_on_odd_payloads(tmp_path: Path) -> None:
         fields["position"], np.outer(np.arange(1, n + 1), [1.0, 2.0, 3.0])
     )
     assert jd.n_generic == 0  # both orders decoded in bulk
+
+
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_mcap_chunk_compressions(tmp_path: Path, compression: str) -> None:
+    from mcap.reader import make_reader
+
+    n = 2000
+    t = np.arange(n, dtype=np.int64) * 1_000_000
+    w = np.random.default_rng(6).normal(size=(n, 6))
+    p = write_log(tmp_path / "c.mcap", "mcap", ft_t_ns=t, wrench=w, ft_frame="s", joint_t_ns=t,
+                  joint_names=["a"], joint_position=w[:, :1], compression=compression,
+                  chunk_size=8192)  # fmt: skip
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        comps = {c.compression for c in reader.get_summary().chunk_indexes}
+        assert sum(1 for _ in reader.iter_messages()) == 2 * n
+    assert comps == {"" if compression == "none" else compression}
+    np.testing.assert_array_equal(open_log(p).wrench, w)
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "bz2"])
+def test_our_ros1_bags_read_by_rosbags(tmp_path: Path, compression: str) -> None:
+    """write_log's own ROS 1 writer: rosbags' reader sees the connections, counts, stamps and
+    values written (an independent check of the bag layout)."""
+    from rosbags.highlevel import AnyReader
+
+    rng = np.random.default_rng(12)
+    n = 3000
+    t = 5 * 10**9 + np.cumsum(rng.integers(900_000, 1_100_000, n))
+    w = rng.normal(size=(n, 6))
+    jt = t[::3] + 77
+    q = rng.normal(size=(len(jt), 2))
+    p = write_log(tmp_path / "x.bag", "ros1", ft_t_ns=t, wrench=w, ft_frame="ft",
+                  joint_t_ns=jt, joint_names=["a", "b"], joint_position=q, urdf="<robot/>",
+                  chunk_size=20_000, compression=compression)  # fmt: skip
+    with AnyReader([p]) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        assert counts == {"/robot_description": 1, "/ft_sensor": n, "/joint_states": len(jt)}
+        ft = [c for c in r.connections if c.topic == "/ft_sensor"]
+        got_t, got_w = [], []
+        for conn, stamp, raw in r.messages(ft):
+            m = r.deserialize(raw, conn.msgtype)
+            got_t.append(stamp)
+            got_w.append([m.wrench.force.x, m.wrench.torque.z])
+            assert m.header.frame_id == "ft"
+        js = [c for c in r.connections if c.topic == "/joint_states"]
+        got_q = [list(r.deserialize(raw, c.msgtype).position) for c, _, raw in r.messages(js)]
+    assert got_t == t.tolist()
+    np.testing.assert_array_equal(np.array(got_w), w[:, [0, 5]])
+    np.testing.assert_array_equal(np.array(got_q), q)
+
+
+def test_our_ros2_bags_read_by_rosbags(tmp_path: Path) -> None:
+    """write_log's ROS 2 bag: metadata.yaml counts and start, and the values rosbags reads."""
+    import yaml
+    from rosbags.highlevel import AnyReader
+
+    rng = np.random.default_rng(13)
+    n = 2000
+    t = 7 * 10**9 + np.cumsum(rng.integers(900_000, 1_100_000, n))
+    w = rng.normal(size=(n, 6))
+    jt = t[::2] + 5
+    p = write_log(tmp_path / "bag", "ros2", ft_t_ns=t, wrench=w, ft_frame="ft", joint_t_ns=jt,
+                  joint_names=["a"], joint_position=rng.normal(size=(len(jt), 1)))  # fmt: skip
+    meta = yaml.safe_load((p / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {
+        x["topic_metadata"]["name"]: x["message_count"] for x in meta["topics_with_message_count"]
+    }
+    assert counts == {"/ft_sensor": n, "/joint_states": len(jt)}
+    assert meta["message_count"] == n + len(jt)
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == int(t[0])
+    with AnyReader([p]) as r:
+        ft = [c for c in r.connections if c.topic == "/ft_sensor"]
+        got = [r.deserialize(raw, c.msgtype).wrench.torque.x for c, _, raw in r.messages(ft)]
+    np.testing.assert_array_equal(got, w[:, 3])
