@@ -56,6 +56,8 @@ MAX_CONDITION = 1e4
 #: fit needs q̈ noise well below the F/T noise (inertia times q̈ noise shows in the torques) and
 #: calibration motion is slow; at 0.5 s a cubic's bias stays negligible for periods above ~2 s.
 DERIVATIVE_WINDOW_S = 0.5
+#: ... and the cubic fit that window was chosen for (the pipeline's quintic would add q̈ noise here).
+DERIVATIVE_POLYORDER = 3
 #: Detect-and-fit rounds at most.
 ROUNDS = 4
 
@@ -121,7 +123,7 @@ def prepare(
     al = align(
         rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj, wrench_sign=s.wrench_sign,
         derivative_window_s=max(derivative_window_s, s.derivative_window_s),
-        derivative_polyorder=s.derivative_polyorder,
+        derivative_polyorder=DERIVATIVE_POLYORDER,
         max_joint_gap_s=s.max_joint_gap_s,
     )  # fmt: skip
     return Prepared(al, rec.source or "log")

@@ -74,8 +74,8 @@ def align(
     current_t_ns: np.ndarray | None = None,
     current: Array | None = None,
     wrench_sign: float = 1.0,
-    derivative_window_s: float = 0.041,
-    derivative_polyorder: int = 3,
+    derivative_window_s: float = 0.161,
+    derivative_polyorder: int = 5,
     max_joint_gap_s: float = 0.1,
 ) -> Aligned:
     """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`."""

@@ -24,8 +24,8 @@ class Settings:
     noise_torque_nm: float | None = None
     noise_current_a: float | None = None
     # alignment: Savitzky-Golay differentiation of q
-    derivative_window_s: float = 0.041
-    derivative_polyorder: int = 3
+    derivative_window_s: float = 0.161
+    derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
     # offset: robust per-block medians of contact-free residual, interpolated
     offset_window_s: float = 5.0
