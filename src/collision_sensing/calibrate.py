@@ -22,7 +22,7 @@ from .core.align import Aligned, align
 from .core.detect import detect
 from .core.dynamics import sensor_wrench
 from .core.model import Arm, RobotModel
-from .core.pipeline import joint_columns, noise_cov
+from .core.pipeline import joint_columns, noise_cov, take_columns
 from .core.regressor import (
     N_PARAM,
     PARAM_NAMES,
@@ -98,25 +98,15 @@ class Prepared:
     name: str
 
 
-def _take(x: Array | None, cols: np.ndarray) -> Array | None:
-    """Columns `cols` of x (-1: a joint the channel lacks, taken as 0), as the pipeline does."""
-    if x is None:
-        return None
-    out = np.zeros((x.shape[0], cols.size))
-    ok = cols >= 0
-    out[:, ok] = x[:, cols[ok]]
-    return out
-
-
 def prepare(
     rec: Recording, arm: Arm, settings: Settings, derivative_window_s: float = DERIVATIVE_WINDOW_S
 ) -> Prepared:
     """Align a recording's joints onto its F/T stamps as the pipeline does, differentiating over
     `derivative_window_s` (at least the settings' window)."""
     jcols, _ = joint_columns(arm, rec.joint_names, "joints")
-    qj = _take(rec.joint_position, jcols)
+    qj = take_columns(rec.joint_position, jcols)
     assert qj is not None
-    qdj = _take(rec.joint_velocity, jcols)
+    qdj = take_columns(rec.joint_velocity, jcols)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None
     s = settings

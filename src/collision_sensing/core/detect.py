@@ -24,6 +24,9 @@ from .transforms import Array
 TRIM_SIGMAS = 5.0
 #: Rows used for the robust centre and spread of a noise estimate.
 MEDIAN_ROWS = 50_000
+#: The onset is the last sample within this many sigmas of the pre-contact level (on the contact's
+#: direction, where a unit is one sigma of white sensor noise or more).
+ONSET_SIGMAS = 2.0
 #: Rows used for a covariance (evenly spread): plenty for a 6x6 estimate.
 COV_ROWS = 200_000
 #: Rows per offset block used for its median (evenly spread).
@@ -265,7 +268,7 @@ def detect(
             if end < 0:
                 end = n
             # The averaged statistic lags by up to k samples: release at the raw level.
-            onset = _refine_onset(e, B, L_e, c, end, search)
+            onset = _refine_onset(e, B, L_e, c, end, search, gap)
             if end - onset >= min_len:
                 ev.append((onset, end))
                 trig.append(c)
@@ -295,10 +298,12 @@ def detect(
     return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact)
 
 
-def _refine_onset(e: Array, B: Array, L: Array, trig: int, end: int, search: int) -> int:
+def _refine_onset(e: Array, B: Array, L: Array, trig: int, end: int, search: int,
+                  gap: int) -> int:
     """Walk back from the trigger to where the raw residual, projected on the contact's direction,
-    leaves the noise (the last sample within one sigma of the baseline). L: Cholesky factor of
-    the per-sample noise covariance."""
+    leaves the noise: the last sample within ONSET_SIGMAS of the projection's own spread over the
+    contact-free stretch before the trigger (model error can make that spread wider than the
+    sensor's). L: Cholesky factor of the per-sample noise covariance."""
     seg_end = min(end, trig + 20)
     mean_dir = solve_triangular(L, (e[trig:seg_end] - B).mean(axis=0), lower=True,
                                 check_finite=False)
@@ -308,5 +313,10 @@ def _refine_onset(e: Array, B: Array, L: Array, trig: int, end: int, search: int
     u = mean_dir / norm
     lo = max(0, trig - search)
     s = solve_triangular(L, (e[lo : trig + 1] - B).T, lower=True, check_finite=False).T @ u
-    inside = np.flatnonzero(s <= 1.0)
+    ref = s[: max(0, trig - gap - lo)]
+    level = 1.0
+    if ref.size >= 10:
+        med = float(np.median(ref))
+        level = med + ONSET_SIGMAS * max(1.0, 1.4826 * float(np.median(np.abs(ref - med))))
+    inside = np.flatnonzero(s <= level)
     return lo + int(inside[-1]) + 1 if inside.size else lo

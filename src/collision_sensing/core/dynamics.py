@@ -9,6 +9,7 @@ computed in chunks that stay in cache. Wrenches are (T, 6): force N then torque 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -106,6 +107,72 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
     )
 
 
+@dataclass(frozen=True, eq=False)
+class LinkMotion:
+    """Every link's pose and motion in S for T samples (lists indexed like `Arm.link_names`).
+
+    R (T, 3, 3), p (T, 3) m: the link frame; w (T, 3) rad/s, al (T, 3) rad/s²: its angular velocity
+    and acceleration; ao (T, 3) m/s²: the acceleration of its origin; z, o (T, n, 3): every movable
+    joint's axis and origin. S is fixed to the ground, so these are inertial quantities.
+    """
+
+    R: list[Array]
+    p: list[Array]
+    w: list[Array]
+    al: list[Array]
+    ao: list[Array]
+    z: Array
+    o: Array
+
+
+def link_motion(arm: Arm, q: Array, qd: Array | None, qdd: Array | None) -> LinkMotion:
+    """The forward (velocity and acceleration) pass of Newton-Euler, vectorised over samples.
+
+    qd or qdd None: the arm held still (zero velocities and accelerations).
+    """
+    n_t = q.shape[0]
+    n_l = len(arm.link_names)
+    zero = np.zeros((n_t, 3))
+    R: list[Array] = [np.broadcast_to(np.eye(3), (n_t, 3, 3))] * n_l
+    p: list[Array] = [zero] * n_l
+    w: list[Array] = [zero] * n_l
+    al: list[Array] = [zero] * n_l
+    ao: list[Array] = [zero] * n_l
+    z = np.zeros((n_t, arm.n_joints, 3))
+    o = np.zeros((n_t, arm.n_joints, 3))
+    dyn = qd is not None and qdd is not None
+    for i in range(1, n_l):
+        par = arm.parent[i]
+        To = arm.T_parent_link[i]
+        Rp = np.ascontiguousarray(R[par])
+        A = _compose_const(Rp, To[:3, :3])
+        r = _apply_const(Rp, To[:3, 3])
+        j = arm.joint_index[i]
+        jt = arm.joint_type[i]
+        R[i] = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
+        s = _apply_const(A, arm.axis[i])  # the joint axis in S (a rotation about it keeps it)
+        if jt == "prismatic":
+            r = r + s * q[:, j : j + 1]
+        p[i] = p[par] + r
+        if j >= 0:
+            z[:, j], o[:, j] = s, p[i]
+        if not dyn:
+            continue
+        assert qd is not None and qdd is not None
+        wp, alp = w[par], al[par]
+        a_i = ao[par] + cross(alp, r) + cross(wp, cross(wp, r))
+        if j >= 0 and jt != "prismatic":
+            sqd = s * qd[:, j : j + 1]
+            w[i] = wp + sqd
+            al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
+        else:
+            w[i], al[i] = wp, alp
+            if jt == "prismatic":
+                a_i = a_i + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
+        ao[i] = a_i
+    return LinkMotion(R, p, w, al, ao, z, o)
+
+
 def _body_wrenches(
     arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array
 ) -> tuple[Array, Array, Array, Array]:
@@ -116,64 +183,21 @@ def _body_wrenches(
     The arm exerts -sum_b (F_b, N_b) on the sensor.
     """
     n_t = q.shape[0]
-    n_l = len(arm.link_names)
     n_b = len(arm.body_link)
+    mo = link_motion(arm, q, qd, qdd)
     dyn = qd is not None and qdd is not None
-    R: list[Array | None] = [None] * n_l
-    p: list[Array | None] = [None] * n_l
-    w: list[Array | None] = [None] * n_l  # angular velocity in S
-    al: list[Array | None] = [None] * n_l  # angular acceleration in S
-    ao: list[Array | None] = [None] * n_l  # acceleration of the link frame's origin in S
-    eye = np.broadcast_to(np.eye(3), (n_t, 3, 3))
-    zero = np.zeros((n_t, 3))
-    R[0], p[0], w[0], al[0], ao[0] = eye, zero, zero, zero, zero
     F = np.zeros((n_t, n_b, 3))
     N = np.zeros((n_t, n_b, 3))
-    z = np.zeros((n_t, arm.n_joints, 3))
-    o = np.zeros((n_t, arm.n_joints, 3))
-    body_at = {li: b for b, li in enumerate(arm.body_link)}
-    for i in range(1, n_l):
-        par = arm.parent[i]
-        Rp, pp = R[par], p[par]
-        assert Rp is not None and pp is not None
-        To = arm.T_parent_link[i]
-        A = _compose_const(np.ascontiguousarray(Rp), To[:3, :3])
-        r = _apply_const(np.ascontiguousarray(Rp), To[:3, 3])
-        j = arm.joint_index[i]
-        jt = arm.joint_type[i]
-        Ri = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
-        pi = pp + r
-        s = _apply_const(A, arm.axis[i])
-        if jt == "prismatic":
-            pi = pi + s * q[:, j : j + 1]
-            r = pi - pp
-        if j >= 0:
-            z[:, j], o[:, j] = s, pi
-        R[i], p[i] = Ri, pi
-        if dyn:
-            assert qd is not None and qdd is not None
-            wp, alp, aop = w[par], al[par], ao[par]
-            assert wp is not None and alp is not None and aop is not None
-            aoi = aop + cross(alp, r) + cross(wp, cross(wp, r))
-            if j >= 0 and jt != "prismatic":
-                sqd = s * qd[:, j : j + 1]
-                w[i] = wp + sqd
-                al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
-            else:
-                w[i], al[i] = wp, alp
-                if jt == "prismatic":
-                    aoi = aoi + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
-            ao[i] = aoi
-        b = body_at.get(i)
-        if b is None or (arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any()):
+    for b, i in enumerate(arm.body_link):
+        if arm.body_mass[b] == 0.0 and not arm.body_inertia[b].any():
             continue
         m = arm.body_mass[b]
-        rc = _apply_const(Ri, arm.body_com[b])
-        c = pi + rc
+        Ri = mo.R[i]
+        rc = _apply_const(np.ascontiguousarray(Ri), arm.body_com[b])
+        c = mo.p[i] + rc
         if dyn:
-            wi, ali, aoi2 = w[i], al[i], ao[i]
-            assert wi is not None and ali is not None and aoi2 is not None
-            ac = aoi2 + cross(ali, rc) + cross(wi, cross(wi, rc))
+            wi, ali = mo.w[i], mo.al[i]
+            ac = mo.ao[i] + cross(ali, rc) + cross(wi, cross(wi, rc))
             f = m * (ac - g_s)
             # I_S v = R I R^T v, evaluated in the link frame.
             Ib = arm.body_inertia[b]
@@ -185,7 +209,7 @@ def _body_wrenches(
             f = np.broadcast_to(-m * g_s, (n_t, 3)).copy()
             N[:, b] = cross(c, f)
         F[:, b] = f
-    return F, N, z, o
+    return F, N, mo.z, mo.o
 
 
 def _chunk_wrench(arm: Arm, q: Array, qd: Array | None, qdd: Array | None, g_s: Array) -> Array:

@@ -77,7 +77,8 @@ def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarr
     return cols, notes
 
 
-def _take(x: Array | None, cols: np.ndarray) -> Array | None:
+def take_columns(x: Array | None, cols: np.ndarray) -> Array | None:
+    """Columns `cols` of x (T, m) (-1: a joint the channel lacks, taken as 0), shape (T, len(cols))."""
     if x is None:
         return None
     out = np.zeros((x.shape[0], cols.size))
@@ -116,9 +117,9 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     say("align")
     jcols, n1 = joint_columns(arm, rec.joint_names, "joints")
     notes += n1
-    qj = _take(rec.joint_position, jcols)
+    qj = take_columns(rec.joint_position, jcols)
     assert qj is not None
-    qdj = _take(rec.joint_velocity, jcols)
+    qdj = take_columns(rec.joint_velocity, jcols)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None  # some messages lacked velocities: differentiate q instead
     cur = None
@@ -126,7 +127,7 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     ccols = np.full(arm.n_joints, -1)
     if rec.current is not None and rec.current_t_ns is not None:
         ccols, _ = joint_columns(arm, rec.current_names, "currents")
-        cur = _take(rec.current, ccols)
+        cur = take_columns(rec.current, ccols)
         for k, name in enumerate(arm.joint_names):
             kt[k] = s.torque_constants.get(name, np.nan)
     al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,

@@ -28,9 +28,10 @@ import numpy as np
 from scipy.stats import chi2
 
 from .detect import robust_cov
-from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
+from .dynamics import link_motion
+from .kinematics import check_q
 from .model import Arm
-from .transforms import Array, cross
+from .transforms import Array
 
 #: Names of the ten parameters of one body, in the order of π_b.
 PARAM_NAMES: tuple[str, ...] = (
@@ -201,36 +202,9 @@ def regressor(
     g_s = arm.gravity_in_sensor(
         np.array([0.0, 0.0, -9.81]) if gravity_root is None else np.asarray(gravity_root, float)
     )
-    n_t, n_l = q.shape[0], len(arm.link_names)
-    R: list[Array] = [np.broadcast_to(np.eye(3), (n_t, 3, 3))] * n_l
-    p: list[Array] = [np.zeros((n_t, 3))] * n_l
-    w: list[Array] = [np.zeros((n_t, 3))] * n_l
-    al: list[Array] = [np.zeros((n_t, 3))] * n_l
-    ao: list[Array] = [np.zeros((n_t, 3))] * n_l
-    for i in range(1, n_l):
-        par = arm.parent[i]
-        To = arm.T_parent_link[i]
-        A = _compose_const(np.ascontiguousarray(R[par]), To[:3, :3])
-        r = _apply_const(np.ascontiguousarray(R[par]), To[:3, 3])
-        j = arm.joint_index[i]
-        jt = arm.joint_type[i]
-        R[i] = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
-        s = _apply_const(A, arm.axis[i])
-        if jt == "prismatic":
-            r = r + s * q[:, j : j + 1]
-        p[i] = p[par] + r
-        wp, alp = w[par], al[par]
-        a_i = ao[par] + cross(alp, r) + cross(wp, cross(wp, r))
-        if j >= 0 and jt != "prismatic":
-            sqd = s * qd[:, j : j + 1]
-            w[i] = wp + sqd
-            al[i] = alp + s * qdd[:, j : j + 1] + cross(wp, sqd)
-        else:
-            w[i], al[i] = wp, alp
-            if jt == "prismatic":
-                a_i = a_i + s * qdd[:, j : j + 1] + 2.0 * cross(wp, s * qd[:, j : j + 1])
-        ao[i] = a_i
-
+    n_t = q.shape[0]
+    mo = link_motion(arm, q, qd, qdd)
+    R, p, w, al, ao = mo.R, mo.p, mo.w, mo.al, mo.ao
     Y = np.zeros((n_t, 6, N_PARAM * len(arm.body_link)))
     for b, i in enumerate(arm.body_link):
         Ri = np.ascontiguousarray(R[i])
