@@ -1,7 +1,7 @@
 """End to end: `cs localize` on a simulated 600 s, 1 kHz log, phase by phase, against the decode floor.
 
 The log is the paper arm in smooth motion with a collision every 1.2 s (`cs simulate --scenario
-moving --duration 600`), F/T at 1 kHz and joints and currents at 500 Hz, in MCAP with zstd chunks.
+moving --duration 600`; `--scenario no-collision` for the same motion without contacts), F/T at 1 kHz and joints and currents at 500 Hz, in MCAP with zstd chunks.
 The floor (read the file and decompress every chunk) is measured in the same run.
 
 Run: PYTHONPATH=src python benchmarks/bench_e2e.py [--seconds 600] [--keep DIR]
@@ -34,6 +34,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--keep", type=Path, default=None, help="write the log here and keep it")
+    ap.add_argument("--scenario", default="moving", help="cs simulate scenario (default moving)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     tmp = Path(args.keep or tempfile.mkdtemp())
@@ -41,7 +42,7 @@ def main() -> None:
     log = tmp / "e2e.mcap"
     if not log.exists():
         t0 = time.perf_counter()
-        sim = simulate("moving", urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=9,
+        sim = simulate(args.scenario, urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=9,
                        duration_s=args.seconds)
         write_simulation(sim, log)
         print(f"simulated {args.seconds:.0f} s in {time.perf_counter() - t0:.1f} s "

@@ -26,7 +26,10 @@ def test_async_jittered_joints_give_accurate_q_qd_qdd():
     a = align(t_ft, np.zeros((t_ft.size, 6)), tj, q)
     qt, qdt, qddt = traj(a.t_ns)
     v = a.valid
-    assert v.sum() == t_ft.size - 4  # the first samples precede the joint data
+    # analysed: inside the joint data less half the derivative window (0.161 s) at each end
+    inner = (a.t_ns >= tj[0] + 81_000_000) & (a.t_ns <= tj[-1] - 81_000_000)
+    assert v[inner].all()
+    assert not v[(a.t_ns < tj[0] + 79_000_000) | (a.t_ns > tj[-1] - 79_000_000)].any()
     assert np.abs(a.q - qt)[v].max() < 1e-6
     assert np.abs(a.qd - qdt)[v].max() < 1e-5
     assert np.abs(a.qdd - qddt)[v].max() < 2e-3
@@ -57,7 +60,7 @@ def test_joint_gap_marks_samples_invalid():
     a = align(t_ft, np.zeros((t_ft.size, 6)), tj, q, max_joint_gap_s=0.1)
     gap = (a.t_ns > 798_000_000) & (a.t_ns < 1_100_000_000)
     assert not a.valid[gap].any()
-    assert a.valid[~gap & (a.t_ns <= tj[-1])].all()
+    assert a.valid[~gap & (a.t_ns >= 81_000_000) & (a.t_ns <= tj[-1] - 81_000_000)].all()
     assert any("gaps" in n for n in a.notes)
 
 

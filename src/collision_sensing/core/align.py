@@ -60,7 +60,7 @@ def clean_stamps(t_ns: np.ndarray, values: Array, what: str) -> tuple[np.ndarray
 
 def _uniform_grid(t_ns: np.ndarray) -> tuple[np.ndarray, float]:
     dt = float(np.median(np.diff(t_ns))) if t_ns.size > 1 else 1e6
-    n = round((t_ns[-1] - t_ns[0]) / dt) + 1
+    n = int(np.ceil((t_ns[-1] - t_ns[0]) / dt - 1e-9)) + 1  # reaches the last stamp
     return t_ns[0] + np.round(np.arange(n) * dt).astype(np.int64), dt * 1e-9
 
 
@@ -93,15 +93,15 @@ def align(
     qj = jv[:, :cols]
     qdj = None if qd is None else jv[:, cols:]
 
-    grid, h = _uniform_grid(t)
-    # Differentiate only where joint data exist: a spline extrapolated past them would bend q̈.
-    grid = grid[(grid >= tj[0]) & (grid <= tj[-1])]
-    if grid.size < 4:
+    # A uniform grid at the joint rate over the joint data's span (a spline extrapolated past
+    # them would bend q̈); the fit runs there, and q, q̇, q̈ are then read off at the F/T stamps.
+    grid, h = _uniform_grid(tj)
+    if not ((t >= tj[0]) & (t <= tj[-1])).any():
         raise DataError("the joint data do not overlap the F/T data in time.")
     win = max(derivative_polyorder + 2, round(derivative_window_s / h) | 1)
     ts = (tj - tj[0]) * 1e-9
     gs_c = (grid - tj[0]) * 1e-9
-    q_grid = CubicSpline(ts, qj, axis=0)(gs_c)  # extrapolates a little past the joint data
+    q_grid = CubicSpline(ts, qj, axis=0)(gs_c)
     n_g = q_grid.shape[0]
     win = min(win, n_g if n_g % 2 else n_g - 1)
     if win <= derivative_polyorder:
@@ -120,14 +120,29 @@ def align(
         qd_grid = CubicSpline(ts, qdj, axis=0)(gs_c)
         qd_s, qdd_s = sg(qd_grid, 0), sg(qd_grid, 1)
 
-    def at_ft(v: Array) -> Array:
-        out = np.empty((t.size, v.shape[1]))
-        for k in range(v.shape[1]):
-            out[:, k] = np.interp(t, grid, v[:, k])
-        return out
+    # Cubic Hermite between grid nodes (q from q and q̇, q̇ from q̇ and q̈; q̈ linearly): exact to the
+    # grid's own accuracy at F/T rates above the joint rate.
+    tg = grid.astype(np.float64)
+    tf = np.clip(t, grid[0], grid[-1]).astype(np.float64)
+    i0 = np.clip(np.searchsorted(tg, tf, side="right") - 1, 0, max(0, grid.size - 2))
+    hh = (tg[i0 + 1] - tg[i0]) if grid.size > 1 else np.ones_like(tf)
+    u = ((tf - tg[i0]) / hh)[:, None]
+    hs = (hh * 1e-9)[:, None]
+    h00, h10, h01, h11 = (
+        2 * u**3 - 3 * u**2 + 1,
+        u**3 - 2 * u**2 + u,
+        -2 * u**3 + 3 * u**2,
+        u**3 - u**2,
+    )
+    q_ft = h00 * q_s[i0] + h10 * hs * qd_s[i0] + h01 * q_s[i0 + 1] + h11 * hs * qd_s[i0 + 1]
+    qd_ft = h00 * qd_s[i0] + h10 * hs * qdd_s[i0] + h01 * qd_s[i0 + 1] + h11 * hs * qdd_s[i0 + 1]
+    qdd_ft = (1 - u) * qdd_s[i0] + u * qdd_s[i0 + 1]
 
     # F/T samples not covered by joint data: outside its span, or inside a gap.
-    valid = (t >= tj[0]) & (t <= tj[-1])
+    # Within half a fit window of either end, q̈ comes from an off-centre fit, many times noisier:
+    # those samples are not analysed either.
+    edge_ns = (win // 2) * h * 1e9
+    valid = (t >= tj[0] + edge_ns) & (t <= tj[-1] - edge_ns)
     gaps = np.flatnonzero(np.diff(tj) > max_joint_gap_s * 1e9)
     for g in gaps:
         valid &= ~((t > tj[g]) & (t < tj[g + 1]))
@@ -139,8 +154,8 @@ def align(
     n_out = int((~valid).sum())
     if n_out and not gaps.size:
         notes.append(
-            f"joints: {n_out} F/T samples lie outside the joint data's time span and are "
-            "not analysed"
+            f"joints: {n_out} F/T samples lie outside the joint data's time span (less half the "
+            f"{derivative_window_s * 1e3:.0f} ms derivative window at each end) and are not analysed"
         )
 
     cur = None
@@ -153,6 +168,4 @@ def align(
                 cur[:, k] = np.interp(t, tc, cv[:, k])
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
-    return Aligned(
-        t, wrench_sign * w, at_ft(q_s), at_ft(qd_s), at_ft(qdd_s), valid, cur, tuple(notes)
-    )
+    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes))
