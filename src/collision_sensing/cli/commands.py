@@ -2,4 +2,4 @@
 
 from __future__ import annotations
 
-from . import info, localize, simulate, evaluate, paper, calibrate  # noqa: F401  isort: skip
+from . import info, localize, simulate, evaluate, paper, calibrate, batch  # noqa: F401  isort: skip

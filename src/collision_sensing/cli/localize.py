@@ -110,10 +110,20 @@ def localize(
     gravity: GravityOpt = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Also print the time taken "
+                                          "by each phase.")] = False,
+    plots: Annotated[Path | None, typer.Option(
+        "--plots", help="Write pictures into this folder: LOG_STEM.timeline.png and "
+        "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').")] = None,
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
     from ..process import analyse, default_output, write_outputs
+
+    if plots is not None:
+        from ..plots import require_matplotlib
+
+        require_matplotlib()
 
     opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
                     wrench_sign, gravity)
@@ -122,6 +132,12 @@ def localize(
         _, res = analyse(log, opts, say)
         say("write")
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap)
+        if plots is not None:
+            from ..batch import log_stem
+            from ..plots import write_plots
+
+            say("plot")
+            written += write_plots(res, plots, log_stem(log))
     if quiet:
         return
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
@@ -131,6 +147,9 @@ def localize(
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
                                f"({res.aligned.t_ns.size} F/T samples, "
                                f"{(res.aligned.t_ns[-1] - res.aligned.t_ns[0]) * 1e-9:.1f} s)"))
+    if verbose:
+        console.print("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in res.timings.items()),
+                      markup=False)
     for p in written:
         console.print(f"wrote {p}", markup=False)
 

@@ -1,0 +1,256 @@
+"""`cs batch`: `localize` over many logs (worker processes or a Dask cluster), with one progress
+bar, a combined events CSV and a summary CSV."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.text import Text
+
+from ..batch import BatchError, LogResult, Observer
+from .app import app
+from .localize import (
+    ConfigOpt,
+    CurrentOpt,
+    FtOpt,
+    GravityOpt,
+    JointOpt,
+    RobotOpt,
+    SignOpt,
+    SolverOpt,
+    UrdfOpt,
+    _options,
+)
+
+
+class _Rate(ProgressColumn):
+    """Logs per second (or seconds per log when slower than one a second)."""
+
+    def render(self, task):  # type: ignore[no-untyped-def]
+        speed = task.finished_speed or task.speed
+        if not speed:
+            return Text("", style="progress.data.speed")
+        text = f"{speed:.1f} logs/s" if speed >= 1 else f"{1 / speed:.1f} s/log"
+        return Text(text, style="progress.data.speed")
+
+
+class _Live(Observer):
+    """One bar for the batch and a line per running log naming its phase (terminal only)."""
+
+    def __init__(self, console: Console, verbose: bool) -> None:
+        self.console = console
+        self.verbose = verbose
+        self.progress = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            _Rate(), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+            console=console, transient=True,
+        )  # fmt: skip
+        self.bar: TaskID | None = None
+        self.running: dict[str, TaskID] = {}
+
+    def start(self, total: int, skipped: int, workers: int) -> None:
+        self.progress.start()
+        where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "nothing to do"
+        self.bar = self.progress.add_task(f"batch ({where})", total=total, completed=skipped)
+
+    def phase(self, name: str, phase: str) -> None:
+        if name not in self.running:
+            self.running[name] = self.progress.add_task(f"  {name}: {phase}", total=None)
+        else:
+            self.progress.update(self.running[name], description=f"  {name}: {phase}")
+
+    def done(self, result: LogResult) -> None:
+        if result.name in self.running:
+            self.progress.remove_task(self.running.pop(result.name))
+        if self.bar is not None:
+            self.progress.advance(self.bar)
+        _print_result(self.console, result, self.verbose, show_failed=True)
+
+    def stop(self) -> None:
+        self.progress.stop()
+
+
+class _Plain(Observer):
+    """No bars: a line per finished log with --verbose, failures and warnings otherwise."""
+
+    def __init__(self, console: Console, verbose: bool, quiet: bool) -> None:
+        self.console, self.verbose, self.quiet = console, verbose, quiet
+
+    def done(self, result: LogResult) -> None:
+        if not self.quiet:  # failures are listed at the end
+            _print_result(self.console, result, self.verbose, show_failed=self.verbose)
+
+    def stop(self) -> None:
+        pass
+
+
+def _print_result(console: Console, r: LogResult, verbose: bool, show_failed: bool) -> None:
+    if r.status == "failed":
+        if show_failed:
+            console.print(f"[red]failed[/red] {escape(r.log)}: {escape(r.reason)}", highlight=False)
+    elif verbose:
+        console.print(
+            f"[green]ok[/green]     {escape(r.log)}: {r.events} events, {r.samples} samples, "
+            f"{r.seconds:.1f} s",
+            highlight=False,
+        )
+    for w in r.warnings:
+        console.print(f"[yellow]warning:[/yellow] {escape(r.log)}: {escape(w)}", highlight=False)
+    if verbose:
+        for n in r.notes:
+            console.print(f"note: {r.log}: {n}", markup=False, highlight=False)
+
+
+@app.command()
+def batch(
+    logs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Logs and folders of logs: .mcap, ROS 1 .bag, ROS 2 bag directories, bare .db3. "
+            "Folders are searched recursively.",
+            show_default=False,
+        ),
+    ],
+    out_dir: Annotated[
+        Path,
+        typer.Option(
+            "--out-dir",
+            "-d",
+            help="Folder for the outputs: per log NAME.annotated.mcap and "
+            "NAME.events.csv (NAME: the log's stem, made unique), then events.csv (all events, with "
+            "the log column) and summary.csv (one row per log).",
+            show_default=False,
+        ),
+    ],
+    jobs: Annotated[
+        int | None,
+        typer.Option("--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+    ] = None,
+    glob: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--glob",
+            help="In folders, take the files and bag directories whose name matches this "
+            "pattern (repeatable; a pattern with '/' matches the path below the folder). Default: "
+            "*.mcap, *.bag, *.db3 and every ROS 2 bag directory, not *.annotated.mcap.",
+        ),
+    ] = None,
+    skip_existing: Annotated[
+        bool,
+        typer.Option(
+            "--skip-existing",
+            help="Skip logs whose outputs are already in --out-dir (resume an interrupted batch).",
+        ),
+    ] = False,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Run on a Dask distributed cluster at this address "
+            "(tcp://HOST:PORT; extra 'cluster'); its workers must see the same paths.",
+        ),
+    ] = None,
+    plots: Annotated[
+        bool,
+        typer.Option(
+            "--plots",
+            help="Also write NAME.timeline.png and NAME.event<k>.png per log (extra 'plot').",
+        ),
+    ] = False,
+    urdf: UrdfOpt = None,
+    robot: RobotOpt = None,
+    config: ConfigOpt = None,
+    ft_topic: FtOpt = None,
+    joint_topic: JointOpt = None,
+    current_topic: CurrentOpt = None,
+    solver: SolverOpt = None,
+    wrench_sign: SignOpt = None,
+    gravity: GravityOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="A line per log, with the pipeline's notes.")
+    ] = False,
+) -> None:
+    """Find, isolate and localise the collisions in many logs at once. Exit status 1 if any log
+    failed (each is listed with its reason; the others are still processed); Ctrl-C stops cleanly
+    (rerun with --skip-existing to finish)."""
+    from ..batch import find_logs, run_batch
+
+    if quiet and verbose:
+        raise typer.BadParameter("give --quiet or --verbose, not both")
+    opts = _options(
+        urdf, robot, config, ft_topic, joint_topic, current_topic, solver, wrench_sign, gravity
+    )
+    if plots:
+        from ..plots import require_matplotlib
+
+        require_matplotlib()
+    found = find_logs(logs, glob or (), exclude=[out_dir])
+    if not found:
+        raise BatchError(
+            f"no logs found in {', '.join(map(str, logs))} (looked for "
+            f"{', '.join(glob) if glob else '*.mcap, *.bag, *.db3, ROS 2 bag folders'})."
+        )
+    err = Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
+    live = sys.stderr.isatty() and not quiet
+    obs: _Live | _Plain = _Live(err, verbose) if live else _Plain(err, verbose, quiet)
+    t0 = time.perf_counter()
+    try:
+        report = run_batch(
+            found,
+            out_dir,
+            opts,
+            jobs=jobs,
+            scheduler=scheduler,
+            skip_existing=skip_existing,
+            plots=plots,
+            observer=obs,
+        )
+    finally:
+        obs.stop()
+    out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    n_ok = len(report.results) - len(report.failed) - len(report.skipped)
+    if report.interrupted:
+        err.print(
+            f"interrupted: {len(report.results)} of {report.total} logs finished "
+            f"({n_ok} ok, {len(report.failed)} failed); no partial outputs are left. "
+            "Rerun with --skip-existing to finish.",
+            markup=False,
+        )
+    elif not quiet:
+        out.print(
+            f"batch: {report.total} logs: {n_ok} ok, {len(report.failed)} failed, "
+            f"{len(report.skipped)} skipped; {report.events} events; "
+            f"{time.perf_counter() - t0:.1f} s",
+            markup=False,
+        )
+    if report.failed and not report.interrupted:
+        err.print(
+            f"{len(report.failed)} log{'s' if len(report.failed) != 1 else ''} failed:",
+            markup=False,
+        )
+        for r in report.failed:
+            err.print(f"  {r.log}: {r.reason}", markup=False)
+    if not quiet:
+        for p in report.written:
+            out.print(f"wrote {p}", markup=False)
+    if report.interrupted:
+        raise typer.Exit(130)
+    if report.failed:
+        raise typer.Exit(1)
