@@ -600,7 +600,7 @@ def _run_dask(
             )
             by_key[f.key] = it
             futs.append(f)
-        for f in as_completed(futs):
+        for f in as_completed(futs, loop=client.loop):
             it = by_key[f.key]
             try:
                 r = f.result()
