@@ -300,3 +300,27 @@ def test_batch_plots_one_per_log_and_event(tmp_path):
         assert sorted(p.name for p in out.glob(f"{name}.event*.png")) == sorted(
             f"{name}.event{k}.png" for k in range(1, n + 1)
         )
+
+
+def crash_on_boom(path, name, out_dir, opts, plots=False, log=None):
+    """A stand-in for process_log whose worker dies (as on a segfault) on logs named boom*."""
+    from collision_sensing.batch import _say, process_log
+
+    _say(name, "read")
+    if name.startswith("boom"):
+        os._exit(70)
+    return process_log(path, name, out_dir, opts, plots, log)
+
+
+def test_a_crashing_worker_costs_one_log(tmp_path):
+    from collision_sensing.batch import LogResult, Observer, _Item, _run_local
+    from collision_sensing.process import Options
+
+    src = REPO / "sample_logs"
+    logs = [src / "paper_static.mcap", src / "paper_async.bag", src / "paper_moving_ros2"]
+    items = [_Item(p, n, str(p)) for p, n in zip(logs, ["a", "boom", "c"], strict=True)]
+    results: dict[str, LogResult] = {}
+    _run_local(items, tmp_path, Options(), False, 2, results, Observer(), task=crash_on_boom)
+    assert results["boom"].status == "failed" and "worker process died" in results["boom"].reason
+    assert results["a"].status == "ok" and results["c"].status == "ok"
+    assert results["a"].events == 4 and results["c"].events == 2

@@ -17,7 +17,6 @@ import io
 import math
 import multiprocessing as mp
 import os
-import queue
 import signal
 import tempfile
 import time
@@ -44,8 +43,6 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 EVENTS_NAME = "events.csv"
 SUMMARY_NAME = "summary.csv"
-#: A log whose worker process died this many times is reported failed instead of retried.
-MAX_CRASHES = 2
 
 
 class BatchError(CollisionSensingError):
@@ -247,8 +244,8 @@ def _init_worker(phases: Any, threads: int) -> None:
 
 def _say(name: str, phase: str) -> None:
     if _PHASES is not None:
-        with contextlib.suppress(queue.Full, OSError, ValueError):  # progress is best effort
-            _PHASES.put_nowait((name, phase))
+        with contextlib.suppress(Exception):  # progress is best effort, never a log's failure
+            _PHASES.put((name, phase))
 
 
 def process_log(
@@ -472,76 +469,103 @@ def _run_local(
     workers: int,
     results: dict[str, LogResult],
     obs: Observer,
+    task: Any = None,
 ) -> None:
+    """Run the logs in a process pool; when a worker dies (a crash in native code), the logs that
+    were running become suspects and are rerun one at a time, so the crash is pinned on one log,
+    which is reported failed, and every other log still gets its result."""
+    task = task or process_log  # tests pass a stand-in that crashes its worker
     ctx = _mp_context()
-    phases = ctx.Queue()
-    threads = max(1, default_jobs() // workers)
-    crashes: Counter[str] = Counter()
-    remaining = list(todo)
+    # SimpleQueue: a put is written to the pipe at once, so a log's "read" message survives its
+    # worker's crash (that is how a crash is pinned on the logs that were running).
+    phases = ctx.SimpleQueue()
+    suspects: set[str] = set()
     try:
-        while remaining:
-            started: set[str] = set()
-            ex = ProcessPoolExecutor(
-                max_workers=min(workers, len(remaining)),
-                mp_context=ctx,
-                initializer=_init_worker,
-                initargs=(phases, threads),
+        while True:
+            remaining = [it for it in todo if it.name not in results]
+            if not remaining:
+                return
+            alone = [it for it in remaining if it.name in suspects]
+            batch = alone or remaining
+            n = 1 if alone else min(workers, len(remaining))
+            threads = max(1, default_jobs() // n)
+            broken, started = _pool_round(
+                ctx, phases, batch, n, threads, task, out_dir, opts, plots, results, obs
             )
-            futs: dict[Future[LogResult], _Item] = {
-                ex.submit(process_log, str(it.path), it.name, str(out_dir), opts, plots, it.log): it
-                for it in remaining
-            }
-            pending = set(futs)
-            broken = False
-            try:
-                while pending:
-                    done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-                    _drain(phases, obs, started)
-                    for f in done:
-                        it = futs[f]
-                        try:
-                            r = f.result()
-                        except BrokenProcessPool:
-                            broken = True
-                            continue
-                        results[it.name] = r
-                        obs.done(r)
-            except BaseException:
-                _stop_pool(ex)
-                raise
-            ex.shutdown(wait=True)
-            remaining = [it for it in remaining if it.name not in results]
             if not broken:
-                break
-            # A worker died (a crash in native code): the logs it may have been on get one more
-            # try in a fresh pool; one that keeps killing its worker is reported failed.
-            for it in remaining:
-                if it.name in started:
-                    crashes[it.name] += 1
-                if crashes[it.name] >= MAX_CRASHES:
-                    r = LogResult(
-                        it.log,
-                        it.name,
-                        status="failed",
-                        reason="the worker process "
-                        "died while processing it (a crash in a native library?)",
-                    )
-                    results[it.name] = r
-                    obs.done(r)
-            remaining = [it for it in remaining if it.name not in results]
+                continue
+            running = [it for it in batch if it.name not in results and it.name in started]
+            if alone:  # one worker: the log it was on is the one that kills it
+                culprit = (
+                    running[0] if running else next(it for it in batch if it.name not in results)
+                )
+                r = LogResult(
+                    culprit.log,
+                    culprit.name,
+                    status="failed",
+                    reason="the worker process died while processing it (a crash "
+                    "in a native library?)",
+                )
+                results[culprit.name] = r
+                obs.done(r)
+            else:
+                suspects |= {it.name for it in (running or batch) if it.name not in results}
     finally:
         phases.close()
-        phases.cancel_join_thread()
+
+
+def _pool_round(
+    ctx: Any,
+    phases: Any,
+    batch: list[_Item],
+    n: int,
+    threads: int,
+    task: Any,
+    out_dir: Path,
+    opts: Options,
+    plots: bool,
+    results: dict[str, LogResult],
+    obs: Observer,
+) -> tuple[bool, set[str]]:
+    """One process pool over `batch`: (whether a worker died, the logs that started)."""
+    started: set[str] = set()
+    ex = ProcessPoolExecutor(
+        max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(phases, threads)
+    )
+    futs: dict[Future[LogResult], _Item] = {
+        ex.submit(task, str(it.path), it.name, str(out_dir), opts, plots, it.log): it
+        for it in batch
+    }
+    pending = set(futs)
+    broken = False
+    try:
+        while pending:
+            done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            _drain(phases, obs, started)
+            for f in done:
+                try:
+                    r = f.result()
+                except BrokenProcessPool:
+                    broken = True
+                    continue
+                results[futs[f].name] = r
+                obs.done(r)
+    except BaseException:
+        _stop_pool(ex)
+        raise
+    ex.shutdown(wait=True)
+    _drain(phases, obs, started)
+    return broken, started
 
 
 def _drain(phases: Any, obs: Observer, started: set[str]) -> None:
-    while True:
-        try:
-            name, phase = phases.get_nowait()
-        except (queue.Empty, OSError, ValueError, EOFError):
-            return
-        started.add(name)
-        obs.phase(name, phase)
+    try:
+        while not phases.empty():
+            name, phase = phases.get()
+            started.add(name)
+            obs.phase(name, phase)
+    except (OSError, EOFError, ValueError):  # progress is best effort
+        return
 
 
 def _stop_pool(ex: ProcessPoolExecutor) -> None:
