@@ -25,8 +25,9 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 def _cs(*args: str) -> None:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    r = subprocess.run([sys.executable, "-m", "collision_sensing", *args], env=env,
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "collision_sensing", *args], env=env, capture_output=True, text=True
+    )
     if r.returncode != 0:
         raise SystemExit(f"cs {' '.join(args)} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
 
@@ -44,10 +45,20 @@ def main() -> None:
     src = tmp / "moving60.mcap"
     if not src.exists():
         t0 = time.perf_counter()
-        _cs("simulate", str(src), "--scenario", "moving", "--duration", f"{args.seconds:g}",
-            "--seed", "7")
-        print(f"simulated {args.seconds:g} s in {time.perf_counter() - t0:.1f} s "
-              f"({src.stat().st_size / 1e6:.1f} MB)")
+        _cs(
+            "simulate",
+            str(src),
+            "--scenario",
+            "moving",
+            "--duration",
+            f"{args.seconds:g}",
+            "--seed",
+            "7",
+        )
+        print(
+            f"simulated {args.seconds:g} s in {time.perf_counter() - t0:.1f} s "
+            f"({src.stat().st_size / 1e6:.1f} MB)"
+        )
     for k in range(args.copies):
         dst = logs / f"copy{k:02d}.mcap"
         if not dst.exists():
@@ -59,15 +70,26 @@ def main() -> None:
         out = tmp / f"out_j{jobs}"
         shutil.rmtree(out, ignore_errors=True)
         t0 = time.perf_counter()
-        _cs("batch", str(logs), "--out-dir", str(out), "--jobs", str(jobs), "--config",
-            str(config), "--quiet")
+        _cs(
+            "batch",
+            str(logs),
+            "--out-dir",
+            str(out),
+            "--jobs",
+            str(jobs),
+            "--config",
+            str(config),
+            "--quiet",
+        )
         rows.append((jobs, time.perf_counter() - t0, out))
     ref_t = rows[0][1]
     same = (rows[0][2] / "events.csv").read_bytes() == (rows[1][2] / "events.csv").read_bytes()
     n_events = len((rows[0][2] / "events.csv").read_text().splitlines()) - 1
     recorded = args.copies * args.seconds
-    print(f"\ncs batch over {args.copies} copies of a {args.seconds:g} s log "
-          f"({recorded:g} s of recording, {n_events} events), {os.cpu_count()} CPUs")
+    print(
+        f"\ncs batch over {args.copies} copies of a {args.seconds:g} s log "
+        f"({recorded:g} s of recording, {n_events} events), {os.cpu_count()} CPUs"
+    )
     print(f"{'jobs':>5} {'wall [s]':>9} {'s / log':>8} {'x real time':>12} {'speed-up':>9}")
     for jobs, t, _ in rows:
         print(f"{jobs:>5} {t:9.1f} {t / args.copies:8.2f} {recorded / t:12.0f} {ref_t / t:9.2f}")

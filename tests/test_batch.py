@@ -110,6 +110,7 @@ def test_batch_reports_failures_and_matches_single_runs(logs_dir, local_run, tmp
         assert "\n" not in failed[name]
         assert f"{d / name}: " in text and why in text  # listed by name and reason
     assert "2 logs failed" in text
+    assert "\x1b[" not in text  # not a terminal: no bars, no colour
     assert "20 ok, 2 failed" in text
     # every log found once, each format seen; samples and durations as simulated
     ok = [r for r in rows if r["status"] == "ok"]
@@ -324,3 +325,48 @@ def test_a_crashing_worker_costs_one_log(tmp_path):
     assert results["boom"].status == "failed" and "worker process died" in results["boom"].reason
     assert results["a"].status == "ok" and results["c"].status == "ok"
     assert results["a"].events == 4 and results["c"].events == 2
+
+
+def test_progress_bar_on_a_terminal_only(tmp_path):
+    """On a terminal (a pty here) the batch bar and the running logs' phases show; the piped runs
+    of the other tests carry no escape codes."""
+    import pty
+
+    src = REPO / "sample_logs"
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "collision_sensing",
+            "batch",
+            str(src / "paper_static.mcap"),
+            str(src / "paper_moving.mcap"),
+            "--out-dir",
+            str(tmp_path / "o"),
+            "--jobs",
+            "2",
+        ],
+        env={**_env(), "COLUMNS": "120", "TERM": "xterm"},
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=slave,
+    )
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    so, _ = proc.communicate(timeout=120)
+    os.close(master)
+    tty = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, tty
+    assert "batch (2 workers)" in tty and "\x1b[" in tty  # the bar, drawn with escape codes
+    assert "paper_static: " in tty or "paper_moving: " in tty  # a running log's phase line
+    assert b"\x1b[" not in so  # stdout is a pipe: plain text
+    assert b"batch: 2 logs: 2 ok, 0 failed, 0 skipped" in so

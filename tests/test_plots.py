@@ -25,8 +25,9 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def static_result():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return analyse(SAMPLES / "paper_static.mcap",
-                       Options(config=str(SAMPLES / "paper_static.toml")))[1]
+        return analyse(
+            SAMPLES / "paper_static.mcap", Options(config=str(SAMPLES / "paper_static.toml"))
+        )[1]
 
 
 def _share(img: np.ndarray, rgb: tuple[float, float, float], tol: float = 0.08) -> float:
@@ -37,7 +38,8 @@ def test_timeline_and_event_pngs_render_at_their_size(static_result, tmp_path):
     written = plots.write_plots(static_result, tmp_path, "paper_static")
     names = [p.name for p in written]
     assert names == ["paper_static.timeline.png"] + [
-        f"paper_static.event{k}.png" for k in range(1, 5)]
+        f"paper_static.event{k}.png" for k in range(1, 5)
+    ]
     tl = mpimg.imread(tmp_path / "paper_static.timeline.png")
     w, h = (round(v * plots.DPI) for v in plots.TIMELINE_SIZE_IN)
     assert tl.shape == (h, w, 4)
@@ -45,7 +47,8 @@ def test_timeline_and_event_pngs_render_at_their_size(static_result, tmp_path):
     # the event shading (tab:orange at alpha 0.25 on white) covers about the events' share of time
     res = static_result
     frac_time = sum(e.t_end_ns - e.t_onset_ns for e in res.events) / (
-        res.aligned.t_ns[-1] - res.aligned.t_ns[0])
+        res.aligned.t_ns[-1] - res.aligned.t_ns[0]
+    )
     shade = (1 - 0.25) * np.ones(3) + 0.25 * np.array([1.0, 0.498, 0.055])
     cover = _share(tl, tuple(shade), 0.03)
     assert 0.3 * frac_time * 0.75 < cover < frac_time  # three axes fill ~3/4 of the figure
@@ -95,26 +98,40 @@ def test_envelope_keeps_every_extreme_in_time_order():
     assert (np.diff(te) >= 0).all()
     per = t.size // 500
     for b in (0, 137, 499):
-        seg = y[b * per:(b + 1) * per]
-        assert {seg.min(), seg.max()} == set(ye[2 * b:2 * b + 2])
+        seg = y[b * per : (b + 1) * per]
+        assert {seg.min(), seg.max()} == set(ye[2 * b : 2 * b + 2])
     small_t, small_y = plots.envelope(t[:100], y[:100], bins=500)
     assert np.array_equal(small_t, t[:100]) and np.array_equal(small_y, y[:100])
 
 
 def test_localize_plots_option_and_readme_embeds_one_of_each(tmp_path):
-    code, so, se = cs("localize", str(SAMPLES / "paper_static.mcap"), "-o",
-                      str(tmp_path / "a.mcap"), "--plots", str(tmp_path / "plots"), "--config",
-                      str(SAMPLES / "paper_static.toml"))
+    code, so, se = cs(
+        "localize",
+        str(SAMPLES / "paper_static.mcap"),
+        "-o",
+        str(tmp_path / "a.mcap"),
+        "--plots",
+        str(tmp_path / "plots"),
+        "--config",
+        str(SAMPLES / "paper_static.toml"),
+    )
     assert code == 0, so + se
     pngs = sorted(p.name for p in (tmp_path / "plots").glob("*.png"))
-    assert pngs == ["paper_static.event1.png", "paper_static.event2.png",
-                    "paper_static.event3.png", "paper_static.event4.png",
-                    "paper_static.timeline.png"]
+    assert pngs == [
+        "paper_static.event1.png",
+        "paper_static.event2.png",
+        "paper_static.event3.png",
+        "paper_static.event4.png",
+        "paper_static.timeline.png",
+    ]
     assert "wrote" in so and "paper_static.timeline.png" in so
     text = README.read_text()
     root = README.parent
-    embedded = [line.split("](", 1)[1].split(")", 1)[0] for line in text.splitlines()
-                if line.startswith("![")]
+    embedded = [
+        line.split("](", 1)[1].split(")", 1)[0]
+        for line in text.splitlines()
+        if line.startswith("![")
+    ]
     timeline = [p for p in embedded if p.endswith(".timeline.png")]
     event = [p for p in embedded if ".event" in p and p.endswith(".png")]
     assert timeline and event

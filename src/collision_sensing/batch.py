@@ -237,7 +237,7 @@ def _init_worker(phases: Any, threads: int) -> None:
     try:
         import numba
 
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(max(1, min(threads, getattr(numba.config, "NUMBA_NUM_THREADS", 1))))
     except ImportError:  # pragma: no cover - numba is a dependency; the numpy path needs nothing
         pass
 
@@ -532,13 +532,12 @@ def _pool_round(
     ex = ProcessPoolExecutor(
         max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(phases, threads)
     )
-    futs: dict[Future[LogResult], _Item] = {
-        ex.submit(task, str(it.path), it.name, str(out_dir), opts, plots, it.log): it
-        for it in batch
-    }
-    pending = set(futs)
+    futs: dict[Future[LogResult], _Item] = {}
     broken = False
     try:
+        for it in batch:
+            futs[ex.submit(task, str(it.path), it.name, str(out_dir), opts, plots, it.log)] = it
+        pending = set(futs)
         while pending:
             done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
             _drain(phases, obs, started)
@@ -592,13 +591,14 @@ def _run_dask(
     obs: Observer,
 ) -> None:
     try:
-        from dask.distributed import Client, as_completed
+        import dask.distributed
     except ImportError as err:
         raise BatchError(
             "--scheduler needs Dask distributed: pip install 'collision-sensing[cluster]'."
         ) from err
     try:
-        client = Client(scheduler, timeout=30, set_as_default=False)
+        dd: Any = dask.distributed  # untyped: keep mypy's strictness to our own code
+        client = dd.Client(scheduler, timeout=30, set_as_default=False)
     except (OSError, TimeoutError) as err:
         raise BatchError(
             f"Could not connect to the Dask scheduler at {scheduler}: {err}; check "
@@ -624,7 +624,7 @@ def _run_dask(
             )
             by_key[f.key] = it
             futs.append(f)
-        for f in as_completed(futs, loop=client.loop):
+        for f in dd.as_completed(futs, loop=client.loop):
             it = by_key[f.key]
             try:
                 r = f.result()

@@ -56,7 +56,7 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int = MAX_BINS) -> tuple[np.nda
     m = per * bins
     tb = t[:m].reshape(bins, per)
     yb = np.where(np.isfinite(y[:m]), y[:m], np.nan).reshape(bins, per)
-    ok = np.isfinite(yb).any(axis=1)
+    ok = np.asarray(np.isfinite(yb).any(axis=1))
     imin = np.nanargmin(np.where(ok[:, None], yb, 0.0), axis=1)
     imax = np.nanargmax(np.where(ok[:, None], yb, 0.0), axis=1)
     first = np.minimum(imin, imax)

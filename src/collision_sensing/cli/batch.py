@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group
+from rich.live import Live
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
@@ -19,7 +20,6 @@ from rich.progress import (
     TaskID,
     TextColumn,
     TimeElapsedColumn,
-    TimeRemainingColumn,
 )
 from rich.text import Text
 
@@ -39,51 +39,79 @@ from .localize import (
 )
 
 
+def _rate(task) -> float | None:  # type: ignore[no-untyped-def]
+    """Logs finished per second in this run (the skipped ones left out), over the whole run:
+    steadier than a sliding window when workers finish together."""
+    done = task.completed - task.fields.get("skipped", 0)
+    return done / task.elapsed if task.elapsed and done > 0 else None
+
+
 class _Rate(ProgressColumn):
     """Logs per second (or seconds per log when slower than one a second)."""
 
     def render(self, task):  # type: ignore[no-untyped-def]
-        speed = task.finished_speed or task.speed
+        speed = _rate(task)
         if not speed:
             return Text("", style="progress.data.speed")
         text = f"{speed:.1f} logs/s" if speed >= 1 else f"{1 / speed:.1f} s/log"
         return Text(text, style="progress.data.speed")
 
 
+class _Eta(ProgressColumn):
+    """Time left at the run's rate so far."""
+
+    def render(self, task):  # type: ignore[no-untyped-def]
+        speed = _rate(task)
+        if not speed or task.total is None:
+            return Text("eta -:--:--", style="progress.remaining")
+        left = round((task.total - task.completed) / speed)
+        return Text(
+            f"eta {left // 3600}:{left // 60 % 60:02d}:{left % 60:02d}", style="progress.remaining"
+        )
+
+
 class _Live(Observer):
-    """One bar for the batch and a line per running log naming its phase (terminal only)."""
+    """One bar for the batch and, below it, a line per running log naming its phase (terminal
+    only)."""
 
     def __init__(self, console: Console, verbose: bool) -> None:
         self.console = console
         self.verbose = verbose
-        self.progress = Progress(
+        self.bars = Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-            _Rate(), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
-            console=console, transient=True,
+            _Rate(), TimeElapsedColumn(), _Eta(), console=console,
         )  # fmt: skip
+        self.phases = Progress(
+            TextColumn("  {task.description}"), TimeElapsedColumn(), console=console
+        )
+        self.live = Live(
+            Group(self.bars, self.phases), console=console, transient=True, refresh_per_second=8
+        )
         self.bar: TaskID | None = None
         self.running: dict[str, TaskID] = {}
 
     def start(self, total: int, skipped: int, workers: int) -> None:
-        self.progress.start()
+        self.live.start()
         where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "nothing to do"
-        self.bar = self.progress.add_task(f"batch ({where})", total=total, completed=skipped)
+        self.bar = self.bars.add_task(
+            f"batch ({where})", total=total, completed=skipped, skipped=skipped
+        )
 
     def phase(self, name: str, phase: str) -> None:
         if name not in self.running:
-            self.running[name] = self.progress.add_task(f"  {name}: {phase}", total=None)
+            self.running[name] = self.phases.add_task(f"{name}: {phase}", total=None)
         else:
-            self.progress.update(self.running[name], description=f"  {name}: {phase}")
+            self.phases.update(self.running[name], description=f"{name}: {phase}")
 
     def done(self, result: LogResult) -> None:
         if result.name in self.running:
-            self.progress.remove_task(self.running.pop(result.name))
+            self.phases.remove_task(self.running.pop(result.name))
         if self.bar is not None:
-            self.progress.advance(self.bar)
+            self.bars.advance(self.bar)
         _print_result(self.console, result, self.verbose, show_failed=True)
 
     def stop(self) -> None:
-        self.progress.stop()
+        self.live.stop()
 
 
 class _Plain(Observer):
