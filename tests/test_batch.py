@@ -195,6 +195,7 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,
     )
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and proc.poll() is None:
@@ -202,7 +203,7 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the batch finished before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C: to the whole process group, workers too
     so, se = proc.communicate(timeout=60)
     assert proc.returncode == 130, so + se
     assert "interrupted" in se and "--skip-existing" in se

@@ -19,11 +19,12 @@ import multiprocessing as mp
 import os
 import signal
 import tempfile
+import threading
 import time
 import uuid
 import warnings
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -419,11 +420,15 @@ def run_batch(
             _run_local(todo, out_dir, opts, plots, workers, results, obs)
     except KeyboardInterrupt:
         interrupted = True
-        _remove_partial(out_dir, [it for it in todo if it.name not in results], t_start, plots)
     ordered = [results[it.name] for it in items if it.name in results]
     report = BatchReport(ordered, len(items), out_dir, interrupted)
-    if not interrupted:
-        report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
+    if interrupted:
+        with _no_interrupts():
+            unfinished = [it for it in todo if it.name not in results]
+            _remove_partial(out_dir, unfinished, t_start, plots)
+            report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
+        return report
+    report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
     report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
     return report
 
@@ -550,7 +555,8 @@ def _pool_round(
                 results[futs[f].name] = r
                 obs.done(r)
     except BaseException:
-        _stop_pool(ex)
+        with _no_interrupts():
+            _stop_pool(ex)
         raise
     ex.shutdown(wait=True)
     _drain(phases, obs, started)
@@ -565,6 +571,19 @@ def _drain(phases: Any, obs: Observer, started: set[str]) -> None:
             obs.phase(name, phase)
     except (OSError, EOFError, ValueError):  # progress is best effort
         return
+
+
+@contextlib.contextmanager
+def _no_interrupts() -> Iterator[None]:
+    """Hold off a second Ctrl-C while the first one is being cleaned up after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _stop_pool(ex: ProcessPoolExecutor) -> None:
