@@ -413,6 +413,7 @@ def run_batch(
     obs.start(len(items), len(results), workers)
     t_start = time.time()
     interrupted = False
+    restore = _term_as_interrupt()
     try:
         if todo and scheduler:
             _run_dask(todo, out_dir, opts, plots, scheduler, results, obs)
@@ -420,6 +421,8 @@ def run_batch(
             _run_local(todo, out_dir, opts, plots, workers, results, obs)
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        restore()
     ordered = [results[it.name] for it in items if it.name in results]
     report = BatchReport(ordered, len(items), out_dir, interrupted)
     if interrupted:
@@ -431,6 +434,18 @@ def run_batch(
     report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
     report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
     return report
+
+
+def _term_as_interrupt() -> Any:
+    """SIGTERM (a job scheduler stopping the batch) stops it as Ctrl-C does; returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def _raise(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _raise)
+    return lambda: signal.signal(signal.SIGTERM, old)
 
 
 def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogResult:
