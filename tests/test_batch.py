@@ -293,8 +293,10 @@ def test_batch_plots_one_per_log_and_event(tmp_path):
         "--plots",
         "--config",
         str(src / "paper_static.toml"),
+        "--verbose",
     )
     assert code == 0, so + se
+    assert f"ok     {src / 'paper_static.mcap'}: 4 events, 6000 samples" in se
     for name in ("paper_static", "paper_async"):
         n = len(_rows(out / f"{name}.events.csv"))
         assert n == len(_rows(src / f"{name}.truth.csv"))

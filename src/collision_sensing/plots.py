@@ -228,7 +228,7 @@ def event_figure(res: Result, ev: Event, title: str) -> Any:
     amb = " (ambiguous: " + ", ".join(ev.candidates) + ")" if ev.ambiguous else ""
     fig.suptitle(
         f"{title} event {ev.event}: {ev.link}{amb}\nt = {t_rel:.3f} s, |F| = {fn:.1f} N, "
-        f"±{ev.point_std_mm:.1f} mm, frame {ev.frame}",
+        f"±{ev.point_std_mm:.2f} mm, frame {ev.frame}",
         fontsize=10,
     )
     fig.subplots_adjust(left=0.0, right=0.95, top=0.9, bottom=0.03)
