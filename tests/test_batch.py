@@ -278,6 +278,18 @@ def test_find_logs_and_unique_names(tmp_path):
         "batch", str(tmp_path / "run"), "--glob", "*.xyz", "--out-dir", str(tmp_path / "o")
     )
     assert code == 1 and "no logs found" in se
+    # --quiet: nothing on stdout, the failures (these files are not logs) on stderr; an earlier
+    # run's outputs of a log that fails now are removed, another log's are not
+    q = tmp_path / "q"
+    q.mkdir()
+    stale = [q / "bag1.annotated.mcap", q / "bag1.events.csv", q / "bag1.event1.png"]
+    other = q / "bag1.x.event1.png"
+    for p in [*stale, other]:
+        p.write_bytes(b"old")
+    code, so, se = cs("batch", str(tmp_path / "run"), "--out-dir", str(q), "-q")
+    assert code == 1 and so == ""
+    assert "2 logs failed" in se and "bag1" in se and "loose.db3" in se
+    assert not any(p.exists() for p in stale) and other.exists()
 
 
 def test_batch_plots_one_per_log_and_event(tmp_path):

@@ -17,6 +17,7 @@ import io
 import math
 import multiprocessing as mp
 import os
+import re
 import signal
 import tempfile
 import threading
@@ -428,9 +429,11 @@ def run_batch(
     if interrupted:
         with _no_interrupts():
             unfinished = [it for it in todo if it.name not in results]
-            _remove_partial(out_dir, unfinished, t_start, plots)
+            _remove_partial(out_dir, unfinished, t_start)
             report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
         return report
+    for r in report.failed:  # an earlier run's outputs of a log that fails now are stale
+        _remove(log_files(out_dir, r.name))
     report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
     report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
     return report
@@ -679,21 +682,28 @@ def _run_dask(
         client.close()
 
 
-def _remove_partial(out_dir: Path, unfinished: list[_Item], since: float, plots: bool) -> None:
+def log_files(out_dir: Path, name: str) -> list[Path]:
+    """Every output of the log `name` present in out_dir (MCAP, events CSV, PNGs)."""
+    outs = outputs_for(out_dir, name, True)
+    event_png = re.compile(rf"{re.escape(name)}\.event\d+\.png")
+    pngs = [
+        p for p in out_dir.glob(f"{glob.escape(name)}.event*.png") if event_png.fullmatch(p.name)
+    ]
+    return [p for p in (outs.mcap, outs.events_csv, outs.timeline_png) if p and p.is_file()] + pngs
+
+
+def _remove(paths: Iterable[Path], since: float = -math.inf) -> None:
+    for p in paths:
+        with contextlib.suppress(OSError):
+            if p.stat().st_mtime >= since:
+                p.unlink()
+
+
+def _remove_partial(out_dir: Path, unfinished: list[_Item], since: float) -> None:
     """After an interrupt: temporary files, and outputs this run wrote for unfinished logs."""
-    for tmp in out_dir.glob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+    _remove(out_dir.glob(".*.tmp"))
     for it in unfinished:
-        outs = outputs_for(out_dir, it.name, plots)
-        cands = [outs.mcap, outs.events_csv]
-        if plots:
-            cands += [Path(p) for p in glob.glob(str(out_dir / f"{glob.escape(it.name)}.*.png"))]
-        for p in cands:
-            try:
-                if p.is_file() and p.stat().st_mtime >= since:
-                    p.unlink()
-            except OSError:
-                pass
+        _remove(log_files(out_dir, it.name), since)
 
 
 # ---------------------------------------------------------------------------------------------
