@@ -139,3 +139,15 @@ def test_localize_plots_option_and_readme_embeds_one_of_each(tmp_path):
         p = root / rel
         assert p.is_file() and 10_000 < p.stat().st_size <= 150_000
         assert mpimg.imread(p).shape[2] == 4
+
+
+def test_plots_and_batch_import_matplotlib_and_dask_only_when_used():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, collision_sensing.plots, collision_sensing.batch, collision_sensing.cli.batch; "
+        "print(','.join(m for m in ('matplotlib', 'dask', 'distributed') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
