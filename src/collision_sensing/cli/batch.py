@@ -74,9 +74,10 @@ class _Live(Observer):
     """One bar for the batch and, below it, a line per running log naming its phase (terminal
     only)."""
 
-    def __init__(self, console: Console, verbose: bool) -> None:
+    def __init__(self, console: Console, verbose: bool, scheduler: str | None = None) -> None:
         self.console = console
         self.verbose = verbose
+        self.scheduler = scheduler
         self.bars = Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
             _Rate(), TimeElapsedColumn(), _Eta(), console=console,
@@ -93,6 +94,8 @@ class _Live(Observer):
     def start(self, total: int, skipped: int, workers: int) -> None:
         self.live.start()
         where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "nothing to do"
+        if workers and self.scheduler:
+            where = f"Dask at {self.scheduler}"
         self.bar = self.bars.add_task(
             f"batch ({where})", total=total, completed=skipped, skipped=skipped
         )
@@ -237,7 +240,7 @@ def batch(
         )
     err = Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
     live = sys.stderr.isatty() and not quiet
-    obs: _Live | _Plain = _Live(err, verbose) if live else _Plain(err, verbose, quiet)
+    obs: _Live | _Plain = _Live(err, verbose, scheduler) if live else _Plain(err, verbose, quiet)
     t0 = time.perf_counter()
     try:
         report = run_batch(
