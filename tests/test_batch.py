@@ -206,14 +206,14 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C: to the whole process group, workers too
     so, se = proc.communicate(timeout=60)
     assert proc.returncode == 130, so + se
-    assert "interrupted" in se and "--skip-existing" in se
+    assert "interrupted" in se and "--skip-existing" in se, so + se
 
     files = sorted(p.name for p in out.iterdir())
     assert not [f for f in files if f.endswith(".tmp") or f.startswith(".")], files
-    assert "events.csv" not in files
+    assert "events.csv" not in files, files
     done = {f.removesuffix(".events.csv") for f in files if f.endswith(".events.csv")}
     mcaps = {f.removesuffix(".annotated.mcap") for f in files if f.endswith(".annotated.mcap")}
-    assert done == mcaps and 4 <= len(done) < 20  # outputs come in complete pairs
+    assert done == mcaps and 4 <= len(done) < 20, (files, se)  # outputs in complete pairs
     for name in done:  # and each is complete: the same bytes as the uninterrupted run
         assert (out / f"{name}.events.csv").read_bytes() == (
             ref / f"{name}.events.csv"
@@ -222,15 +222,15 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
             ref / f"{name}.annotated.mcap"
         ).stat().st_size
     summary = _rows(out / "summary.csv")
-    assert {r["name"] for r in summary if r["status"] == "ok"} == done
+    assert {r["name"] for r in summary if r["status"] == "ok"} == done, (summary, files)
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
 
     code, so, se = cs("batch", str(d), "--out-dir", str(out), "--jobs", "2", "--skip-existing")
     assert code == 1, so + se
     rows = _rows(out / "summary.csv")
     skipped = {r["name"] for r in rows if r["status"] == "skipped"}
-    assert skipped == done
-    assert f"{20 - len(done)} ok, 2 failed, {len(done)} skipped" in so
+    assert skipped == done, rows
+    assert f"{20 - len(done)} ok, 2 failed, {len(done)} skipped" in so, so + se
     for name in done:  # not redone
         for f in (f"{name}.events.csv", f"{name}.annotated.mcap"):
             assert (out / f).stat().st_mtime_ns == mtimes[f]
