@@ -32,9 +32,15 @@ def test_readme_lists_every_sample_log() -> None:
     cmds = _commands()
     assert len(cmds) == 6
     outs = {Path(c[1]).name for c in cmds}
-    on_disk = {p.name for p in SAMPLES.iterdir() if p.suffix in (".mcap", ".bag") or p.is_dir()}
+    # `cs localize` writes LOG.annotated.mcap beside its input (the README's first command does so
+    # here): those are outputs, not sample logs.
+    def shipped(p: Path) -> bool:
+        return not p.name.endswith(".annotated.mcap")
+
+    on_disk = {p.name for p in SAMPLES.iterdir()
+               if shipped(p) and (p.suffix in (".mcap", ".bag") or p.is_dir())}  # fmt: skip
     assert outs == on_disk
-    total = sum(p.stat().st_size for p in SAMPLES.rglob("*") if p.is_file())
+    total = sum(p.stat().st_size for p in SAMPLES.rglob("*") if p.is_file() and shipped(p))
     assert total <= 8 * 1024 * 1024
 
 
