@@ -37,3 +37,13 @@ class ConfigError(CollisionSensingError):
 
 class OutputError(CollisionSensingError):
     """An output cannot be written (refused path, full disk, permissions)."""
+
+
+def brief(err: BaseException, limit: int = 160) -> str:
+    """A dependency's error as one short line, for wrapping it with context.
+
+    Messages of sqlite3, struct or the decompressors can quote damaged bytes, newlines included;
+    the user needs what went wrong, not the bytes.
+    """
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."

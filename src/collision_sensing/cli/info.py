@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from ..errors import CollisionSensingError, LogReadError
+from ..errors import CollisionSensingError, LogReadError, brief
 from .app import app
 
 _ROLE_LABEL = {
@@ -68,7 +68,7 @@ def info(
     except CollisionSensingError:
         raise
     except Exception as err:  # whatever a dependency raises on a broken file: one line, exit 1
-        raise LogReadError(f"Could not read {log}: {type(err).__name__}: {err}.") from err
+        raise LogReadError(f"Could not read {log}: {type(err).__name__}: {brief(err)}.") from err
 
     if not li.channels and li.notes:  # damaged before its first channel: nothing to show
         why = li.notes[0].removeprefix(str(log)).removeprefix(":").strip()

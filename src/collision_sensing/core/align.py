@@ -36,14 +36,30 @@ class Aligned:
     notes: tuple[str, ...]
 
 
-def clean_stamps(t_ns: np.ndarray, values: Array, what: str) -> tuple[np.ndarray, Array, list[str]]:
-    """Sort by stamp, drop duplicate stamps and rows with NaN or inf; return notes saying how many."""
+def clean_stamps(
+    t_ns: np.ndarray,
+    values: Array,
+    what: str,
+    max_jump_s: float = 3600.0,
+    max_abs: float = 1e9,
+) -> tuple[np.ndarray, Array, list[str]]:
+    """Sort by stamp, drop duplicate stamps and rows with NaN or inf; return notes saying how many.
+
+    Values beyond max_abs (no force, torque, angle or current is that large: a damaged float)
+    count as non-finite, since a spline through them overflows. A step of more than max_jump_s
+    between neighbouring stamps is a clock jump (a clock set while recording, a corrupted stamp):
+    only the longest stretch between jumps is kept.
+    """
     notes: list[str] = []
     t_ns = np.asarray(t_ns, dtype=np.int64)
     values = np.asarray(values, dtype=float)
-    finite = np.isfinite(values).all(axis=1) if values.ndim == 2 else np.isfinite(values)
+    ok = np.abs(values) <= max_abs  # False for NaN and inf too
+    finite = ok.all(axis=1) if values.ndim == 2 else ok
     if not finite.all():
-        notes.append(f"{what}: dropped {int((~finite).sum())} samples with NaN or infinite values")
+        notes.append(
+            f"{what}: dropped {int((~finite).sum())} samples with NaN, infinite or absurd "
+            f"(beyond {max_abs:g}) values"
+        )
         t_ns, values = t_ns[finite], values[finite]
     if t_ns.size > 1 and (np.diff(t_ns) < 0).any():
         n_back = int((np.diff(t_ns) < 0).sum())
@@ -55,6 +71,18 @@ def clean_stamps(t_ns: np.ndarray, values: Array, what: str) -> tuple[np.ndarray
         if dup.any():
             notes.append(f"{what}: dropped {int(dup.sum())} samples with duplicate stamps")
             t_ns, values = t_ns[~dup], values[~dup]
+    if t_ns.size > 1:
+        # The uniform grid spans first to last stamp: across a jump of years it would not fit.
+        jumps = np.flatnonzero(np.diff(t_ns) > max_jump_s * 1e9)
+        if jumps.size:
+            bounds = np.concatenate([[0], jumps + 1, [t_ns.size]])
+            k = int(np.argmax(np.diff(bounds)))
+            a, b = int(bounds[k]), int(bounds[k + 1])
+            notes.append(
+                f"{what}: {jumps.size} clock jump(s) of more than {max_jump_s:g} s; kept the "
+                f"longest stretch ({b - a} samples), dropped {t_ns.size - (b - a)} samples"
+            )
+            t_ns, values = t_ns[a:b], values[a:b]
     return t_ns, values, notes
 
 

@@ -226,6 +226,10 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
         seen.add(jname)
         where = f"{origin}: <joint '{jname}'>"
         jtype = el.get("type")
+        if jtype is None:
+            raise ModelError(
+                f"{where} has no type attribute (expected one of {', '.join(JOINT_TYPES)})."
+            )
         if jtype in UNSUPPORTED_JOINT_TYPES:
             raise ModelError(f"{where} has type '{jtype}', which cs does not support.")
         if jtype not in JOINT_TYPES:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import LogReadError
+from ..errors import LogReadError, brief
 from .channels import ChannelInfo
 from .decode import Decoder
 
@@ -31,12 +31,18 @@ def _join(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- sqlite3
 
 
+def _text(raw: bytes) -> str:
+    # A damaged page can hold bytes that are not UTF-8 in a text column (topic, type names).
+    return raw.decode("utf-8", "replace")
+
+
 def _connect(db: Path) -> sqlite3.Connection:
     try:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        con.text_factory = _text
         con.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
     except sqlite3.Error as err:
-        raise LogReadError(f"Could not open {db} as a ROS 2 sqlite3 bag: {err}.") from err
+        raise LogReadError(f"Could not open {db} as a ROS 2 sqlite3 bag: {brief(err)}.") from err
     return con
 
 
@@ -53,7 +59,7 @@ def sqlite_channels(db: Path) -> list[ChannelInfo]:
             )
         }
     except sqlite3.Error as err:
-        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {err}.") from err
+        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {brief(err)}.") from err
     finally:
         con.close()
     out = []
@@ -100,11 +106,11 @@ def sqlite_decode(
                     dec.add(*_join(payloads))
                     n += len(rows)
             except sqlite3.DatabaseError as err:
-                notes.append(f"{db}: {topic} is damaged after {n} messages ({err}); used those.")
+                notes.append(f"{db}: {topic} is damaged after {n} messages ({brief(err)}); used those.")
     except sqlite3.Error as err:
-        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {err}.") from err
+        raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {brief(err)}.") from err
     except Exception as err:  # zstandard errors on damaged per-message compression
-        raise LogReadError(f"Could not read {db}: {err}.") from err
+        raise LogReadError(f"Could not read {db}: {brief(err)}.") from err
     finally:
         con.close()
     return notes
@@ -122,7 +128,7 @@ def bag2_metadata(bag: Path) -> dict[str, Any]:
         doc = yaml.safe_load(meta.read_text())
         info = doc["rosbag2_bagfile_information"]
     except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        raise LogReadError(f"Could not read {meta}: {err}.") from err
+        raise LogReadError(f"Could not read {meta}: {brief(err)}.") from err
     if not isinstance(info, dict):
         raise LogReadError(f"{meta} has no rosbag2_bagfile_information mapping.")
     return info

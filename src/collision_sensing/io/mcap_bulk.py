@@ -20,7 +20,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..errors import LogReadError
+from ..errors import LogReadError, brief
 from . import mcap_raw as raw
 from .channels import ChannelInfo
 from .decode import Decoder
@@ -145,7 +145,7 @@ class _Scanner:
             elif op == raw.OP_CHANNEL:
                 self.on_channel(body)
         except (ValueError, struct.error, UnicodeDecodeError) as err:
-            self.out.notes.append(f"{self.path}: skipped a malformed record ({err}).")
+            self.out.notes.append(f"{self.path}: skipped a malformed record ({brief(err)}).")
 
     # -- chunks
     def decompress(self, compression: str, data: memoryview, size: int) -> bytes | memoryview:
@@ -189,15 +189,15 @@ class _Scanner:
             if len(packed) != rlen:
                 raise ValueError("records run past the chunk")
         except (ValueError, struct.error, UnicodeDecodeError) as err:
-            return None, f"{self.path}: chunk at byte {at} is malformed ({err}).", True
+            return None, f"{self.path}: chunk at byte {at} is malformed ({brief(err)}).", True
         try:
             data = self.decompress(compression, packed, usize)
         except ValueError as err:
             if "unsupported" in str(err):
-                return None, f"{self.path}: chunk at byte {at} skipped: {err}.", False
-            return None, f"{self.path}: chunk at byte {at} does not decompress ({err}).", True
+                return None, f"{self.path}: chunk at byte {at} skipped: {brief(err)}.", False
+            return None, f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).", True
         except Exception as err:  # zstandard.ZstdError, lz4's RuntimeError: damaged data
-            return None, f"{self.path}: chunk at byte {at} does not decompress ({err}).", True
+            return None, f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).", True
         if len(data) != usize or (VERIFY_CRC and crc and zlib.crc32(data) != crc):
             return None, f"{self.path}: chunk at byte {at} fails its size/CRC check.", True
         return data, "", False
@@ -456,6 +456,9 @@ def scan_mcap(
                 break
             op, ln = struct.unpack("<BQ", head)
             if op == raw.OP_MESSAGE_INDEX and pending is not None:
+                if ln > size - pos - 9:  # a damaged length: never allocate it
+                    cut_at = pos
+                    break
                 body = f.read(ln)
                 if len(body) != ln:
                     cut_at = pos

@@ -313,7 +313,9 @@ class McapWriter:
     def _note_times(self, log_time: np.ndarray, channel_ids: np.ndarray) -> None:
         if log_time.size == 0:
             return
-        lo, hi = int(log_time.min()), int(log_time.max())
+        # MCAP times are uint64: a copied (possibly damaged) time past 2**63 must not go negative.
+        lt = np.asarray(log_time).astype(np.int64, copy=False).view(np.uint64)
+        lo, hi = int(lt.min()), int(lt.max())
         self.t_min = lo if self.t_min is None else min(self.t_min, lo)
         self.t_max = hi if self.t_max is None else max(self.t_max, hi)
         ids, n = np.unique(channel_ids, return_counts=True)
@@ -408,7 +410,8 @@ class McapWriter:
             pairs[:, 1] = off[sel]
             indexes[int(cid)] = pairs.tobytes()
         self._note_times(log, channel_ids)
-        self._emit_chunk(buf.tobytes(), int(log.min()), int(log.max()), indexes)
+        lu = log.view(np.uint64)
+        self._emit_chunk(buf.tobytes(), int(lu.min()), int(lu.max()), indexes)
 
     def _emit_chunk(
         self, data: bytes, t_start: int, t_end: int, indexes: Mapping[int, bytes]

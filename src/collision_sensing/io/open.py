@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.types import Recording
-from ..errors import CollisionSensingError, LogReadError, MissingChannelError
+from ..errors import CollisionSensingError, LogReadError, MissingChannelError, brief
 from . import bags, mcap_bulk, ros1_bulk, rosmsg
 from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
@@ -102,7 +102,7 @@ def _scan_infos(kind: str, f: Path, notes: list[str]) -> list[ChannelInfo]:
 
 
 def _wrap(path: Path, err: Exception) -> LogReadError:
-    return LogReadError(f"Could not read {path}: {type(err).__name__}: {err}.")
+    return LogReadError(f"Could not read {path}: {type(err).__name__}: {brief(err)}.")
 
 
 def inspect_log(

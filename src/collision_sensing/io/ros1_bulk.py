@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import LogReadError
+from ..errors import LogReadError, brief
 from .channels import ChannelInfo
 from .decode import Decoder
 from .rosmsg import gather
@@ -165,7 +165,7 @@ class _Scanner:
                 return True
         except Exception as err:  # bz2/lz4 errors on damaged data
             self.out.notes.append(
-                f"{self.out.path}: chunk at byte {at} does not decompress ({err})."
+                f"{self.out.path}: chunk at byte {at} does not decompress ({brief(err)})."
             )
             return False
         if len(raw) != size:

@@ -256,6 +256,8 @@ class _Cursor:
         if n:
             self.align(8)
         self.pos += 8 * n
+        if self.pos > len(self.data):  # a damaged count: do not build a layout of that size
+            raise ValueError("sequence runs past the payload")
         return n
 
 

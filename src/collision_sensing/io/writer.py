@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..core.types import Event
-from ..errors import CollisionSensingError, LogReadError, OutputError
+from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
 from .mcap_raw import McapWriter, Messages
@@ -404,7 +404,7 @@ def _copy_mcap(path: Path, w: McapWriter, notes: list[str]) -> str:
                     _copy_chunk(pending, mis, w, dec)
                 except Exception as err:  # damaged chunk: stop copying here
                     notes.append(
-                        f"{path}: chunk before byte {pos} is damaged ({err}); copied up to it."
+                        f"{path}: chunk before byte {pos} is damaged ({brief(err)}); copied up to it."
                     )
                     pending = None
                     break
@@ -431,7 +431,7 @@ def _copy_mcap(path: Path, w: McapWriter, notes: list[str]) -> str:
             try:
                 _copy_chunk(pending, mis, w, dec)
             except Exception as err:
-                notes.append(f"{path}: its last chunk is damaged ({err}); copied up to it.")
+                notes.append(f"{path}: its last chunk is damaged ({brief(err)}); copied up to it.")
         if not complete:
             notes.append(
                 f"{path} is cut off after byte {pos} of {size}; copied what precedes the damage."
@@ -493,11 +493,13 @@ def _copy_mcap_remap(path: Path, w: McapWriter, notes: list[str]) -> str:
     return profile
 
 
-def _copy_sqlite(db: Path, w: McapWriter, compression: str) -> None:
+def _copy_sqlite(db: Path, w: McapWriter, compression: str, notes: list[str]) -> None:
     import sqlite3
 
     store = rosmsg.typestore("cdr")
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    from .bags import _connect
+
+    con = _connect(db)
     try:
         cols = {r[1] for r in con.execute("PRAGMA table_info(topics)")}
         qos_col = "offered_qos_profiles" if "offered_qos_profiles" in cols else "''"
@@ -530,12 +532,33 @@ def _copy_sqlite(db: Path, w: McapWriter, compression: str) -> None:
 
             dctx = zstandard.ZstdDecompressor()
         batch = _Batch(w)
-        cur = con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id")
-        while rows := cur.fetchmany(8192):
-            for tid, t, data in rows:
-                if int(tid) in cmap:
-                    blob = dctx.decompress(data, max_output_size=1 << 30) if dctx else bytes(data)
-                    batch.add(cmap[int(tid)], int(t), blob)
+        n = 0
+        try:
+            cur = con.execute(
+                "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id"
+            )
+            while rows := cur.fetchmany(8192):
+                for tid, t, data in rows:
+                    if int(tid) in cmap:
+                        blob = dctx.decompress(data, max_output_size=1 << 30) if dctx else data
+                        batch.add(cmap[int(tid)], int(t), bytes(blob))
+                n += len(rows)
+        except sqlite3.DatabaseError as err:  # damaged pages: keep what was read, as the reader does
+            if n:
+                notes.append(f"{db} is damaged after {n} messages ({brief(err)}); copied those.")
+            else:  # the time-ordered query failed outright: salvage topic by topic, as read
+                notes.append(f"{db} is damaged ({brief(err)}); copied what each topic still yields.")
+                for tid, cid in cmap.items():
+                    try:
+                        for t, data in con.execute(
+                            "SELECT timestamp, data FROM messages WHERE topic_id = ? "
+                            "ORDER BY timestamp, id",
+                            (tid,),
+                        ):
+                            blob = dctx.decompress(data, max_output_size=1 << 30) if dctx else data
+                            batch.add(cid, int(t), bytes(blob))
+                    except sqlite3.DatabaseError:
+                        continue
         batch.flush()
     finally:
         con.close()
@@ -636,7 +659,7 @@ def write_annotated(
                 if kind == "mcap":
                     _copy_mcap(p, w, notes)
                 elif kind == "sqlite":
-                    _copy_sqlite(p, w, comp)
+                    _copy_sqlite(p, w, comp, notes)
                 else:
                     _copy_ros1(p, w, notes)
             _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
@@ -651,7 +674,7 @@ def write_annotated(
     except Exception as err:  # sqlite3 / rosbags / struct errors while copying the input
         Path(tmp).unlink(missing_ok=True)
         raise LogReadError(
-            f"Could not copy {input_path} into {target}: {type(err).__name__}: {err}."
+            f"Could not copy {input_path} into {target}: {type(err).__name__}: {brief(err)}."
         ) from err
     for note in notes:
         warnings.warn(note, AnnotationWarning, stacklevel=2)
