@@ -70,21 +70,40 @@ def check_output(out: Path, inputs: list[Path]) -> None:
     for i in inputs:
         r = i.resolve()
         if o == r or (r.is_dir() and r in o.parents):
-            raise OutputError(f"refusing to write {out}: it is (inside) the input {i}.")
+            raise OutputError(f"refusing to write {out}: it is (inside) the input {i}; "
+                              "choose another output path.")
     if not o.parent.is_dir():
         raise OutputError(f"cannot write {out}: the folder {o.parent} does not exist.")
 
 
 def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None,
                   events_csv: Path | None = None, samples_csv: Path | None = None,
-                  annotate: bool = True) -> list[Path]:
-    """Write the annotated MCAP (unless annotate is False) and the requested CSVs, atomically."""
-    written: list[Path] = []
-    inputs = [Path(path)]
+                  annotate: bool = True, opts: Options | None = None) -> list[Path]:
+    """Write the annotated MCAP (unless annotate is False) and the requested CSVs, atomically.
+
+    Every output is refused if it is an input (the log, and the --urdf and --config files in
+    opts) or another output. If one fails (or is interrupted), those already written go too: no
+    partial set of outputs is left.
+    """
+    inputs = [Path(path)] + [Path(p) for p in (opts.urdf, opts.config) if opts and p]
     targets = [t for t in (out if annotate else None, events_csv, samples_csv) if t is not None]
-    for t in targets:
+    for k, t in enumerate(targets):
         check_output(t, inputs)
-    if annotate and out is not None:
+        if any(t.resolve() == u.resolve() for u in targets[:k]):
+            raise OutputError(f"{t} is given for two outputs; choose a path for each.")
+    written: list[Path] = []
+    try:
+        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv)
+    except BaseException:
+        for p in written:
+            p.unlink(missing_ok=True)
+        raise
+    return written
+
+
+def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], out: Path | None,
+               events_csv: Path | None, samples_csv: Path | None) -> None:
+    if out is not None:
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
                                        events=res.events))
@@ -96,4 +115,3 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
                                          wrench=res.aligned.wrench, ext_wrench=res.external,
                                          contact=res.detection.contact, link=names,
                                          point=res.track.point, force=res.track.force))
-    return written

@@ -121,7 +121,8 @@ def localize(
     with phase_progress(f"{log.name}", quiet) as say:
         _, res = analyse(log, opts, say)
         say("write")
-        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap)
+        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap,
+                                opts=opts)
     if quiet:
         return
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
@@ -158,6 +159,6 @@ def export(
     with phase_progress(f"{log.name}") as say:
         _, res = analyse(log, opts, say)
         say("write")
-        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False)
+        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts)
     for p in written:
         typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)")

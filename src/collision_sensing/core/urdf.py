@@ -33,6 +33,53 @@ class ModelWarning(UserWarning):
     """Something in the URDF is unusual but usable (e.g. a link without <inertial>)."""
 
 
+#: Deepest element nesting accepted; a URDF needs about 5 (robot/link/visual/geometry/box).
+MAX_XML_DEPTH = 64
+
+
+class _Stop(Exception):
+    pass
+
+
+def _check_depth(source: str, origin: str) -> None:
+    """Refuse absurd nesting before building a tree of it (a million levels take seconds).
+
+    Entity declarations stop this scan at once: the defused parser then refuses them.
+    """
+    from xml.parsers import expat
+
+    p = expat.ParserCreate()
+    depth = 0
+
+    def start(_name: str, _attrs: object) -> None:
+        nonlocal depth
+        depth += 1
+        if depth > MAX_XML_DEPTH:
+            raise _Stop("deep")
+
+    def end(_name: str) -> None:
+        nonlocal depth
+        depth -= 1
+
+    def entity(*_args: object) -> None:
+        raise _Stop("entity")
+
+    p.StartElementHandler = start
+    p.EndElementHandler = end
+    p.EntityDeclHandler = entity
+    p.ExternalEntityRefHandler = entity  # type: ignore[assignment]
+    try:
+        p.Parse(source, True)
+    except _Stop as why:
+        if str(why) == "deep":
+            raise ModelError(
+                f"{origin}: URDF nests elements more than {MAX_XML_DEPTH} deep; a robot model "
+                "needs a handful of levels."
+            ) from None
+    except expat.ExpatError:
+        pass  # the parser below reports it
+
+
 def load_urdf(source: str, *, origin: str = "URDF") -> RobotModel:
     """Parse URDF XML text into a RobotModel.
 
@@ -40,6 +87,7 @@ def load_urdf(source: str, *, origin: str = "URDF") -> RobotModel:
     """
     if len(source) > MAX_URDF_BYTES:
         raise ModelError(f"{origin}: URDF is {len(source)} bytes, over the {MAX_URDF_BYTES} limit.")
+    _check_depth(source, origin)
     try:
         root = SafeET.fromstring(
             source, forbid_dtd=False, forbid_entities=True, forbid_external=True

@@ -106,7 +106,9 @@ def sqlite_decode(
                     dec.add(*_join(payloads))
                     n += len(rows)
             except sqlite3.DatabaseError as err:
-                notes.append(f"{db}: {topic} is damaged after {n} messages ({brief(err)}); used those.")
+                notes.append(
+                    f"{db}: {topic} is damaged after {n} messages ({brief(err)}); used those."
+                )
     except sqlite3.Error as err:
         raise LogReadError(f"{db} is not a readable ROS 2 sqlite3 bag: {brief(err)}.") from err
     except Exception as err:  # zstandard errors on damaged per-message compression

@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import OutputError
 from . import rosmsg
 from .mcap_raw import McapWriter, Messages
+from .tables import publish
 
 #: Default topic per role (CONTRACT.md).
 DEFAULT_TOPICS: dict[str, str] = {
@@ -156,7 +157,7 @@ def _write_mcap(
                 groups.append(Messages(cid, t, payload))
             out.write_messages(groups)
             out.finish()
-        os.replace(tmp, target)
+        publish(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -195,9 +195,17 @@ class _Scanner:
         except ValueError as err:
             if "unsupported" in str(err):
                 return None, f"{self.path}: chunk at byte {at} skipped: {brief(err)}.", False
-            return None, f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).", True
+            return (
+                None,
+                f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).",
+                True,
+            )
         except Exception as err:  # zstandard.ZstdError, lz4's RuntimeError: damaged data
-            return None, f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).", True
+            return (
+                None,
+                f"{self.path}: chunk at byte {at} does not decompress ({brief(err)}).",
+                True,
+            )
         if len(data) != usize or (VERIFY_CRC and crc and zlib.crc32(data) != crc):
             return None, f"{self.path}: chunk at byte {at} fails its size/CRC check.", True
         return data, "", False

@@ -155,7 +155,7 @@ def split_stamps(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _put(block: np.ndarray, layout: Layout, name: str, values: np.ndarray) -> None:
     off, dtype, count = layout.fields[name]
     width = np.dtype(dtype).itemsize * count
-    col = np.ascontiguousarray(values, dtype=dtype).reshape(block.shape[0], -1)
+    col = np.ascontiguousarray(values, dtype=dtype).reshape(block.shape[0], count)
     block[:, off : off + width] = col.view(np.uint8).reshape(block.shape[0], width)
 
 

@@ -51,6 +51,19 @@ def _num(x: float) -> str:
     return "" if x is None or (isinstance(x, float) and math.isnan(x)) else repr(float(x))
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def publish(tmp: str | os.PathLike[str], target: Path) -> None:
+    """Rename a finished temporary file onto target, with the mode a plain open() would give
+    (mkstemp makes it 0600, which would hide the output from other users and tools)."""
+    os.chmod(tmp, 0o666 & ~_umask())
+    os.replace(tmp, target)
+
+
 def _atomic_write(path: Path, text: str) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -60,10 +73,13 @@ def _atomic_write(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
             f.write(text)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
         raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
+    except BaseException:  # an interrupt mid-write: leave nothing behind
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
 
 

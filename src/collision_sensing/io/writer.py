@@ -25,6 +25,7 @@ from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
 from .mcap_raw import McapWriter, Messages
+from .tables import publish
 
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
@@ -543,11 +544,13 @@ def _copy_sqlite(db: Path, w: McapWriter, compression: str, notes: list[str]) ->
                         blob = dctx.decompress(data, max_output_size=1 << 30) if dctx else data
                         batch.add(cmap[int(tid)], int(t), bytes(blob))
                 n += len(rows)
-        except sqlite3.DatabaseError as err:  # damaged pages: keep what was read, as the reader does
+        except sqlite3.DatabaseError as err:  # damaged pages: keep what was read, as read
             if n:
                 notes.append(f"{db} is damaged after {n} messages ({brief(err)}); copied those.")
             else:  # the time-ordered query failed outright: salvage topic by topic, as read
-                notes.append(f"{db} is damaged ({brief(err)}); copied what each topic still yields.")
+                notes.append(
+                    f"{db} is damaged ({brief(err)}); copied what each topic still yields."
+                )
                 for tid, cid in cmap.items():
                     try:
                         for t, data in con.execute(
@@ -664,15 +667,18 @@ def write_annotated(
                     _copy_ros1(p, w, notes)
             _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
             w.finish()
-        os.replace(tmp, target)
+        publish(tmp, target)
     except CollisionSensingError:
         Path(tmp).unlink(missing_ok=True)
         raise
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
         raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
-    except Exception as err:  # sqlite3 / rosbags / struct errors while copying the input
+    except BaseException as err:
         Path(tmp).unlink(missing_ok=True)
+        if not isinstance(err, Exception):  # KeyboardInterrupt, SystemExit: no partial output
+            raise
+        # sqlite3 / rosbags / struct errors while copying the input
         raise LogReadError(
             f"Could not copy {input_path} into {target}: {type(err).__name__}: {brief(err)}."
         ) from err
