@@ -202,7 +202,15 @@ def test_duplicate_and_backward_stamps(tmp_path: Path, rec: Recording) -> None:
     _clean(code, out, err)
     assert code == 0
     assert _count(_note(out, "^note: F/T: dropped .* duplicate")) == 5
-    assert _count(_note(out, "^note: .*stamp.s. on /joint_states went backwards")) == 1
+    assert "1 collision" in out
+    # Arrival order is not stamp order in real logs (latency): the reader sorts by header stamp
+    # quietly. A recording handed over unsorted is sorted with a count.
+    from collision_sensing.core.align import clean_stamps
+
+    t_j, _, notes = clean_stamps(tj, rec.joint_position, "joints")
+    assert (np.diff(t_j) > 0).all() and notes == [
+        "joints: 1 stamps went backwards; samples sorted by stamp"
+    ]
 
 
 def test_clock_jump_keeps_the_longest_stretch(tmp_path: Path, rec: Recording) -> None:

@@ -50,9 +50,6 @@ def _trim(arr: np.ndarray, rows: int) -> np.ndarray:
 class Decoder:
     """Base: layout matching and bookkeeping; subclasses store fields."""
 
-    #: Header stamps that went backwards in arrival order (the result is sorted by stamp).
-    backwards = 0
-
     def __init__(self, topic: str, msgtype: str, encoding: str, expected: int = 0) -> None:
         self.topic = topic
         self.msgtype = msgtype
@@ -170,7 +167,6 @@ class Decoder:
         keep = None if self.valid[:n].all() else np.nonzero(self.valid[:n])[0]
         t = self.t_ns[:n] if keep is None else self.t_ns[keep]
         if len(t) > 1 and np.any(np.diff(t) < 0):
-            self.backwards = int((np.diff(t) < 0).sum())
             order = np.argsort(t, kind="stable")
             return order if keep is None else keep[order]
         return keep

@@ -304,11 +304,6 @@ def open_log(
         counts = ", ".join(f"{k!r}: {v}" for k, v in frames.items())
         notes.append(f"{src}: {ft.topic} changes frame_id ({counts}); using {ft_frame!r}.")
     for dec in (ft, jd):
-        if dec.backwards:
-            notes.append(
-                f"{src}: {dec.backwards} header stamp(s) on {dec.topic} went backwards; messages "
-                "sorted by stamp."
-            )
         if dec.bad:
             notes.append(
                 f"{src}: {dec.bad} message(s) on {dec.topic} could not be decoded and were dropped."
