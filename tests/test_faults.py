@@ -519,3 +519,21 @@ def test_unexpected_errors_are_ours(tmp_path: Path) -> None:
         assert code == 1
         _clean(code, out, err, target.name)
     assert issubclass(OutputError, CollisionSensingError)
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "ros1"])
+def test_log_cut_off_at_the_end_is_read_up_to_the_damage(
+    tmp_path: Path, rec: Recording, fmt: str
+) -> None:
+    log = _write(tmp_path / ("x.mcap" if fmt == "mcap" else "x.bag"), rec, fmt, chunk_size=16384)
+    data = log.read_bytes()
+    log.write_bytes(data[: int(len(data) * 0.8)])  # a recorder killed at 80 %
+    code, out, err = _localize(log, tmp_path)
+    _clean(code, out, err)
+    assert code == 0
+    warn = [ln for ln in err.splitlines() if "cut off" in ln]
+    assert warn and "% of the file" in warn[0] and "x." in warn[0], err
+    used = float(warn[0].split("(")[-1].split("%")[0])
+    assert 50 < used <= 100  # of the cut file, up to its last complete chunk
+    n = int(out.split("(")[1].split(" F/T samples")[0].split()[-1])
+    assert 0.4 * rec.ft_t_ns.size < n < 0.9 * rec.ft_t_ns.size

@@ -119,7 +119,7 @@ def localize(
                     wrench_sign, gravity)
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
-        _, res = analyse(log, opts, say)
+        rec, res = analyse(log, opts, say)
         say("write")
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap,
                                 opts=opts)
@@ -127,7 +127,8 @@ def localize(
         return
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
     for note in res.notes:
-        console.print(f"note: {note}", markup=False)
+        if note not in rec.notes:  # the reader's notes were already shown as warnings
+            console.print(f"note: {note}", markup=False)
     n = len(res.events)
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
                                f"({res.aligned.t_ns.size} F/T samples, "
