@@ -88,7 +88,7 @@ _EXTERNAL = (
     '<robot name="r"><link name="&x;"/></robot>'
 )
 _NESTED = "<robot name='r'>" + "<a>" * 1_000_000 + "</a>" * 1_000_000 + "</robot>"  # 7 MB
-_NESTED_10MB = "<robot name='r'>" + "<ab>" * 1_100_000 + "</ab>" * 1_100_000 + "</robot>"
+_NESTED_10MB = "<robot name='r'>" + "<ab>" * 1_200_000 + "</ab>" * 1_200_000 + "</robot>"
 _CYCLE = """<robot name="r"><link name="a"/><link name="b"/><link name="c"/>
 <joint name="j1" type="fixed"><parent link="a"/><child link="b"/></joint>
 <joint name="j2" type="fixed"><parent link="b"/><child link="c"/></joint>
