@@ -141,9 +141,10 @@ def localize(
                    auto_calibrate=auto_calibrate)
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
-        _, res = analyse(log, opts, say)
+        rec, res = analyse(log, opts, say)
         say("write")
-        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap)
+        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap,
+                                opts=opts)
         if plots is not None:
             from ..batch import log_stem
             from ..plots import write_plots
@@ -154,7 +155,8 @@ def localize(
         return
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
     for note in res.notes:
-        console.print(f"note: {note}", markup=False)
+        if note not in rec.notes:  # the reader's notes were already shown as warnings
+            console.print(f"note: {note}", markup=False)
     n = len(res.events)
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
                                f"({res.aligned.t_ns.size} F/T samples, "
@@ -189,6 +191,6 @@ def export(
     with phase_progress(f"{log.name}") as say:
         _, res = analyse(log, opts, say)
         say("write")
-        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False)
+        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts)
     for p in written:
         typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)")
