@@ -4,6 +4,8 @@ that counts what was dropped) or exit 1 with a short message; none with a traceb
 
 from __future__ import annotations
 
+import re
+
 import os
 import stat
 import time
@@ -535,5 +537,5 @@ def test_log_cut_off_at_the_end_is_read_up_to_the_damage(
     assert warn and "% of the file" in warn[0] and "x." in warn[0], err
     used = float(warn[0].split("(")[-1].split("%")[0])
     assert 50 < used <= 100  # of the cut file, up to its last complete chunk
-    n = int(out.split("(")[1].split(" F/T samples")[0].split()[-1])
+    n = int(re.search(r"collisions? \((\d+) F/T samples", out).group(1))
     assert 0.4 * rec.ft_t_ns.size < n < 0.9 * rec.ft_t_ns.size

@@ -101,7 +101,8 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
     opts) or another output. If one fails (or is interrupted), those already written go too: no
     partial set of outputs is left.
     """
-    inputs = [Path(path)] + [Path(p) for p in (opts.urdf, opts.config) if opts and p]
+    extra = () if opts is None else (opts.urdf, opts.config)
+    inputs = [Path(path)] + [Path(p) for p in extra if p]
     targets = [t for t in (out if annotate else None, events_csv, samples_csv) if t is not None]
     for k, t in enumerate(targets):
         check_output(t, inputs)
