@@ -4,9 +4,8 @@ that counts what was dropped) or exit 1 with a short message; none with a traceb
 
 from __future__ import annotations
 
-import re
-
 import os
+import re
 import stat
 import time
 import warnings
