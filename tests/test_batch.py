@@ -385,3 +385,23 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     assert "paper_static: " in tty or "paper_moving: " in tty  # a running log's phase line
     assert b"\x1b[" not in so  # stdout is a pipe: plain text
     assert b"batch: 2 logs: 2 ok, 0 failed, 0 skipped" in so
+
+
+def test_batch_takes_the_calibration_options(tmp_path):
+    """--auto-calibrate reaches every log of a batch; --calibration with it is refused (usage)."""
+    import shutil
+
+    from .cli_run import cs
+
+    src = Path(__file__).resolve().parents[1] / "sample_logs"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    shutil.copy(src / "paper_moving.mcap", logs)
+    code, out, err = cs("batch", str(logs), "--out-dir", str(tmp_path / "out"), "--jobs", "1",
+                        "--auto-calibrate", "--config", str(src / "paper_moving.toml"))
+    assert code == 0, err
+    rows = (tmp_path / "out" / "events.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6  # header + the six collisions of the sample log
+    code, out, err = cs("batch", str(logs), "--out-dir", str(tmp_path / "out2"),
+                        "--auto-calibrate", "--calibration", str(tmp_path / "c.toml"))
+    assert code == 2

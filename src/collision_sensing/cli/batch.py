@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -26,6 +27,8 @@ from rich.text import Text
 from ..batch import BatchError, LogResult, Observer
 from .app import app
 from .localize import (
+    AutoCalOpt,
+    CalibrationOpt,
     ConfigOpt,
     CurrentOpt,
     FtOpt,
@@ -213,6 +216,8 @@ def batch(
     solver: SolverOpt = None,
     wrench_sign: SignOpt = None,
     gravity: GravityOpt = None,
+    calibration: CalibrationOpt = None,
+    auto_calibrate: AutoCalOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
     verbose: Annotated[
         bool, typer.Option("--verbose", "-v", help="A line per log, with the pipeline's notes.")
@@ -228,6 +233,10 @@ def batch(
     opts = _options(
         urdf, robot, config, ft_topic, joint_topic, current_topic, solver, wrench_sign, gravity
     )
+    if calibration is not None and auto_calibrate:
+        raise typer.BadParameter("give --calibration or --auto-calibrate, not both")
+    opts = replace(opts, calibration=None if calibration is None else str(calibration),
+                   auto_calibrate=auto_calibrate)
     if plots:
         from ..plots import require_matplotlib
 
