@@ -81,3 +81,38 @@ class PinocchioSensor:
         v[self.iv] = qd
         a[self.iv] = qdd
         return -pin.rnea(m, self.data, qf, v, a)[:6].copy()
+
+
+def load_quiet(text: str):  # type: ignore[no-untyped-def]
+    """load_urdf without its warnings (third-party URDFs have massless frames)."""
+    import warnings
+
+    from collision_sensing.core.urdf import load_urdf
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_urdf(text)
+
+
+def reference_robots() -> list[tuple[str, str, str]]:
+    """(name, URDF text, sensor link): the paper arm, and Panda and UR5 when example-robot-data is there."""
+    from collision_sensing.robots import builtin_urdf
+
+    out = [("paper-arm", builtin_urdf("paper-arm"), "ft_sensor")]
+    if ERD_ROBOTS is not None:
+        out.append(("panda", (ERD_ROBOTS / "panda_description/urdf/panda.urdf").read_text(),
+                    "panda_link0"))
+        out.append(("ur5", (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text(),
+                    "world"))
+    return out
+
+
+def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # type: ignore[no-untyped-def]
+                  accel: float = 10.0):
+    """Seeded random (q, qd, qdd), each (n, arm.n_joints), q within the joint limits."""
+    lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
+    hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)
+    q = rng.uniform(lo, hi, size=(n, arm.n_joints))
+    qd = rng.uniform(-speed, speed, size=(n, arm.n_joints))
+    qdd = rng.uniform(-accel, accel, size=(n, arm.n_joints))
+    return q, qd, qdd

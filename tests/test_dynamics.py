@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
@@ -14,39 +12,21 @@ from collision_sensing.core.dynamics import (
     sensor_wrench,
 )
 from collision_sensing.core.model import build_arm
-from collision_sensing.core.urdf import load_urdf
 from collision_sensing.robots import builtin_urdf
 
-from .pin_reference import ERD_ROBOTS, PinocchioSensor
+from .pin_reference import (
+    PinocchioSensor,
+    load_quiet,
+    random_states,
+    reference_robots,
+)
 
 G = np.array([0.0, 0.0, -9.81])
 
 
-def _load(text: str):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return load_urdf(text)
-
-
-def _robots():
-    out = [("paper-arm", builtin_urdf("paper-arm"), "ft_sensor")]
-    if ERD_ROBOTS is not None:
-        out.append(
-            ("panda", (ERD_ROBOTS / "panda_description/urdf/panda.urdf").read_text(), "panda_link0")
-        )
-        out.append(
-            ("ur5", (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text(), "world")
-        )
-    return out
-
-
-def _random_states(arm, n, rng):
-    lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
-    hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)
-    q = rng.uniform(lo, hi, size=(n, arm.n_joints))
-    qd = rng.uniform(-2.0, 2.0, size=(n, arm.n_joints))
-    qdd = rng.uniform(-10.0, 10.0, size=(n, arm.n_joints))
-    return q, qd, qdd
+_load = load_quiet
+_robots = reference_robots
+_random_states = random_states
 
 
 @pytest.fixture(params=["kernel", "numpy"])

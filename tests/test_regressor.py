@@ -3,8 +3,6 @@ synthetic data with known parameters: noise-free recovery, unidentifiable parame
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
@@ -23,39 +21,16 @@ from collision_sensing.core.regressor import (
     regressor,
     robust_weights,
 )
-from collision_sensing.core.urdf import load_urdf
 from collision_sensing.robots import builtin_urdf
 
-from .pin_reference import ERD_ROBOTS
+from .pin_reference import ERD_ROBOTS, load_quiet, random_states, reference_robots
 
 G = np.array([0.0, 0.0, -9.81])
 
 
-def _load(text: str):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return load_urdf(text)
-
-
-def _robots():
-    out = [("paper-arm", builtin_urdf("paper-arm"), "ft_sensor")]
-    if ERD_ROBOTS is not None:
-        out.append(
-            ("ur5", (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text(), "world")
-        )
-        out.append(
-            ("panda", (ERD_ROBOTS / "panda_description/urdf/panda.urdf").read_text(), "panda_link0")
-        )
-    return out
-
-
-def _states(arm, n, rng, speed=2.0, accel=10.0):
-    lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
-    hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)
-    q = rng.uniform(lo, hi, size=(n, arm.n_joints))
-    qd = rng.uniform(-speed, speed, size=(n, arm.n_joints))
-    qdd = rng.uniform(-accel, accel, size=(n, arm.n_joints))
-    return q, qd, qdd
+_load = load_quiet
+_robots = reference_robots
+_states = random_states
 
 
 def test_six_joint_arm_is_available():
