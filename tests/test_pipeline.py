@@ -126,3 +126,25 @@ def test_paper_solver_is_selectable():
     m, pos, ang, size, onset, right = _summary([ev])
     assert right.all()
     assert np.median(pos) < 5.0
+
+
+def test_per_sample_track_localises_every_contact_sample_and_leaves_events_unchanged():
+    sim = simulate("static", urdf=URDF, sensor_link="ft_sensor", seed=11)
+    s = Settings(noise_force_n=0.05, noise_torque_nm=0.002).with_values(
+        {"torque_constants": sim.torque_constants})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        summary = run(sim.recording, _arm(), s)
+        full = run(sim.recording, _arm(), s, track_samples=True)
+    assert summary.events == full.events  # the summaries never depend on the track
+    n_sum = int((summary.track.link >= 0).sum())
+    n_full = int((full.track.link >= 0).sum())
+    assert n_full >= 4 * n_sum > 0  # blocks of 5 samples at 1 kHz with the 50 Hz low-pass
+    for ev in full.events:
+        a = np.searchsorted(full.aligned.t_ns, ev.t_onset_ns)
+        b = np.searchsorted(full.aligned.t_ns, ev.t_end_ns)
+        on = np.flatnonzero(full.track.link[a : b + 1] >= 0) + a
+        assert on.size > 0.5 * (b - a)
+        # a held contact on a static arm: every sample's point near the event's point
+        err = np.linalg.norm(full.track.point[on] - np.array(ev.point), axis=1) * 1e3
+        assert np.median(err) < 1.0, (ev.event, np.median(err))

@@ -46,9 +46,10 @@ def settings_for(opts: Options) -> Settings:
     return s
 
 
-def analyse(path: str | os.PathLike[str], opts: Options,
-            progress: Progress | None = None) -> tuple[Recording, Result]:
-    """Read a log and run the pipeline on it."""
+def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | None = None, *,
+            track_samples: bool = False) -> tuple[Recording, Result]:
+    """Read a log and run the pipeline on it (track_samples: localise every contact sample, for
+    the per-sample CSV)."""
     say = progress or (lambda _p: None)
     say("read")
     s = settings_for(opts)
@@ -67,7 +68,7 @@ def analyse(path: str | os.PathLike[str], opts: Options,
         say("calibrate")
         arm, cal = auto_calibrate(rec, arm, s)
         notes.append(auto_calibrate_message(cal))
-    res = run(rec, arm, s, progress)
+    res = run(rec, arm, s, progress, track_samples=track_samples)
     if notes:
         res = replace(res, notes=(*res.notes, *notes))
     return rec, res

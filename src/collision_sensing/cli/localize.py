@@ -189,7 +189,7 @@ def export(
     opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
                     wrench_sign, gravity)
     with phase_progress(f"{log.name}") as say:
-        _, res = analyse(log, opts, say)
+        _, res = analyse(log, opts, say, track_samples=True)
         say("write")
         written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts)
     for p in written:

@@ -106,8 +106,12 @@ def _lowpass_gain(fc_hz: float, fs_hz: float) -> tuple[np.ndarray | None, float]
 
 
 def run(rec: Recording, arm: Arm, settings: Settings | None = None,
-        progress: Progress | None = None) -> Result:
-    """The whole pipeline on one recording (see the module docstring and METHOD.md section 5)."""
+        progress: Progress | None = None, *, track_samples: bool = False) -> Result:
+    """The whole pipeline on one recording (see the module docstring and METHOD.md section 5).
+
+    track_samples: localise every contact sample for `Result.track` (the per-sample CSV); without
+    it the track holds what the event summaries localised (block means, a few milliseconds apart,
+    at each block's middle sample)."""
     s = settings or Settings()
     say = progress or (lambda _phase: None)
     timings: dict[str, float] = {}
@@ -162,9 +166,9 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     events: list[Event] = []
     dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
     sos, var_gain = _lowpass_gain(s.contact_lowpass_hz, 1.0 / dt_s)
+    step = _localise_step(s.contact_lowpass_hz if sos is not None else 0.0, dt_s)
     cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
     log_name = PurePath(rec.source).name if rec.source else ""
-    # Every contact sample of every event in one vectorised localisation, then one summary each.
     # Zero-phase low-pass once over the whole log (linear: filtering then taking each event's
     # pre-onset level off equals filtering each event's own wrench).
     smooth = (sosfiltfilt(sos, residual, axis=0) if sos is not None and residual.shape[0] > 15
@@ -172,15 +176,29 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     preps = [p for k, (a, b) in enumerate(det.events)
              if (p := _prepare(al, smooth, det, k, int(a), int(b), s)) is not None]
     if preps:
-        est, poses = _localise_all(arm, al, det, preps, var_gain, kt, cur_sigma, s)
-        start = 0
-        for p in preps:
-            sl = slice(start, start + p.sub.size)
-            start = sl.stop
-            ev = _summarise(arm, al, p, _slice(est, sl), LinkPoses(poses.R[sl], poses.p[sl]),
-                            var_gain, dt_s, s, track, log_name, len(events) + 1)
-            if ev is not None:
-                events.append(ev)
+        # The samples of all events in one vectorised localisation, then a summary each. The
+        # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
+        # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
+        # per-sample track (cs export) localises every sample besides.
+        blocks = [_blocks(p, step) for p in preps]
+        items = blocks + ([_Block(p.sub, p.w, p.fn) for p in preps] if track_samples else [])
+        est, poses = _localise_all(arm, al, det, [*preps, *preps][: len(items)], items, step,
+                                   var_gain, kt, cur_sigma, s)
+        bounds = np.concatenate([[0], np.cumsum([b.idx.size for b in items])])
+        sums = []
+        for k, (p, blk) in enumerate(zip(preps, blocks, strict=True)):
+            sl = slice(int(bounds[k]), int(bounds[k + 1]))
+            e_p = _rows(est, sl)
+            if not track_samples:
+                _fill_track(track, blk, e_p)
+            sm = _summarise(arm, al, p, blk, e_p, LinkPoses(poses.R[sl], poses.p[sl]),
+                            var_gain, step, s)
+            if sm is not None:
+                sums.append(sm)
+        if track_samples:
+            for k in range(len(preps), len(items)):
+                _fill_track(track, items[k], _rows(est, slice(int(bounds[k]), int(bounds[k + 1]))))
+        events = _finish(arm, al, sums, log_name)
     timings["localise"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
@@ -200,8 +218,9 @@ def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> A
 
 @dataclass(frozen=True, eq=False)
 class _Prepared:
-    """One event before localisation: its samples `sub` (m,) with the contact's own wrench w (m, 6)
-    (against the pre-onset level, low-passed) and force norms fn (m,); the pre-onset window."""
+    """One event before localisation: its samples `sub` (m,) (at least min_force_n and a fifth of
+    the peak force) with the contact's own wrench w (m, 6) (against the pre-onset level,
+    low-passed) and force norms fn (m,); the pre-onset window [base_lo, base_hi)."""
 
     a: int
     b: int
@@ -211,6 +230,13 @@ class _Prepared:
     peak: float
     base_lo: int
     base_hi: int
+
+
+def _localise_step(fc_hz: float, dt_s: float) -> int:
+    """Samples from one localised sample to the next: 1/(4 fc) of the contact low-pass (or 1)."""
+    if fc_hz <= 0:
+        return 1
+    return max(1, int(np.floor(1.0 / (4.0 * fc_hz * dt_s) + 1e-6)))
 
 
 def _prepare(al: Aligned, smooth: Array, det: Detection, k: int, a: int, b: int,
@@ -231,40 +257,57 @@ def _prepare(al: Aligned, smooth: Array, det: Detection, k: int, a: int, b: int,
                      max(1, a - gap))
 
 
-def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared], var_gain: float,
-                  kt: Array, cur_sigma: Array | None, s: Settings
-                  ) -> tuple[ContactEstimate, LinkPoses]:
-    """Localise the samples of all events at once, with the joint-torque (or current-jump)
-    evidence of each event against its own pre-onset window."""
-    sub = np.concatenate([p.sub for p in preps])
-    w = np.concatenate([p.w for p in preps])
+@dataclass(frozen=True, eq=False)
+class _Block:
+    """Samples to localise for one event: at samples idx (k,) (for poses and joint torques), the
+    wrenches w (k, 6) and their force norms fn (k,)."""
+
+    idx: np.ndarray
+    w: Array
+    fn: Array
+
+
+def _blocks(p: _Prepared, step: int) -> _Block:
+    """Means of `step` consecutive samples of an event, placed at each block's middle sample."""
+    m = p.sub.size
+    starts = np.arange(0, m, step)
+    size = np.diff(np.append(starts, m))
+    w = np.add.reduceat(p.w, starts, axis=0) / size[:, None]
+    return _Block(p.sub[starts + (size - 1) // 2], w, np.linalg.norm(w[:, :3], axis=1))
+
+
+def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
+                  items: list[_Block], step: int, var_gain: float, kt: Array,
+                  cur_sigma: Array | None, s: Settings) -> tuple[ContactEstimate, LinkPoses]:
+    """Localise the samples of items[i] (of event preps[i]) all at once, with the joint-torque (or
+    current-jump) evidence of each event against its own pre-onset window (every `step`-th
+    sample of it)."""
+    sub = np.concatenate([b.idx for b in items])
+    w = np.concatenate([b.w for b in items])
+    counts = np.array([b.idx.size for b in items])
     poses = forward_kinematics(arm, al.q[sub])
     jt, tcov, jumps = None, None, None
     if al.current is not None and cur_sigma is not None:
+        base_rows = [np.arange(p.base_lo, p.base_hi, step) for p in preps]
+        n_base = np.array([r.size for r in base_rows])
+        starts = np.concatenate([[0], np.cumsum(n_base)[:-1]])
+        base = np.concatenate(base_rows)
         if np.isfinite(kt).any():
             known = np.isfinite(kt)
             kk = np.where(known, kt, 0.0)
-            base_rows = [np.arange(p.base_lo, p.base_hi) for p in preps]
-            rows = np.concatenate([*base_rows, sub])
-            tau_model = joint_torques(arm, al.q[rows], al.qd[rows], al.qdd[rows],
+            both = np.concatenate([base, sub])
+            tau_model = joint_torques(arm, al.q[both], al.qd[both], al.qdd[both],
                                       np.asarray(s.gravity, dtype=float))
-            rho = al.current[rows] * kk - tau_model
-            n_base = sum(r.size for r in base_rows)
-            bias_parts, at = [], 0
-            for p, r in zip(preps, base_rows, strict=True):
-                bias_parts.append(np.broadcast_to(rho[at : at + r.size].mean(axis=0),
-                                                  (p.sub.size, rho.shape[1])))
-                at += r.size
-            jt = -(rho[n_base:] - np.concatenate(bias_parts))
+            rho = al.current[both] * kk - tau_model
+            bias = np.add.reduceat(rho[: base.size], starts, axis=0) / n_base[:, None]
+            jt = -(rho[base.size :] - np.repeat(bias, counts, axis=0))
             jt[:, ~known] = 0.0
-            m_base = min(r.size for r in base_rows)
-            var = (cur_sigma * kk) ** 2 * (1.0 + 1.0 / max(1, m_base))
+            var = (cur_sigma * kk) ** 2 * (1.0 + 1.0 / max(1, int(n_base.min())))
             tcov = np.diag(np.where(known, np.maximum(var, 1e-12), 1e6))
         else:
-            before = np.concatenate([np.broadcast_to(al.current[p.base_lo : p.base_hi].mean(axis=0),
-                                                     (p.sub.size, al.current.shape[1]))
-                                     for p in preps])
-            jumps = np.abs(al.current[sub] - before) > JUMP_SIGMAS * cur_sigma
+            before = np.add.reduceat(al.current[base], starts, axis=0) / n_base[:, None]
+            jumps = (np.abs(al.current[sub] - np.repeat(before, counts, axis=0))
+                     > JUMP_SIGMAS * cur_sigma)
     est = localize(arm, poses, w, cov=det.cov * var_gain, solver=cast(Solver, s.solver),
                    joint_torque=jt, torque_cov=tcov, joint_jump=jumps)
     if jt is None:  # the scores are chi-squares only with joint torques
@@ -272,18 +315,45 @@ def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
     return est, poses
 
 
-def _slice(est: ContactEstimate, sl: slice) -> ContactEstimate:
-    vals = {f.name: (getattr(est, f.name)[sl] if isinstance(getattr(est, f.name), np.ndarray)
+def _rows(est: ContactEstimate, rows: slice | np.ndarray) -> ContactEstimate:
+    """The estimates of some rows (every per-sample field indexed alike)."""
+    vals = {f.name: (getattr(est, f.name)[rows] if isinstance(getattr(est, f.name), np.ndarray)
                      else getattr(est, f.name)) for f in fields(est)}
     return ContactEstimate(**vals)
 
 
-def _summarise(arm: Arm, al: Aligned, p: _Prepared, est: ContactEstimate, poses: LinkPoses,
-               var_gain: float, dt_s: float, s: Settings, track: SampleTrack, log_name: str,
-               number: int) -> Event | None:
+def _fill_track(track: SampleTrack, blk: _Block, est: ContactEstimate) -> None:
+    v = np.asarray(est.valid, dtype=bool)
+    idx = blk.idx[v]
+    track.link[idx] = est.link[v]
+    track.point[idx] = est.point[v]
+    track.force[idx] = blk.w[v, :3]
+
+
+@dataclass(frozen=True, eq=False)
+class _Summary:
+    """One event before its point is put back on the surface: the chosen link, the sample of
+    t_peak, the link-frame point pt and normal nrm (3,), and the rest of it."""
+
+    a: int
+    b: int
+    link: int
+    ambiguous: bool
+    candidates: tuple[str, ...]
+    i_peak: int
+    pt: Array
+    nrm: Array
+    force: Array
+    point_std_mm: float
+    direction_std_deg: float
+
+
+def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEstimate,
+               poses: LinkPoses, var_gain: float, step: int, s: Settings) -> _Summary | None:
+    """One event's summary from its blocks of `step` samples, their estimates and poses."""
     if not est.valid.any():
         return None
-    fn, peak, sub, w = p.fn, p.peak, p.sub, p.w
+    fn, peak, sub = blk.fn, p.peak, blk.idx
     # The link: joint-torque evidence summed over the contact, else the per-sample majority.
     valid = np.asarray(est.valid, dtype=bool)
     central = fn >= s.central_fraction * peak
@@ -297,6 +367,8 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, est: ContactEstimate, poses:
         total = np.where(seen, score.sum(axis=0), np.inf)
         order = np.argsort(total)
         link = int(order[0])
+        # Summed over blocks of `step` samples: the low-pass leaves neighbouring samples
+        # correlated, so a sum at the full rate would count the same evidence several times.
         ambiguous = bool(len(order) > 1 and np.isfinite(total[order[1]])
                          and total[order[1]] - total[order[0]] < 9.0)
         if ambiguous:
@@ -319,43 +391,59 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, est: ContactEstimate, poses:
     cen = np.flatnonzero(central & on_link)
     if cen.size == 0:
         cen = np.flatnonzero(on_link)
-    i_peak = (int(cen[(cen.size - 1) // 2]) if _is_plateau(fn[cen], peak)
-              else int(cen[np.argmax(fn[cen])]))
-    t_peak = int(t_sub[i_peak])
+    # t_peak at the full rate: the middle of a held contact's central part, else its maximum.
+    cen_all = np.flatnonzero(p.fn >= s.central_fraction * peak)
+    i_peak = int(p.sub[cen_all[(cen_all.size - 1) // 2]] if _is_plateau(p.fn[cen_all], peak)
+                 else p.sub[cen_all[np.argmax(p.fn[cen_all])]])
+    t_peak = int(al.t_ns[i_peak])
     std_m = np.nan_to_num(est.point_std_mm[cen], nan=1.0) * 1e-3
     spread = np.linalg.norm(pt_l[cen] - np.median(pt_l[cen], axis=0), axis=1)
     sliding = bool(np.median(spread / np.maximum(std_m, 1e-6)) > SLIDE_SIGMAS)
-    half = max(1, round(PEAK_WINDOW_S / dt_s))
-    near = cen[np.abs(cen - i_peak) <= half] if sliding else cen
-    wts = 1.0 / np.maximum(std_m[np.isin(cen, near)], 1e-6) ** 2
+    half_ns = PEAK_WINDOW_S * 1e9
+    sel = np.abs(t_sub[cen] - t_peak) <= half_ns if sliding else np.ones(cen.size, dtype=bool)
+    near = cen[sel]
+    wts = 1.0 / np.maximum(std_m[sel], 1e-6) ** 2
     pt = (pt_l[near] * wts[:, None]).sum(axis=0) / wts.sum()
     nrm = n_l[near].mean(axis=0)
     nrm /= max(float(np.linalg.norm(nrm)), 1e-12)
-    # Back to S at t_peak, onto the surface.
-    pose_pk = LinkPoses(poses.R[i_peak : i_peak + 1], poses.p[i_peak : i_peak + 1])
-    point_S = pose_pk.R[0, link] @ pt + pose_pk.p[0, link]
-    proj, _ = nearest_on_link(arm_surfaces(arm), pose_pk, point_S[None], np.array([link]))
-    if np.isfinite(proj).all():
-        point_S = proj[0]
-        pt = pose_pk.R[0, link].T @ (point_S - pose_pk.p[0, link])
-    normal_S = pose_pk.R[0, link] @ nrm
-    win = np.abs(np.arange(sub.size) - i_peak) <= half
-    force_S = w[win, :3].mean(axis=0)
-    n_eff = max(1.0, near.size * var_gain)
+    # The force from every sample of the contact near t_peak (no localisation needed for it).
+    win = np.abs(al.t_ns[p.sub] - t_peak) <= half_ns
+    force_S = p.w[win, :3].mean(axis=0)
+    # Each block holds `step` samples; var_gain turns samples into independent ones.
+    n_eff = max(1.0, near.size * step * var_gain)
     point_std = float(np.nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
     dir_std = float(np.nanmedian(est.direction_std_deg[near])
                     / np.sqrt(max(1.0, win.sum() * var_gain)))
+    return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
+                    dir_std)
 
-    track.link[sub[est.valid]] = est.link[est.valid]
-    track.point[sub[est.valid]] = est.point[est.valid]
-    track.force[sub[est.valid]] = w[est.valid, :3]
-    return Event(
-        event=number, log=log_name, t_onset_ns=int(al.t_ns[p.a]), t_end_ns=int(al.t_ns[p.b - 1]),
-        t_peak_ns=t_peak, link=arm.link_names[link], frame=arm.sensor_link,
-        point=_tup(point_S), force=_tup(force_S), normal=_tup(normal_S), link_point=_tup(pt),
-        point_std_mm=point_std, ambiguous=ambiguous, direction_std_deg=dir_std,
-        candidates=candidates,
-    )
+
+def _finish(arm: Arm, al: Aligned, sums: list[_Summary], log_name: str) -> list[Event]:
+    """Events from summaries: each point back in S at its t_peak and onto the link's surface (one
+    vectorised projection for all events)."""
+    if not sums:
+        return []
+    e = np.arange(len(sums))
+    link = np.array([x.link for x in sums], dtype=np.int64)
+    pose_pk = forward_kinematics(arm, al.q[[x.i_peak for x in sums]])
+    R_l, p_l = pose_pk.R[e, link], pose_pk.p[e, link]
+    point_S = np.einsum("eij,ej->ei", R_l, np.stack([x.pt for x in sums])) + p_l
+    proj, _ = nearest_on_link(arm_surfaces(arm), pose_pk, point_S, link)
+    ok = np.isfinite(proj).all(axis=1)
+    point_S[ok] = proj[ok]
+    pt = np.einsum("eji,ej->ei", R_l, point_S - p_l)
+    normal_S = np.einsum("eij,ej->ei", R_l, np.stack([x.nrm for x in sums]))
+    return [
+        Event(
+            event=k + 1, log=log_name, t_onset_ns=int(al.t_ns[x.a]),
+            t_end_ns=int(al.t_ns[x.b - 1]), t_peak_ns=int(al.t_ns[x.i_peak]), link=arm.link_names[x.link],
+            frame=arm.sensor_link, point=_tup(point_S[k]), force=_tup(x.force),
+            normal=_tup(normal_S[k]), link_point=_tup(pt[k]), point_std_mm=x.point_std_mm,
+            ambiguous=x.ambiguous, direction_std_deg=x.direction_std_deg,
+            candidates=x.candidates,
+        )
+        for k, x in enumerate(sums)
+    ]
 
 
 def _is_plateau(f: Array, peak: float) -> bool:
