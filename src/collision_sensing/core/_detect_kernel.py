@@ -24,22 +24,57 @@ AVAILABLE = numba is not None
 _prange = numba.prange if AVAILABLE else range
 
 
-def _jump(e: Any, k: int, W: int, gap: int, ea: Any, jump: Any) -> None:  # pragma: no cover
-    """ea[t] = mean of rows t-k+1..t (shorter at the start); jump[t] = ea[t] minus the mean of rows
-    t-gap-W .. t-gap-1 (what there is of them; the first row uses itself)."""
+def _prefix(e: Any, cs: Any) -> None:  # pragma: no cover
+    """cs[t + 1] = e[0] + ... + e[t], cs[0] = 0 (row-wise prefix sums of e (T, C) into (T+1, C))."""
     n, c = e.shape
-    cs = np.zeros((n + 1, c))
+    for j in range(c):
+        cs[0, j] = 0.0
     for t in range(n):
         for j in range(c):
             cs[t + 1, j] = cs[t, j] + e[t, j]
-    for t in _prange(n):
+
+
+def _jump_rows(cs: Any, rows: Any, k: int, W: int, gap: int, jump: Any) -> None:  # pragma: no cover
+    """jump[i] = the jump statistic's vector at sample rows[i], from the prefix sums cs (T+1, C)
+    of the residual: the mean of rows t-k+1..t (shorter at the start) minus the mean of rows
+    t-gap-W .. t-gap-1 (what there is of them; the first row uses itself)."""
+    c = cs.shape[1]
+    for i in _prange(rows.size):
+        t = rows[i]
         lo = max(t - k + 1, 0)
         hi = max(t - gap, 1)
         lo2 = max(hi - W, 0)
         for j in range(c):
-            m = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo)
-            ea[t, j] = m
-            jump[t, j] = m - (cs[hi, j] - cs[lo2, j]) / (hi - lo2)
+            jump[i, j] = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo) - (cs[hi, j] - cs[lo2, j]) / (
+                hi - lo2
+            )
+
+
+def _stat(
+    cs: Any, k: int, W: int, gap: int, Linv: Any, ea: Any, stat: Any
+) -> None:  # pragma: no cover
+    """For every sample t: ea[t] the causal k-sample mean and stat[t] = |Linv jump_t|^2 (see
+    `_jump_rows`), from the prefix sums cs (T+1, C)."""
+    n = cs.shape[0] - 1
+    c = cs.shape[1]
+    n_chunks = max(1, min(n // 4096, 64))
+    for ch in _prange(n_chunks):
+        d = np.empty(c)
+        for t in range(ch * n // n_chunks, (ch + 1) * n // n_chunks):
+            lo = max(t - k + 1, 0)
+            hi = max(t - gap, 1)
+            lo2 = max(hi - W, 0)
+            for j in range(c):
+                m = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo)
+                ea[t, j] = m
+                d[j] = m - (cs[hi, j] - cs[lo2, j]) / (hi - lo2)
+            acc = 0.0
+            for i in range(c):
+                y = 0.0
+                for j in range(i + 1):
+                    y += Linv[i, j] * d[j]
+                acc += y * y
+            stat[t] = acc
 
 
 def _quad(x: Any, Linv: Any, out: Any) -> None:  # pragma: no cover
@@ -259,7 +294,9 @@ def _compile(fn: Callable[..., Any], parallel: bool = False) -> Callable[..., An
 # _q and _onset first: _scan calls them compiled.
 _q = _compile(_q)
 _onset = _compile(_onset)
-jump = _compile(_jump, parallel=True)
+prefix = _compile(_prefix)
+jump_rows = _compile(_jump_rows, parallel=True)
+stat = _compile(_stat, parallel=True)
 quad = _compile(_quad, parallel=True)
 block_medians = _compile(_block_medians)
 interp_rows = _compile(_interp_rows, parallel=True)

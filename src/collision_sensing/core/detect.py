@@ -170,9 +170,8 @@ def detect(
     for _ in range(iterations):
         offset = block_offset(t_ns, residual, free, offset_window_s)
         e = np.ascontiguousarray(residual - offset)
-        ea = np.empty_like(e)
-        jump = np.empty_like(e)
-        _k.jump(e, k, W, gap, ea, jump)
+        cs = np.empty((n + 1, n_c))
+        _k.prefix(e, cs)
         # The residual holds sensor noise and model error (q̈ from noisy encoders, inertials):
         # estimate its spread, never below the sensor's own noise when that is known.
         floor = noise_floor if noise_cov is None else np.diag(noise_cov)
@@ -183,13 +182,19 @@ def detect(
         else:
             cov = robust_cov(e, floor)
         # The jump's covariance: a k-sample mean minus a W-sample mean of independent samples;
-        # coloured model error makes the real spread larger, so measure it where possible.
+        # coloured model error makes the real spread larger, so measure it where possible (on
+        # evenly spread contact-free samples).
         cov_j = cov * (1.0 / k + 1.0 / W)
         if rows.size > 10 * W:
-            cov_j = robust_cov(_subsample(jump, rows, COV_ROWS), np.diag(cov_j))
+            r = rows[:: max(1, rows.size // COV_ROWS)]
+            jump = np.empty((r.size, n_c))
+            _k.jump_rows(cs, r, k, W, gap, jump)
+            cov_j = robust_cov(jump, np.diag(cov_j))
         Li_j = _inv_chol(cov_j)
+        ea = np.empty_like(e)
         stat = np.empty(n)
-        _k.quad(jump, Li_j, stat)
+        _k.stat(cs, k, W, gap, Li_j, ea, stat)
+        del cs
         stat[~valid] = 0.0
         stat[: min(n, gap + need)] = 0.0  # no baseline yet at the very start
         cand = np.flatnonzero(stat > thr_on).astype(np.int64)

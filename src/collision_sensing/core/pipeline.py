@@ -396,9 +396,10 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     i_peak = int(p.sub[cen_all[(cen_all.size - 1) // 2]] if _is_plateau(p.fn[cen_all], peak)
                  else p.sub[cen_all[np.argmax(p.fn[cen_all])]])
     t_peak = int(al.t_ns[i_peak])
-    std_m = np.nan_to_num(est.point_std_mm[cen], nan=1.0) * 1e-3
-    spread = np.linalg.norm(pt_l[cen] - np.median(pt_l[cen], axis=0), axis=1)
-    sliding = bool(np.median(spread / np.maximum(std_m, 1e-6)) > SLIDE_SIGMAS)
+    std_mm = est.point_std_mm[cen]
+    std_m = np.where(np.isfinite(std_mm), std_mm, 1.0) * 1e-3
+    spread = np.linalg.norm(pt_l[cen] - _median(pt_l[cen]), axis=1)
+    sliding = bool(_median(spread / np.maximum(std_m, 1e-6)) > SLIDE_SIGMAS)
     half_ns = PEAK_WINDOW_S * 1e9
     sel = np.abs(t_sub[cen] - t_peak) <= half_ns if sliding else np.ones(cen.size, dtype=bool)
     near = cen[sel]
@@ -411,8 +412,8 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     force_S = p.w[win, :3].mean(axis=0)
     # Each block holds `step` samples; var_gain turns samples into independent ones.
     n_eff = max(1.0, near.size * step * var_gain)
-    point_std = float(np.nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
-    dir_std = float(np.nanmedian(est.direction_std_deg[near])
+    point_std = float(_nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
+    dir_std = float(_nanmedian(est.direction_std_deg[near])
                     / np.sqrt(max(1.0, win.sum() * var_gain)))
     return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
                     dir_std)
@@ -444,6 +445,20 @@ def _finish(arm: Arm, al: Aligned, sums: list[_Summary], log_name: str) -> list[
         )
         for k, x in enumerate(sums)
     ]
+
+
+def _median(x: Array) -> Array:
+    """np.median along axis 0, without its overhead on the small arrays of one event."""
+    srt = np.sort(x, axis=0)
+    n = srt.shape[0]
+    out: Array = 0.5 * (srt[(n - 1) // 2] + srt[n // 2])
+    return out
+
+
+def _nanmedian(x: Array) -> float:
+    """Median of the finite values of x (NaN when there are none)."""
+    v = x[np.isfinite(x)]
+    return float(_median(v)) if v.size else float("nan")
 
 
 def _is_plateau(f: Array, peak: float) -> bool:
