@@ -9,19 +9,12 @@ when numba is not installed; `detect.py` holds the method and its documentation.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None  # type: ignore[assignment]
-
-AVAILABLE = numba is not None
-#: Loops over independent samples run on all cores when compiled.
-_prange = numba.prange if AVAILABLE else range
+from ._jit import jit as _compile
+from ._jit import prange as _prange
 
 
 def _prefix(e: Any, cs: Any) -> None:  # pragma: no cover
@@ -283,12 +276,6 @@ def _onset(
         if s[i] <= level:
             return lo + i + 1
     return lo
-
-
-def _compile(fn: Callable[..., Any], parallel: bool = False) -> Callable[..., Any]:
-    if not AVAILABLE:
-        return fn
-    return numba.njit(cache=True, nogil=True, parallel=parallel)(fn)
 
 
 # _q and _onset first: _scan calls them compiled.

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from . import _detect_kernel as _k
 from .transforms import Array
@@ -155,8 +155,8 @@ def detect(
     quiet = max(1, round(merge_gap_s / dt_s))
     min_len = max(1, round(min_duration_s / dt_s))
     search = max(1, round(onset_search_s / dt_s))
-    thr_on = float(chi2.isf(false_alarm_per_sample, n_c))
-    thr_off = float(chi2.isf(release_probability, n_c))
+    thr_on = float(chdtri(n_c, false_alarm_per_sample))
+    thr_off = float(chdtri(n_c, release_probability))
 
     free = valid.copy()
     events = np.zeros((0, 2), dtype=np.int64)

@@ -12,12 +12,12 @@ from pathlib import PurePath
 from typing import cast
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from ..errors import DataError
 from .align import Aligned, align
 from .detect import Detection, detect
 from .dynamics import joint_torques, sensor_wrench
+from .filters import PADLEN, butter2, filtfilt, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
 from .model import Arm
@@ -94,15 +94,13 @@ def noise_cov(settings: Settings) -> Array | None:
     return np.diag([settings.noise_force_n**2] * 3 + [settings.noise_torque_nm**2] * 3)
 
 
-def _lowpass_gain(fc_hz: float, fs_hz: float) -> tuple[np.ndarray | None, float]:
-    """Zero-phase Butterworth sections and the factor by which they reduce white-noise variance."""
+def _lowpass(fc_hz: float, fs_hz: float) -> tuple[tuple[Array, Array] | None, float]:
+    """The zero-phase Butterworth low-pass (b, a) (None when the cut-off is off or too close to
+    Nyquist) and the factor by which it reduces white-noise variance."""
     if fc_hz <= 0 or fc_hz >= 0.45 * fs_hz:
         return None, 1.0
-    sos = butter(2, fc_hz / (0.5 * fs_hz), output="sos")
-    imp = np.zeros(4001)
-    imp[2000] = 1.0
-    h = sosfiltfilt(sos, imp)
-    return sos, float((h**2).sum())
+    ba = butter2(fc_hz, fs_hz)
+    return ba, noise_gain(*ba)
 
 
 def run(rec: Recording, arm: Arm, settings: Settings | None = None,
@@ -165,13 +163,13 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     track = SampleTrack(-np.ones(n, dtype=np.int64), np.full((n, 3), np.nan), np.full((n, 3), np.nan))
     events: list[Event] = []
     dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
-    sos, var_gain = _lowpass_gain(s.contact_lowpass_hz, 1.0 / dt_s)
-    step = _localise_step(s.contact_lowpass_hz if sos is not None else 0.0, dt_s)
+    lowpass, var_gain = _lowpass(s.contact_lowpass_hz, 1.0 / dt_s)
+    step = _localise_step(s.contact_lowpass_hz if lowpass is not None else 0.0, dt_s)
     cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
     log_name = PurePath(rec.source).name if rec.source else ""
     # Zero-phase low-pass once over the whole log (linear: filtering then taking each event's
     # pre-onset level off equals filtering each event's own wrench).
-    smooth = (sosfiltfilt(sos, residual, axis=0) if sos is not None and residual.shape[0] > 15
+    smooth = (filtfilt(*lowpass, residual) if lowpass is not None and residual.shape[0] > PADLEN
               else residual)
     preps = [p for k, (a, b) in enumerate(det.events)
              if (p := _prepare(al, smooth, det, k, int(a), int(b), s)) is not None]
