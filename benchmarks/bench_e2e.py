@@ -10,6 +10,8 @@ Run: PYTHONPATH=src python benchmarks/bench_e2e.py [--seconds 600] [--keep DIR]
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -71,6 +73,22 @@ def main() -> None:
     for name, t in rows:
         print(f"{name:<30}{t:>10.3f}{t / n * 1e6:>11.2f}{t / t_floor:>9.2f}")
     print(f"{'end to end':<30}{total:>10.3f}{total / n * 1e6:>11.2f}{total / t_floor:>9.2f}")
+    # The command itself in a new process: start-up (interpreter, imports, cached compiled
+    # kernels) included; the first call after an install also compiles the kernels.
+    cmd = [sys.executable, "-m", "collision_sensing", "localize", str(log), "-o",
+           str(tmp / "e2e.cli.mcap"), "--csv", str(tmp / "e2e.cli.csv"), "--config",
+           str(tmp / "e2e.toml")]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    t_cli = min(_timed(lambda: subprocess.run(cmd, env=env, check=True, capture_output=True))[0]
+                for _ in range(2))
+    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
+                                               "process"], env=env, check=True))[0]
+                for _ in range(2))
+    print(f"{'cs localize (new process)':<30}{t_cli:>10.3f}{t_cli / n * 1e6:>11.2f}"
+          f"{t_cli / t_floor:>9.2f}")
+    print(f"{'  of which start-up, imports':<30}{t_imp:>10.3f}{t_imp / n * 1e6:>11.2f}"
+          f"{t_imp / t_floor:>9.2f}")
     ev = evaluate(res.events, read_events_csv(tmp / "e2e.truth.csv"))
     print(f"found {len(ev.matches)}, missed {len(ev.missed)}, invented {len(ev.invented)}")
 

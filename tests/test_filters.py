@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.signal import butter, sosfiltfilt
 
-from collision_sensing.core.filters import PADLEN, butter2, filtfilt, noise_gain
+from collision_sensing.core.filters import PADLEN, butter2, filtfilt, filtfilt_spans, noise_gain
 
 
 @pytest.mark.parametrize(
@@ -39,3 +39,16 @@ def test_noise_gain_is_the_variance_ratio_of_filtered_white_noise():
     x = np.random.default_rng(2).normal(size=(400_000, 1))
     ratio = filtfilt(b, a, x).var() / x.var()
     assert abs(ratio / noise_gain(b, a) - 1.0) < 0.02
+
+
+def test_filtering_around_spans_equals_filtering_everything_there():
+    b, a = butter2(50.0, 1000.0)
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.normal(size=(20_000, 6)), axis=0)
+    spans = np.array([[50, 300], [1000, 1200], [1150, 1600], [19_900, 20_000], [5000, 5001]])
+    y = filtfilt_spans(b, a, x, spans, context=100)
+    ref = filtfilt(b, a, x)
+    for s0, s1 in spans:
+        np.testing.assert_allclose(y[s0:s1], ref[s0:s1], rtol=0, atol=1e-8 * np.abs(ref).max())
+    assert np.isnan(y[3000]).all() and np.isfinite(y[:400]).all()
+    assert np.isnan(filtfilt_spans(b, a, x, np.zeros((0, 2), dtype=int), 100)).all()

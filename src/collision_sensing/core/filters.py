@@ -40,8 +40,30 @@ def filtfilt(b: Array, a: Array, x: Array) -> Array:
     if x2.shape[0] <= PADLEN:
         raise ValueError(f"filtfilt needs more than {PADLEN} samples, got {x2.shape[0]}")
     out = np.empty_like(x2)
-    _filtfilt(b.astype(np.float64), a.astype(np.float64), x2, PADLEN, out)
+    bounds = np.array([[0, x2.shape[0]]], dtype=np.int64)
+    _filtfilt(b.astype(np.float64), a.astype(np.float64), x2, bounds, PADLEN, out)
     return out.reshape(x.shape)
+
+
+def filtfilt_spans(b: Array, a: Array, x: Array, spans: np.ndarray, context: int) -> Array:
+    """filtfilt over the rows [start - context, end + context) around each span (S, 2) of x
+    (T, C) only (overlapping windows joined); NaN elsewhere. With `context` several time
+    constants of the filter, the spans get the values filtering all of x would give."""
+    n = x.shape[0]
+    out = np.full(x.shape, np.nan)
+    if spans.size == 0:
+        return out
+    lo = np.clip(spans[:, 0] - context, 0, n)
+    hi = np.clip(spans[:, 1] + context, 0, n)
+    order = np.argsort(lo, kind="stable")
+    lo, hi = lo[order], np.maximum.accumulate(hi[order])
+    first = np.concatenate([[True], lo[1:] > hi[:-1]])
+    last = np.concatenate([first[1:], [True]])
+    bounds = np.stack([lo[first], hi[last]], axis=1).astype(np.int64)
+    bounds = bounds[bounds[:, 1] - bounds[:, 0] > PADLEN]
+    x2 = np.ascontiguousarray(x, dtype=np.float64)
+    _filtfilt(b.astype(np.float64), a.astype(np.float64), x2, bounds, PADLEN, out)
+    return out
 
 
 def noise_gain(b: Array, a: Array) -> float:
@@ -53,19 +75,23 @@ def noise_gain(b: Array, a: Array) -> float:
     return float((h**2).sum())
 
 
-def _filtfilt(b: Any, a: Any, x: Any, pad: int, out: Any) -> None:  # pragma: no cover - compiled
-    n, c = x.shape
+def _filtfilt(b: Any, a: Any, x: Any, bounds: Any, pad: int, out: Any) -> None:  # pragma: no cover
+    """out[s:e] = x[s:e] filtered forwards and backwards, for each row [s, e) of bounds."""
+    c = x.shape[1]
     g = (b[0] + b[1] + b[2]) / (a[0] + a[1] + a[2])
     zi2 = b[2] - a[2] * g  # steady state of the transposed direct form for a unit step
     zi1 = b[1] - a[1] * g + zi2
-    m = n + 2 * pad
-    for j in prange(c):
+    for job in prange(bounds.shape[0] * c):
+        s0 = bounds[job // c, 0]
+        n = bounds[job // c, 1] - s0
+        j = job % c
+        m = n + 2 * pad
         ext = np.empty(m)
         for i in range(pad):
-            ext[i] = 2.0 * x[0, j] - x[pad - i, j]
-            ext[m - 1 - i] = 2.0 * x[n - 1, j] - x[n - 1 - pad + i, j]
+            ext[i] = 2.0 * x[s0, j] - x[s0 + pad - i, j]
+            ext[m - 1 - i] = 2.0 * x[s0 + n - 1, j] - x[s0 + n - 1 - pad + i, j]
         for i in range(n):
-            ext[pad + i] = x[i, j]
+            ext[pad + i] = x[s0 + i, j]
         z1 = zi1 * ext[0]
         z2 = zi2 * ext[0]
         for i in range(m):
@@ -83,7 +109,7 @@ def _filtfilt(b: Any, a: Any, x: Any, pad: int, out: Any) -> None:  # pragma: no
             z2 = b[2] * v - a[2] * y
             ext[i] = y
         for i in range(n):
-            out[i, j] = ext[pad + i]
+            out[s0 + i, j] = ext[pad + i]
 
 
 _filtfilt = jit(_filtfilt, parallel=True)

@@ -17,7 +17,7 @@ from ..errors import DataError
 from .align import Aligned, align
 from .detect import Detection, detect
 from .dynamics import joint_torques, sensor_wrench
-from .filters import PADLEN, butter2, filtfilt, noise_gain
+from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
 from .model import Arm
@@ -30,6 +30,9 @@ from .types import ContactEstimate, Event, Recording
 JUMP_SIGMAS = 6.0
 #: Relative spread of link-frame points (in their own sigmas) above which a contact is sliding.
 SLIDE_SIGMAS = 6.0
+#: Context filtered on each side of a contact, in time constants of the low-pass (1/(ζ ω_c) for
+#: the Butterworth's ζ = 1/√2): its start-up transient is e^-22 ≈ 3e-10 of a step by the contact.
+LOWPASS_CONTEXT = 22.0
 #: Half-width of the window around t_peak used for the force and for a sliding point, s.
 PEAK_WINDOW_S = 0.005
 
@@ -167,10 +170,13 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     step = _localise_step(s.contact_lowpass_hz if lowpass is not None else 0.0, dt_s)
     cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
     log_name = PurePath(rec.source).name if rec.source else ""
-    # Zero-phase low-pass once over the whole log (linear: filtering then taking each event's
-    # pre-onset level off equals filtering each event's own wrench).
-    smooth = (filtfilt(*lowpass, residual) if lowpass is not None and residual.shape[0] > PADLEN
-              else residual)
+    # Zero-phase low-pass around the contacts (linear: filtering then taking each event's
+    # pre-onset level off equals filtering each event's own wrench), with LOWPASS_CONTEXT time
+    # constants of context each side: as if the whole log had been filtered.
+    smooth = residual
+    if lowpass is not None:
+        context = round(LOWPASS_CONTEXT / (2 * np.pi * s.contact_lowpass_hz * dt_s) * np.sqrt(2))
+        smooth = filtfilt_spans(*lowpass, residual, det.events, context)
     preps = [p for k, (a, b) in enumerate(det.events)
              if (p := _prepare(al, smooth, det, k, int(a), int(b), s)) is not None]
     if preps:
