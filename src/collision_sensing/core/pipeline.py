@@ -177,14 +177,12 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     if lowpass is not None:
         context = round(LOWPASS_CONTEXT / (2 * np.pi * s.contact_lowpass_hz * dt_s) * np.sqrt(2))
         smooth = filtfilt_spans(*lowpass, residual, det.events, context)
-    preps = [p for k, (a, b) in enumerate(det.events)
-             if (p := _prepare(al, smooth, det, k, int(a), int(b), s)) is not None]
+    # The samples of all events in one vectorised localisation, then a summary each. The
+    # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
+    # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
+    # per-sample track (cs export) localises every sample besides.
+    preps, blocks = _prepare(al, smooth, det, s, step)
     if preps:
-        # The samples of all events in one vectorised localisation, then a summary each. The
-        # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
-        # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
-        # per-sample track (cs export) localises every sample besides.
-        blocks = [_blocks(p, step) for p in preps]
         items = blocks + ([_Block(p.sub, p.w, p.fn) for p in preps] if track_samples else [])
         est, poses = _localise_all(arm, al, det, [*preps, *preps][: len(items)], items, step,
                                    var_gain, kt, cur_sigma, s)
@@ -243,24 +241,6 @@ def _localise_step(fc_hz: float, dt_s: float) -> int:
     return max(1, int(np.floor(1.0 / (4.0 * fc_hz * dt_s) + 1e-6)))
 
 
-def _prepare(al: Aligned, smooth: Array, det: Detection, k: int, a: int, b: int,
-             s: Settings) -> _Prepared | None:
-    dt_s = float(al.t_ns[min(b, al.t_ns.size - 1)] - al.t_ns[max(0, a - 1)]) * 1e-9 / max(
-        1, min(b, al.t_ns.size - 1) - max(0, a - 1))
-    W = max(5, round(s.baseline_window_s / dt_s))
-    gap = max(1, round(s.baseline_gap_s / dt_s))
-    # The contact's own wrench: the (low-passed) residual against the level just before it,
-    # which also takes out slowly varying model error.
-    w = smooth[a:b] - det.baseline[k]
-    fn = np.linalg.norm(w[:, :3], axis=1)
-    peak = float(fn.max(initial=0.0))
-    if peak < s.min_force_n:
-        return None
-    use = fn >= max(s.min_force_n, 0.2 * peak)
-    return _Prepared(a, b, np.arange(a, b)[use], w[use], fn[use], peak, max(0, a - gap - W),
-                     max(1, a - gap))
-
-
 @dataclass(frozen=True, eq=False)
 class _Block:
     """Samples to localise for one event: at samples idx (k,) (for poses and joint torques), the
@@ -271,13 +251,50 @@ class _Block:
     fn: Array
 
 
-def _blocks(p: _Prepared, step: int) -> _Block:
-    """Means of `step` consecutive samples of an event, placed at each block's middle sample."""
-    m = p.sub.size
-    starts = np.arange(0, m, step)
-    size = np.diff(np.append(starts, m))
-    w = np.add.reduceat(p.w, starts, axis=0) / size[:, None]
-    return _Block(p.sub[starts + (size - 1) // 2], w, np.linalg.norm(w[:, :3], axis=1))
+def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
+             step: int) -> tuple[list[_Prepared], list[_Block]]:
+    """The events worth localising (peak force at least min_force_n) and their blocks of `step`
+    used samples (means placed at each block's middle sample), all events at once."""
+    ev = det.events
+    n = al.t_ns.size
+    if ev.shape[0] == 0:
+        return [], []
+    lens = ev[:, 1] - ev[:, 0]
+    first = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    eid = np.repeat(np.arange(ev.shape[0]), lens)
+    idx = np.arange(int(lens.sum())) - np.repeat(first - ev[:, 0], lens)
+    # The contact's own wrench: the (low-passed) residual against the level just before it,
+    # which also takes out slowly varying model error.
+    w = smooth[idx] - det.baseline[eid]
+    fn = np.linalg.norm(w[:, :3], axis=1)
+    peak = np.maximum.reduceat(fn, first)
+    use = (fn >= np.maximum(s.min_force_n, 0.2 * peak)[eid]) & (peak >= s.min_force_n)[eid]
+    # The pre-onset window, at the event's own sample rate.
+    i0, i1 = np.maximum(0, ev[:, 0] - 1), np.minimum(ev[:, 1], n - 1)
+    dt_s = (al.t_ns[i1] - al.t_ns[i0]) * 1e-9 / np.maximum(1, i1 - i0)
+    W = np.maximum(5, np.round(s.baseline_window_s / dt_s)).astype(np.int64)
+    gap = np.maximum(1, np.round(s.baseline_gap_s / dt_s)).astype(np.int64)
+    base_lo, base_hi = np.maximum(0, ev[:, 0] - gap - W), np.maximum(1, ev[:, 0] - gap)
+    # Blocks of `step` used samples, never across events.
+    idx, w, fn, eid = idx[use], w[use], fn[use], eid[use]
+    e_first = np.searchsorted(eid, np.arange(ev.shape[0]))
+    key = eid * (n + 1) + (np.arange(eid.size) - e_first[eid]) // step
+    b_first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))[: key.size]
+    b_size = np.diff(np.append(b_first, eid.size))
+    bw = np.add.reduceat(w, b_first, axis=0) / b_size[:, None] if b_first.size else w[:0]
+    b_idx = idx[b_first + (b_size - 1) // 2]
+    bfn = np.linalg.norm(bw[:, :3], axis=1)
+    b_cut = np.searchsorted(eid[b_first], np.arange(1, ev.shape[0]))
+    s_cut = e_first[1:]
+    preps, blocks = [], []
+    for k, (sub, wk, fk, bi, bwk, bfk) in enumerate(zip(
+            np.split(idx, s_cut), np.split(w, s_cut), np.split(fn, s_cut), np.split(b_idx, b_cut),
+            np.split(bw, b_cut), np.split(bfn, b_cut), strict=True)):
+        if peak[k] >= s.min_force_n and sub.size:
+            preps.append(_Prepared(int(ev[k, 0]), int(ev[k, 1]), sub, wk, fk, float(peak[k]),
+                                   int(base_lo[k]), int(base_hi[k])))
+            blocks.append(_Block(bi, bwk, bfk))
+    return preps, blocks
 
 
 def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
