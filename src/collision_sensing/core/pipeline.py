@@ -431,11 +431,15 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     # The force from every sample of the contact near t_peak (no localisation needed for it).
     win = np.abs(al.t_ns[p.sub] - t_peak) <= half_ns
     force_S = p.w[win, :3].mean(axis=0)
-    # Each block holds `step` samples; var_gain turns samples into independent ones.
-    n_eff = max(1.0, near.size * step * var_gain)
-    point_std = float(_nanmedian(est.point_std_mm[near]) / np.sqrt(n_eff))
-    dir_std = float(_nanmedian(est.direction_std_deg[near])
-                    / np.sqrt(max(1.0, win.sum() * var_gain)))
+    # The per-sample sigmas are those of one low-passed sample (variance var_gain of a raw one).
+    # A mean over N raw samples (each block holds `step`) against a pre-onset level from n_b
+    # samples has variance (1/N + 1/n_b) of a raw sample's: the level's own noise is common to
+    # the whole contact and does not average out. Never better than one low-passed sample.
+    n_b = max(1, p.base_hi - p.base_lo)
+    gain_pt = np.sqrt(min(1.0, (1.0 / max(1, near.size * step) + 1.0 / n_b) / var_gain))
+    gain_dir = np.sqrt(min(1.0, (1.0 / max(1, int(win.sum())) + 1.0 / n_b) / var_gain))
+    point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
+    dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
     return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
                     dir_std)
 
