@@ -254,7 +254,7 @@ class _Block:
 def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
              step: int) -> tuple[list[_Prepared], list[_Block]]:
     """The events worth localising (peak force at least min_force_n) and their blocks of `step`
-    used samples (means placed at each block's middle sample), all events at once."""
+    samples (means of the used ones, placed at their middle sample), all events at once."""
     ev = det.events
     n = al.t_ns.size
     if ev.shape[0] == 0:
@@ -275,10 +275,10 @@ def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
     W = np.maximum(5, np.round(s.baseline_window_s / dt_s)).astype(np.int64)
     gap = np.maximum(1, np.round(s.baseline_gap_s / dt_s)).astype(np.int64)
     base_lo, base_hi = np.maximum(0, ev[:, 0] - gap - W), np.maximum(1, ev[:, 0] - gap)
-    # Blocks of `step` used samples, never across events.
+    # Blocks of `step` samples on the sample grid (the used ones of them), never across events.
     idx, w, fn, eid = idx[use], w[use], fn[use], eid[use]
     e_first = np.searchsorted(eid, np.arange(ev.shape[0]))
-    key = eid * (n + 1) + (np.arange(eid.size) - e_first[eid]) // step
+    key = eid * (n + 1) + (idx - ev[eid, 0]) // step
     b_first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))[: key.size]
     b_size = np.diff(np.append(b_first, eid.size))
     bw = np.add.reduceat(w, b_first, axis=0) / b_size[:, None] if b_first.size else w[:0]
