@@ -148,3 +148,14 @@ def test_per_sample_track_localises_every_contact_sample_and_leaves_events_uncha
         # a held contact on a static arm: every sample's point near the event's point
         err = np.linalg.norm(full.track.point[on] - np.array(ev.point), axis=1) * 1e3
         assert np.median(err) < 1.0, (ev.event, np.median(err))
+
+
+def test_event_uncertainties_cover_the_errors(static_and_moving):
+    """point_std_mm and direction_std_deg are equivalent 1-sigmas: about 95 % of the errors within
+    two of them (measured: model error that averages out slowly is scaled in from the log)."""
+    m = [x for ev in static_and_moving for x in ev.matches]
+    z_pos = np.array([x.position_mm / x.found.point_std_mm for x in m])
+    z_dir = np.array([x.direction_deg / x.found.direction_std_deg for x in m])
+    for z in (z_pos, z_dir):
+        assert np.mean(z < 2.0) >= 0.8, np.sort(z)
+        assert 0.25 < np.median(z) < 1.5, np.median(z)

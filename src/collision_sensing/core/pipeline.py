@@ -12,8 +12,10 @@ from pathlib import PurePath
 from typing import cast
 
 import numpy as np
+from scipy.special import chdtri
 
 from ..errors import DataError
+from ._detect_kernel import prefix as prefix_sums
 from .align import Aligned, align
 from .detect import Detection, detect
 from .dynamics import joint_torques, sensor_wrench
@@ -33,6 +35,8 @@ SLIDE_SIGMAS = 6.0
 #: Context filtered on each side of a contact, in time constants of the low-pass (1/(ζ ω_c) for
 #: the Butterworth's ζ = 1/√2): its start-up transient is e^-22 ≈ 3e-10 of a step by the contact.
 LOWPASS_CONTEXT = 22.0
+#: Contact-free stretches used to measure how model error averages out.
+INFLATION_ROWS = 4000
 #: Half-width of the window around t_peak used for the force and for a sliding point, s.
 PEAK_WINDOW_S = 0.005
 
@@ -183,6 +187,8 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     # per-sample track (cs export) localises every sample besides.
     preps, blocks = _prepare(al, smooth, det, s, step)
     if preps:
+        inflation = _noise_inflation(external, det, al.valid, preps[0].base_hi - preps[0].base_lo,
+                                     max(1, round(s.baseline_gap_s / dt_s)))
         items = blocks + ([_Block(p.sub, p.w, p.fn) for p in preps] if track_samples else [])
         est, poses = _localise_all(arm, al, det, [*preps, *preps][: len(items)], items, step,
                                    var_gain, kt, cur_sigma, s)
@@ -194,7 +200,7 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
             if not track_samples:
                 _fill_track(track, blk, e_p)
             sm = _summarise(arm, al, p, blk, e_p, LinkPoses(poses.R[sl], poses.p[sl]),
-                            var_gain, step, s)
+                            var_gain, step, s, inflation)
             if sm is not None:
                 sums.append(sm)
         if track_samples:
@@ -204,6 +210,36 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     timings["localise"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
+
+
+def _noise_inflation(ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int
+                     ) -> Callable[[int], float]:
+    """How much the mean of N contact-free samples, against the mean of the W samples ending
+    `gap` before them, varies beyond what white noise of covariance det.cov allows (a variance
+    ratio, at least 1), as a function of N; measured on up to INFLATION_ROWS evenly spread
+    stretches of the log at N = 4 .. 1024 samples and interpolated in log N."""
+    n = ext.shape[0]
+    Ns = 4 * 2 ** np.arange(9)
+    busy = ~valid | det.contact
+    cb = np.concatenate([[0], np.cumsum(busy)])
+    cs = np.empty((n + 1, ext.shape[1]))
+    prefix_sums(np.ascontiguousarray(ext), cs)
+    L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
+    ratios = np.ones(Ns.size)
+    for k, N in enumerate(Ns):
+        t = np.arange(gap + W, n - N)
+        if t.size == 0:
+            break
+        t = t[:: max(1, t.size // INFLATION_ROWS)]
+        t = t[cb[t + N] - cb[t - gap - W] == 0]  # the whole stretch contact-free and analysable
+        if t.size < 50:
+            break
+        d = (cs[t + N] - cs[t]) / N - (cs[t - gap] - cs[t - gap - W]) / W
+        chi = ((d @ L_inv.T) ** 2).sum(axis=1) / (1.0 / N + 1.0 / W)
+        # the median of a chi-square with C dof, for robustness to the odd blip
+        ratios[k] = max(1.0, float(np.median(chi)) / float(chdtri(ext.shape[1], 0.5)))
+    logN = np.log(Ns)
+    return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
 
 
 def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> Array | None:
@@ -370,8 +406,10 @@ class _Summary:
 
 
 def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEstimate,
-               poses: LinkPoses, var_gain: float, step: int, s: Settings) -> _Summary | None:
-    """One event's summary from its blocks of `step` samples, their estimates and poses."""
+               poses: LinkPoses, var_gain: float, step: int, s: Settings,
+               inflation: Callable[[int], float]) -> _Summary | None:
+    """One event's summary from its blocks of `step` samples, their estimates and poses;
+    inflation(N): how much more a mean over N samples varies than white noise would let it."""
     if not est.valid.any():
         return None
     fn, peak, sub = blk.fn, p.peak, blk.idx
@@ -435,9 +473,12 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     # A mean over N raw samples (each block holds `step`) against a pre-onset level from n_b
     # samples has variance (1/N + 1/n_b) of a raw sample's: the level's own noise is common to
     # the whole contact and does not average out. Never better than one low-passed sample.
+    # Model error (q̈ from encoders, inertials) is coloured and averages out more slowly than
+    # white noise: `inflation` measures by how much on the log's contact-free stretches.
     n_b = max(1, p.base_hi - p.base_lo)
-    gain_pt = np.sqrt(min(1.0, (1.0 / max(1, near.size * step) + 1.0 / n_b) / var_gain))
-    gain_dir = np.sqrt(min(1.0, (1.0 / max(1, int(win.sum())) + 1.0 / n_b) / var_gain))
+    n_pt, n_dir = max(1, near.size * step), max(1, int(win.sum()))
+    gain_pt = np.sqrt(min(1.0, (1.0 / n_pt + 1.0 / n_b) / var_gain) * inflation(n_pt))
+    gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
     return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
