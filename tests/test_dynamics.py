@@ -151,7 +151,7 @@ def test_sensor_links_own_mass_is_not_measured():
 
 
 @pytest.mark.parametrize(("name", "urdf", "sensor"), _robots(), ids=lambda v: str(v)[:12])
-def test_joint_torques_match_pinocchio_rnea(name, urdf, sensor):
+def test_joint_torques_match_pinocchio_rnea(name, urdf, sensor, path):
     import pinocchio as pin
 
     from collision_sensing.core.dynamics import joint_torques

@@ -17,8 +17,19 @@ from .pin_reference import PinocchioSensor
 from .test_dynamics import _random_states, _robots
 
 
+@pytest.fixture(params=["kernel", "numpy"])
+def path(request, monkeypatch):
+    """Run a test on the compiled kernel and on the numpy fallback."""
+    from collision_sensing.core import _ne_kernel, kinematics
+
+    if request.param == "kernel" and _ne_kernel.fk_kernel is None:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(kinematics, "USE_KERNEL", request.param == "kernel")
+    return request.param
+
+
 @pytest.mark.parametrize(("name", "urdf", "sensor"), _robots(), ids=lambda v: str(v)[:12])
-def test_link_poses_match_pinocchio(name, urdf, sensor):
+def test_link_poses_match_pinocchio(name, urdf, sensor, path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         arm = build_arm(load_urdf(urdf), sensor)

@@ -1,20 +1,31 @@
 """Bring joint states and currents onto the F/T stamps: cleaning, interpolation, smoothed derivatives.
 
-Joint positions are interpolated with a cubic spline through their own (jittered, slower) stamps onto a
-uniform grid at the F/T rate, then q, q̇ and q̈ come from a centred Savitzky-Golay fit there (logged
-velocities are used for q̇ when present), then they are read off at the F/T stamps.
+Joint positions (and logged velocities) are interpolated onto a uniform grid at the joint rate over
+their own (jittered) stamps by the local cubic through the four nearest stamps; q, q̇ and q̈ come from
+a centred Savitzky-Golay fit there (logged velocities are used for q̇ when present), computed by FFT
+convolution with one forward transform shared by all derivative orders; then they are read off at
+the F/T stamps by cubic Hermite interpolation between grid nodes. Currents are interpolated linearly.
+Time offsets are taken as int64 ns before any conversion to float (an epoch stamp in ns as a double
+is only good to 256 ns). The read-off loops are compiled (`_align_kernel`) when numba is installed.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy import fft as sfft
 from scipy.signal import savgol_filter
 
 from ..errors import DataError
+from . import _align_kernel
 from .transforms import Array
+
+#: Use the compiled read-off loops when numba is installed (False forces the numpy path, e.g. in
+#: tests).
+USE_KERNEL = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,27 +64,32 @@ def clean_stamps(
     notes: list[str] = []
     t_ns = np.asarray(t_ns, dtype=np.int64)
     values = np.asarray(values, dtype=float)
-    ok = np.abs(values) <= max_abs  # False for NaN and inf too
-    finite = ok.all(axis=1) if values.ndim == 2 else ok
-    if not finite.all():
+    # The common case (every value sane) costs two reductions; NaN fails both comparisons.
+    clean = values.size == 0 or (values.min() >= -max_abs and values.max() <= max_abs)
+    if not clean:
+        ok = np.abs(values) <= max_abs  # False for NaN and inf too
+        finite = ok.all(axis=1) if values.ndim == 2 else ok
         notes.append(
             f"{what}: dropped {int((~finite).sum())} samples with NaN, infinite or absurd "
             f"(beyond {max_abs:g}) values"
         )
         t_ns, values = t_ns[finite], values[finite]
-    if t_ns.size > 1 and (np.diff(t_ns) < 0).any():
-        n_back = int((np.diff(t_ns) < 0).sum())
-        notes.append(f"{what}: {n_back} stamps went backwards; samples sorted by stamp")
-        order = np.argsort(t_ns, kind="stable")
-        t_ns, values = t_ns[order], values[order]
-    if t_ns.size > 1:
-        dup = np.concatenate([[False], np.diff(t_ns) == 0])  # keep the first of equal stamps
+    d = np.diff(t_ns)
+    if t_ns.size > 1 and not (d > 0).all():
+        if (d < 0).any():
+            n_back = int((d < 0).sum())
+            notes.append(f"{what}: {n_back} stamps went backwards; samples sorted by stamp")
+            order = np.argsort(t_ns, kind="stable")
+            t_ns, values = t_ns[order], values[order]
+            d = np.diff(t_ns)
+        dup = np.concatenate([[False], d == 0])  # keep the first of equal stamps
         if dup.any():
             notes.append(f"{what}: dropped {int(dup.sum())} samples with duplicate stamps")
             t_ns, values = t_ns[~dup], values[~dup]
+            d = np.diff(t_ns)
     if t_ns.size > 1:
         # The uniform grid spans first to last stamp: across a jump of years it would not fit.
-        jumps = np.flatnonzero(np.diff(t_ns) > max_jump_s * 1e9)
+        jumps = np.flatnonzero(d > max_jump_s * 1e9)
         if jumps.size:
             bounds = np.concatenate([[0], jumps + 1, [t_ns.size]])
             k = int(np.argmax(np.diff(bounds)))
@@ -90,6 +106,154 @@ def _uniform_grid(t_ns: np.ndarray) -> tuple[np.ndarray, float]:
     dt = float(np.median(np.diff(t_ns))) if t_ns.size > 1 else 1e6
     n = int(np.ceil((t_ns[-1] - t_ns[0]) / dt - 1e-9)) + 1  # reaches the last stamp
     return t_ns[0] + np.round(np.arange(n) * dt).astype(np.int64), dt * 1e-9
+
+
+def _onto_grid(t_ns: np.ndarray, values: Array, grid: np.ndarray) -> Array:
+    """Values (c, N) (one row per channel) at sorted stamps t_ns (N >= 4,) onto grid (G,), (c, G):
+    the cubic through the four stamps around each grid point (two on either side; the end four
+    beyond the data).
+
+    It interpolates like a spline, but locally: its error, about q'''' h^4 / 100 (1e-11 rad for
+    motions of a few Hz at 500 Hz), is far below any encoder's noise.
+    """
+    if USE_KERNEL and _align_kernel.onto_grid is not None:
+        res = np.empty((values.shape[0], grid.size))
+        _align_kernel.onto_grid(t_ns, values, grid, res)
+        return res
+    n = t_ns.size
+    k = np.clip(np.searchsorted(t_ns, grid, side="right") - 2, 0, n - 4)
+    # Node times relative to the grid point, in s (exact int64 differences first).
+    x = [(np.take(t_ns, k + m) - grid).astype(np.float64) * 1e-9 for m in range(4)]
+    out = np.zeros((values.shape[0], grid.size))
+    tmp = np.empty_like(out)
+    wm = np.empty(grid.size)
+    for m in range(4):
+        wm.fill(1.0)
+        for j in range(4):
+            if j != m:
+                wm *= x[j] / (x[j] - x[m])  # the Lagrange basis L_m at the grid point
+        out += np.multiply(np.take(values, k + m, axis=1), wm, out=tmp)
+    return out
+
+
+def _savgol_coeffs(win: int, polyorder: int, deriv: int, h: float) -> Array:
+    """The convolution kernel (win,) of a centred Savitzky-Golay fit's deriv-th derivative at step
+    h s: scipy's `savgol_coeffs` least squares on a Vandermonde scaled to [-1, 1] (scipy's own,
+    unscaled, loses digits as the window grows: 1e-11 at 81 taps, 1e-6 at 645, all at 1001)."""
+    half = win // 2
+    x = np.arange(half, -half - 1, -1, dtype=np.float64) / max(half, 1)  # reversed: a convolution
+    a = x[None, :] ** np.arange(polyorder + 1)[:, None]
+    y = np.zeros(polyorder + 1)
+    y[deriv] = math.factorial(deriv) / (h * max(half, 1)) ** deriv
+    k: Array = np.asarray(np.linalg.lstsq(a, y, rcond=None)[0], dtype=np.float64)
+    return k
+
+
+def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...]) -> list[Array]:
+    """Savitzky-Golay fits of the rows of x (c, N) on a uniform grid of step h s, one (c, N) per
+    derivative order in derivs, as `savgol_filter(..., mode="interp")` computes them.
+
+    The centred fits are one convolution per order, done by FFT in overlapping frames (overlap-
+    save) that stay in cache, with one forward transform shared by all orders; within half a
+    window of either end, a polynomial fit of the end window as savgol_filter does it.
+    """
+    c, n = x.shape
+    half = win // 2
+    nfft = max(4096, 1 << (4 * win - 1).bit_length())
+    hop = nfft - (win - 1)
+    nb = -(-n // hop)
+    x0 = x.mean(axis=1, keepdims=True)  # a fit keeps constants: out with them, for the rounding
+    xp = np.zeros((c, (nb - 1) * hop + nfft))
+    np.subtract(x, x0, out=xp[:, half : half + n])
+    spec = sfft.rfft(sliding_window_view(xp, nfft, axis=1)[:, ::hop], axis=2)  # (c, nb, f)
+    out = []
+    for d in derivs:
+        k = sfft.rfft(_savgol_coeffs(win, polyorder, d, h), n=nfft)
+        # the last hop samples of each frame are the linear convolution: together, all of it
+        y = sfft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)[:, :n]
+        if d == 0:
+            y += x0
+        y_a = savgol_filter(x[:, :win], win, polyorder, deriv=d, delta=h, axis=1, mode="interp")
+        y_b = savgol_filter(
+            x[:, n - win :], win, polyorder, deriv=d, delta=h, axis=1, mode="interp"
+        )
+        y[:, :half] = y_a[:, :half]
+        y[:, n - half :] = y_b[:, win - half :]
+        out.append(np.ascontiguousarray(y))
+    return out
+
+
+def _grid_index(grid: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """i (T,) with grid[i] <= t < grid[i + 1], clipped to [0, G - 2], for a uniform int64 grid
+    (G >= 2,) and stamps t (T,) inside it: by arithmetic, then one correction step each way (the
+    grid's nodes are rounded to whole ns)."""
+    g = grid.size
+    step = (grid[-1] - grid[0]) / (g - 1)
+    i = np.clip(((t - grid[0]) / step).astype(np.int64), 0, g - 2)
+    i -= np.take(grid, i) > t
+    i += (np.take(grid, np.minimum(i + 1, g - 1)) <= t) & (i < g - 2)
+    np.clip(i, 0, g - 2, out=i)
+    return i
+
+
+def _hermite(
+    grid: np.ndarray, t: np.ndarray, q: Array, qd: Array, qdd: Array
+) -> tuple[Array, Array, Array]:
+    """q, qd, qdd (c, G) on the grid (G,) read off at stamps t (T,), each (T, c): cubic Hermite
+    between grid nodes for q (from q and qd) and qd (from qd and qdd), qdd linearly; stamps
+    outside the grid take its end values."""
+    c = q.shape[0]
+    outs = (np.empty((t.size, c)), np.empty((t.size, c)), np.empty((t.size, c)))
+    if USE_KERNEL and _align_kernel.hermite is not None:
+        _align_kernel.hermite(grid, t, q, qd, qdd, *outs)
+        return outs
+    i0 = _grid_index(grid, np.clip(t, grid[0], grid[-1]))
+    g0 = np.take(grid, i0)
+    span = np.take(grid, i0 + 1) - g0
+    u = (t - g0).astype(np.float64) / span  # exact int64 offsets: epoch ns do not fit a double
+    np.clip(u, 0.0, 1.0, out=u)
+    hs = span * 1e-9
+    u2 = u * u
+    u3 = u2 * u
+    h01 = 3.0 * u2 - 2.0 * u3  # h00 = 1 - h01
+    b11 = (u3 - u2) * hs
+    b1 = (u3 - 2.0 * u2 + u) * hs + b11  # (h10 + h11) times the step
+    tmp, acc = np.empty(t.size), np.empty(t.size)
+
+    def at(v: Array) -> tuple[Array, Array]:
+        # node values (row of v) and steps to the next node, at every stamp
+        return np.take(v, i0), np.take(np.diff(v), i0)
+
+    for j in range(c):
+        p0, dp = at(q[j])
+        v0, dv = at(qd[j])
+        a0, da = at(qdd[j])
+        # p0 h00 + p1 h01 + h (v0 h10 + v1 h11) = p0 + h01 dp + h (h10 + h11) v0 + h h11 dv
+        for x0, dx, y0, dy, out in ((p0, dp, v0, dv, outs[0]), (v0, dv, a0, da, outs[1])):
+            np.multiply(dx, h01, out=acc)
+            acc += x0
+            acc += np.multiply(y0, b1, out=tmp)
+            np.add(acc, np.multiply(dy, b11, out=tmp), out=out[:, j])
+        np.add(a0, np.multiply(da, u, out=tmp), out=outs[2][:, j])
+    return outs
+
+
+def _interp_linear(tc: np.ndarray, v: Array, t: np.ndarray) -> Array:
+    """`np.interp` of every column of v (N, m) at sorted stamps tc (N >= 2,) onto t (T,), (T, m),
+    the end values held beyond the data; the bracketing is found once for all columns."""
+    out = np.empty((t.size, v.shape[1]))
+    if USE_KERNEL and _align_kernel.interp is not None:
+        _align_kernel.interp(tc, v, t, out)
+        return out
+    j = np.clip(np.searchsorted(tc, t, side="right") - 1, 0, tc.size - 2)
+    lo = np.take(tc, j)
+    w = (np.clip(t, tc[0], tc[-1]) - lo).astype(np.float64) / (np.take(tc, j + 1) - lo)
+    tmp = np.empty(t.size)
+    for k in range(v.shape[1]):
+        col = np.ascontiguousarray(v[:, k])
+        np.multiply(np.take(np.diff(col), j), w, out=tmp)
+        np.add(tmp, np.take(col, j), out=out[:, k])
+    return out
 
 
 def align(
@@ -118,69 +282,46 @@ def align(
     notes += n2
     if tj.size < 4:
         raise DataError("the joint channel has fewer than four usable samples.")
-    qj = jv[:, :cols]
-    qdj = None if qd is None else jv[:, cols:]
 
-    # A uniform grid at the joint rate over the joint data's span (a spline extrapolated past
+    # A uniform grid at the joint rate over the joint data's span (a cubic extrapolated past
     # them would bend q̈); the fit runs there, and q, q̇, q̈ are then read off at the F/T stamps.
     grid, h = _uniform_grid(tj)
     if not ((t >= tj[0]) & (t <= tj[-1])).any():
         raise DataError("the joint data do not overlap the F/T data in time.")
     win = max(derivative_polyorder + 2, round(derivative_window_s / h) | 1)
-    ts = (tj - tj[0]) * 1e-9
-    gs_c = (grid - tj[0]) * 1e-9
-    q_grid = CubicSpline(ts, qj, axis=0)(gs_c)
-    n_g = q_grid.shape[0]
+    n_g = grid.size
     win = min(win, n_g if n_g % 2 else n_g - 1)
     if win <= derivative_polyorder:
         raise DataError("the log is too short to differentiate the joint positions.")
-
-    def sg(v: Array, deriv: int) -> Array:
-        out: Array = savgol_filter(
-            v, win, derivative_polyorder, deriv=deriv, delta=h, axis=0, mode="interp"
-        )
-        return out
-
-    q_s = sg(q_grid, 0)
-    if qdj is None:
-        qd_s, qdd_s = sg(q_grid, 1), sg(q_grid, 2)
+    # One row per channel from here on: every step then works on long contiguous rows.
+    on_grid = _onto_grid(tj, np.ascontiguousarray(jv.T), grid)
+    if qd is None:
+        q_s, qd_s, qdd_s = _savgol(on_grid, win, derivative_polyorder, h, (0, 1, 2))
     else:
-        qd_grid = CubicSpline(ts, qdj, axis=0)(gs_c)
-        qd_s, qdd_s = sg(qd_grid, 0), sg(qd_grid, 1)
+        (q_s,) = _savgol(on_grid[:cols], win, derivative_polyorder, h, (0,))
+        qd_s, qdd_s = _savgol(on_grid[cols:], win, derivative_polyorder, h, (0, 1))
 
     # Cubic Hermite between grid nodes (q from q and q̇, q̇ from q̇ and q̈; q̈ linearly): exact to the
     # grid's own accuracy at F/T rates above the joint rate.
-    tg = grid.astype(np.float64)
-    tf = np.clip(t, grid[0], grid[-1]).astype(np.float64)
-    i0 = np.clip(np.searchsorted(tg, tf, side="right") - 1, 0, max(0, grid.size - 2))
-    hh = (tg[i0 + 1] - tg[i0]) if grid.size > 1 else np.ones_like(tf)
-    u = ((tf - tg[i0]) / hh)[:, None]
-    hs = (hh * 1e-9)[:, None]
-    h00, h10, h01, h11 = (
-        2 * u**3 - 3 * u**2 + 1,
-        u**3 - 2 * u**2 + u,
-        -2 * u**3 + 3 * u**2,
-        u**3 - u**2,
-    )
-    q_ft = h00 * q_s[i0] + h10 * hs * qd_s[i0] + h01 * q_s[i0 + 1] + h11 * hs * qd_s[i0 + 1]
-    qd_ft = h00 * qd_s[i0] + h10 * hs * qdd_s[i0] + h01 * qd_s[i0 + 1] + h11 * hs * qdd_s[i0 + 1]
-    qdd_ft = (1 - u) * qdd_s[i0] + u * qdd_s[i0 + 1]
+    q_ft, qd_ft, qdd_ft = _hermite(grid, t, q_s, qd_s, qdd_s)
 
     # F/T samples not covered by joint data: outside its span, or inside a gap.
     # Within half a fit window of either end, q̈ comes from an off-centre fit, many times noisier:
     # those samples are not analysed either.
     edge_ns = (win // 2) * h * 1e9
     valid = (t >= tj[0] + edge_ns) & (t <= tj[-1] - edge_ns)
-    gaps = np.flatnonzero(np.diff(tj) > max_joint_gap_s * 1e9)
-    for g in gaps:
-        valid &= ~((t > tj[g]) & (t < tj[g + 1]))
-    if gaps.size:
+    is_gap = np.diff(tj) > max_joint_gap_s * 1e9
+    n_gaps = int(is_gap.sum())
+    if n_gaps:
+        # k: the joint sample at or before each F/T stamp; strictly after it in a gap is inside
+        k = np.clip(np.searchsorted(tj, t, side="right") - 1, 0, tj.size - 2)
+        valid &= ~(is_gap[k] & (t > tj[k]) & (t < tj[k + 1]))
         notes.append(
-            f"joints: {gaps.size} gaps longer than {max_joint_gap_s * 1e3:.0f} ms; "
+            f"joints: {n_gaps} gaps longer than {max_joint_gap_s * 1e3:.0f} ms; "
             "F/T samples inside them are not analysed"
         )
     n_out = int((~valid).sum())
-    if n_out and not gaps.size:
+    if n_out and not n_gaps:
         notes.append(
             f"joints: {n_out} F/T samples lie outside the joint data's time span (less half the "
             f"{derivative_window_s * 1e3:.0f} ms derivative window at each end) and are not analysed"
@@ -191,9 +332,7 @@ def align(
         tc, cv, n3 = clean_stamps(current_t_ns, current, "currents")
         notes += n3
         if tc.size >= 2:
-            cur = np.empty((t.size, cv.shape[1]))
-            for k in range(cv.shape[1]):
-                cur[:, k] = np.interp(t, tc, cv[:, k])
+            cur = _interp_linear(tc, cv, t)
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
     return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes))

@@ -249,8 +249,11 @@ def joint_torques(
     qd = check_q(arm, qd, "qd")
     qdd = check_q(arm, qdd, "qdd")
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
-    carried = _joint_bodies(arm)
     out = np.zeros((q.shape[0], arm.n_joints))
+    if USE_KERNEL and _ne_kernel.torque_kernel is not None:
+        _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
+        return out
+    carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
         F, N, z, o = _body_wrenches(arm, q[s:e], qd[s:e], qdd[s:e], g_s)

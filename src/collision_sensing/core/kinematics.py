@@ -7,12 +7,18 @@ link index as in `Arm.link_names` (index 0 is S itself).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from ..errors import DataError
+from . import _ne_kernel
 from .model import Arm
 from .transforms import Array, skew
+
+#: Use the compiled kernel when numba is installed (False forces the numpy path, e.g. in tests).
+USE_KERNEL = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,12 +71,44 @@ def joint_frame_rotations(arm: Arm, i: int, A: Array, qi: Array) -> Array:
     return A
 
 
+@lru_cache(maxsize=32)
+def _packed_links(arm: Arm) -> tuple[Any, ...]:
+    """Per link the constants of `_ne_kernel.fk_kernel`: parent, joint index and type, the fixed
+    rotation Ro and offset to to the parent, the joint axis, Ro K and Ro K^2 (K = skew(axis))."""
+    n_l = len(arm.link_names)
+    code = {
+        "revolute": _ne_kernel.REVOLUTE,
+        "continuous": _ne_kernel.REVOLUTE,
+        "prismatic": _ne_kernel.PRISMATIC,
+    }
+    parent = np.zeros(n_l, dtype=np.int64)
+    jidx = -np.ones(n_l, dtype=np.int64)
+    jtype = np.zeros(n_l, dtype=np.int64)
+    Ro = np.zeros((n_l, 3, 3))
+    to = np.zeros((n_l, 3))
+    axis = np.zeros((n_l, 3))
+    K1 = np.zeros((n_l, 3, 3))
+    K2 = np.zeros((n_l, 3, 3))
+    for i in range(1, n_l):
+        T = arm.T_parent_link[i]
+        parent[i] = arm.parent[i]
+        jidx[i] = arm.joint_index[i]
+        jtype[i] = code.get(arm.joint_type[i], _ne_kernel.FIXED) if jidx[i] >= 0 else 0
+        Ro[i], to[i], axis[i] = T[:3, :3], T[:3, 3], arm.axis[i]
+        K = skew(arm.axis[i])
+        K1[i], K2[i] = Ro[i] @ K, Ro[i] @ K @ K
+    return parent, jidx, jtype, Ro, to, axis, K1, K2
+
+
 def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     """Pose of every link above the sensor, in S, for joint positions q (T, n) rad or m."""
     q = check_q(arm, q)
     n_t, n_l = q.shape[0], len(arm.link_names)
     R = np.empty((n_t, n_l, 3, 3))
     p = np.empty((n_t, n_l, 3))
+    if USE_KERNEL and _ne_kernel.fk_kernel is not None:
+        _ne_kernel.fk_kernel(*_packed_links(arm), q, R, p)
+        return LinkPoses(R, p)
     R[:, 0] = np.eye(3)
     p[:, 0] = 0.0
     for i in range(1, n_l):
