@@ -49,7 +49,7 @@ def motion(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def reference_align(ft_t_ns, wrench, joint_t_ns, q, *, qd=None, current_t_ns=None, current=None):  # type: ignore[no-untyped-def]
     """The previous `align` (defaults: 0.161 s window, order 5, 0.1 s gaps), condensed."""
-    t, w, _ = clean_stamps(ft_t_ns, wrench, "F/T")
+    t, _, _ = clean_stamps(ft_t_ns, wrench, "F/T")
     cols = q.shape[1]
     jv = q if qd is None else np.concatenate([q, qd], axis=1)
     tj, jv, _ = clean_stamps(joint_t_ns, jv, "joints")
@@ -74,7 +74,12 @@ def reference_align(ft_t_ns, wrench, joint_t_ns, q, *, qd=None, current_t_ns=Non
     hh = tg[i0 + 1] - tg[i0]
     u = ((tf - tg[i0]) / hh)[:, None]
     hs = (hh * 1e-9)[:, None]
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+    h00, h10, h01, h11 = (
+        2 * u**3 - 3 * u**2 + 1,
+        u**3 - 2 * u**2 + u,
+        -2 * u**3 + 3 * u**2,
+        u**3 - u**2,
+    )
     q_ft = h00 * q_s[i0] + h10 * hs * qd_s[i0] + h01 * q_s[i0 + 1] + h11 * hs * qd_s[i0 + 1]
     qd_ft = h00 * qd_s[i0] + h10 * hs * qdd_s[i0] + h01 * qd_s[i0 + 1] + h11 * hs * qdd_s[i0 + 1]
     qdd_ft = (1 - u) * qdd_s[i0] + u * qdd_s[i0 + 1]
@@ -145,7 +150,10 @@ def main() -> None:
             t_ref = t_ref or t
             tt, qa, qda, qdda, valid, _ = out
             truth = motion(tt)
-            rms = [np.sqrt(((x - y)[valid] ** 2).mean()) for x, y in zip((qa, qda, qdda), truth)]
+            rms = [
+                np.sqrt(((x - y)[valid] ** 2).mean())
+                for x, y in zip((qa, qda, qdda), truth, strict=True)
+            ]
             label = f"{name}, {'q̇ logged' if logged else 'q̇ from q'}"
             print(f"{label:<44}{t:>9.3f}{t_ref / t:>7.1f}"
                   f"{rms[0]:>10.2e}{rms[1]:>10.2e}{rms[2]:>10.2e}")  # fmt: skip
