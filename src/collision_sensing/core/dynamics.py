@@ -243,7 +243,8 @@ def joint_torques(
 
     tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
     link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
-    `contact_joint_torques`).
+    `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
+    wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
     q = check_q(arm, q)
     qd = check_q(arm, qd, "qd")
