@@ -113,8 +113,8 @@ def _onto_grid(t_ns: np.ndarray, values: Array, grid: np.ndarray) -> Array:
     the cubic through the four stamps around each grid point (two on either side; the end four
     beyond the data).
 
-    It interpolates like a spline, but locally: its error, about q'''' h^4 / 100 (1e-11 rad for
-    motions of a few Hz at 500 Hz), is far below any encoder's noise.
+    It interpolates like a spline, but locally: its error, at most q'''' h^4 / 43 (midway between
+    stamps; 3e-10 rad for a 1 Hz, 0.5 rad motion at 500 Hz), is far below any encoder's noise.
     """
     if USE_KERNEL and _align_kernel.onto_grid is not None:
         res = np.empty((values.shape[0], grid.size))
