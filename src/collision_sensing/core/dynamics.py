@@ -243,14 +243,18 @@ def joint_torques(
 
     tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
     link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
-    `contact_joint_torques`).
+    `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
+    wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
     q = check_q(arm, q)
     qd = check_q(arm, qd, "qd")
     qdd = check_q(arm, qdd, "qdd")
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
-    carried = _joint_bodies(arm)
     out = np.zeros((q.shape[0], arm.n_joints))
+    if USE_KERNEL and _ne_kernel.torque_kernel is not None:
+        _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
+        return out
+    carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
         F, N, z, o = _body_wrenches(arm, q[s:e], qd[s:e], qdd[s:e], g_s)
