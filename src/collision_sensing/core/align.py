@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import fft as sfft
-from scipy.signal import savgol_filter
 
 from ..errors import DataError
 from . import _align_kernel
@@ -149,13 +148,32 @@ def _savgol_coeffs(win: int, polyorder: int, deriv: int, h: float) -> Array:
     return k
 
 
+def _end_fit(xw: Array, polyorder: int, deriv: int, h: float, at: np.ndarray) -> Array:
+    """The deriv-th derivative, at the window's samples `at`, of the least-squares polynomial of
+    order polyorder through each row of xw (c, win) on a grid of step h s (savgol_filter's
+    mode="interp" at the ends), on coordinates scaled to [-1, 1]."""
+    win = xw.shape[1]
+    half = max(1.0, (win - 1) / 2)
+    u = (np.arange(win) - (win - 1) / 2) / half
+    coef = np.linalg.lstsq(u[:, None] ** np.arange(polyorder + 1), xw.T, rcond=None)[0]
+    ua = (at - (win - 1) / 2) / half
+    out = np.zeros((xw.shape[0], at.size))
+    for j in range(deriv, polyorder + 1):
+        out += np.outer(coef[j], ua ** (j - deriv)) * (
+            math.factorial(j) / math.factorial(j - deriv)
+        )
+    out /= (h * half) ** deriv
+    return out
+
+
 def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...]) -> list[Array]:
     """Savitzky-Golay fits of the rows of x (c, N) on a uniform grid of step h s, one (c, N) per
     derivative order in derivs, as `savgol_filter(..., mode="interp")` computes them.
 
     The centred fits are one convolution per order, done by FFT in overlapping frames (overlap-
     save) that stay in cache, with one forward transform shared by all orders; within half a
-    window of either end, a polynomial fit of the end window as savgol_filter does it.
+    window of either end, a polynomial fit of the end window as savgol_filter does it (written
+    out: importing scipy.signal costs half a second of start-up).
     """
     c, n = x.shape
     half = win // 2
@@ -173,12 +191,8 @@ def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...
         y = sfft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)[:, :n]
         if d == 0:
             y += x0
-        y_a = savgol_filter(x[:, :win], win, polyorder, deriv=d, delta=h, axis=1, mode="interp")
-        y_b = savgol_filter(
-            x[:, n - win :], win, polyorder, deriv=d, delta=h, axis=1, mode="interp"
-        )
-        y[:, :half] = y_a[:, :half]
-        y[:, n - half :] = y_b[:, win - half :]
+        y[:, :half] = _end_fit(x[:, :win], polyorder, d, h, np.arange(half))
+        y[:, n - half :] = _end_fit(x[:, n - win :], polyorder, d, h, np.arange(win - half, win))
         out.append(np.ascontiguousarray(y))
     return out
 
