@@ -111,3 +111,20 @@ def test_export_per_sample_csv(tmp_path):
     assert 0.1 < contact.mean() < 0.3  # four contacts of 200-330 ms in 6 s
     located = [r for r in rows if r[14]]
     assert located and all(r[14].startswith("link") for r in located)
+
+
+def test_rows_limits_the_printed_table_not_the_outputs(tmp_path):
+    src = SAMPLES / "paper_static.mcap"
+    ev_csv = tmp_path / "events.csv"
+    r = runner.invoke(app, ["localize", str(src), "-o", str(tmp_path / "o.mcap"), "--csv",
+                            str(ev_csv), "--rows", "2"], env={"COLUMNS": "160"})
+    assert r.exit_code == 0, r.output
+    with ev_csv.open() as fh:
+        assert len(list(csv.reader(fh))) == 1 + 4  # header and every event
+    assert "... and 2 more (--rows 0 prints them all" in r.output
+    assert "the --csv file and the annotated MCAP" in r.output
+    table_rows = [ln for ln in r.output.splitlines() if ln.strip().startswith("│ ")]
+    assert [ln.split("│")[1].strip() for ln in table_rows] == ["1", "2"], r.output
+    r = runner.invoke(app, ["localize", str(src), "--no-mcap", "--rows", "0"],
+                      env={"COLUMNS": "160"})
+    assert r.exit_code == 0 and "more (--rows" not in r.output

@@ -81,15 +81,20 @@ def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore
         yield lambda phase: prog.update(task, description=f"{label}: {phase}")
 
 
-def events_table(res: Result, title: str) -> Table:
-    """The events as a Rich table."""
+#: Events printed by default: a table of hundreds scrolls past unread (and Rich takes seconds to
+#: lay it out); the CSV and the annotated MCAP hold them all.
+MAX_ROWS = 50
+
+
+def events_table(res: Result, title: str, max_rows: int = 0) -> Table:
+    """The events as a Rich table (the first max_rows of them; 0: all)."""
     t = Table(title=title, title_justify="left")
     for col, just in (("#", "right"), ("onset [s]", "right"), ("dur [ms]", "right"),
                       ("link", "left"), ("point in sensor frame [mm]", "right"),
                       ("force [N]", "right"), ("|F| [N]", "right"), ("±mm", "right"),
                       ("ambiguous", "left")):
         t.add_column(col, justify=just)  # type: ignore[arg-type]
-    for e in res.events:
+    for e in res.events[: max_rows or None]:
         t.add_row(str(e.event), f"{e.t_onset_ns * 1e-9:.3f}",
                   f"{(e.t_end_ns - e.t_onset_ns) * 1e-6:.0f}", e.link,
                   " ".join(f"{v * 1e3:7.1f}" for v in e.point),
@@ -123,6 +128,8 @@ def localize(
     plots: Annotated[Path | None, typer.Option(
         "--plots", help="Write pictures into this folder: LOG_STEM.timeline.png and "
         "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').")] = None,
+    rows: Annotated[int, typer.Option("--rows", min=0, help="Print at most this many events "
+                                      "(0: all); the CSV and the MCAP hold them all.")] = MAX_ROWS,
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
@@ -160,7 +167,12 @@ def localize(
     n = len(res.events)
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
                                f"({res.aligned.t_ns.size} F/T samples, "
-                               f"{(res.aligned.t_ns[-1] - res.aligned.t_ns[0]) * 1e-9:.1f} s)"))
+                               f"{(res.aligned.t_ns[-1] - res.aligned.t_ns[0]) * 1e-9:.1f} s)",
+                               rows))
+    if rows and n > rows:
+        console.print(f"... and {n - rows} more (--rows 0 prints them all; every event is in "
+                      f"{'the --csv file and ' if csv else ''}the annotated MCAP"
+                      f"{'' if not no_mcap else ' (not written: --no-mcap)'}).", markup=False)
     if verbose:
         console.print("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in res.timings.items()),
                       markup=False)
