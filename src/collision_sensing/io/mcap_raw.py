@@ -210,20 +210,25 @@ def _fixed_rows(
 def _scatter_rows(buf: np.ndarray, starts: np.ndarray, rows: np.ndarray) -> None:
     """buf[starts[i] : starts[i] + width] = rows[i]; a strided view when evenly spaced."""
     n, width = rows.shape
+    if n == 0:
+        return
     if n > 1:
         step = int(starts[1] - starts[0])
         if step >= width and bool(np.all(np.diff(starts) == step)):
             view = np.lib.stride_tricks.as_strided(buf[int(starts[0]) :], (n, width), (step, 1))
             view[:] = rows
             return
-    buf[np.asarray(starts, np.int64)[:, None] + np.arange(width)] = rows
+    # Uneven spacing (other channels' messages in between): index a (len, width) window view by
+    # row, so numpy copies whole rows; a per-byte index array is ~20x slower.
+    win = np.lib.stride_tricks.as_strided(buf, (buf.shape[0] - width + 1, width), (1, 1))
+    win[np.asarray(starts, np.int64)] = rows
 
 
-def _compressor(compression: str):  # type: ignore[no-untyped-def]
+def _compressor(compression: str, level: int | None = None):  # type: ignore[no-untyped-def]
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdCompressor(level=3).compress
+        return zstandard.ZstdCompressor(level=3 if level is None else level).compress
     if compression == "lz4":
         import lz4.frame
 
@@ -234,7 +239,10 @@ def _compressor(compression: str):  # type: ignore[no-untyped-def]
 
 
 class McapWriter:
-    """Writes an indexed, chunked MCAP file to `stream` (a binary file opened for writing)."""
+    """Writes an indexed, chunked MCAP file to `stream` (a binary file opened for writing).
+
+    level: the zstd level of the chunks it compresses (default 3; ignored for lz4).
+    """
 
     def __init__(
         self,
@@ -244,11 +252,13 @@ class McapWriter:
         library: str = "collision-sensing",
         chunk_size: int = 1 << 20,
         compression: str = "zstd",
+        level: int | None = None,
     ) -> None:
         self.f = stream
         self.chunk_size = int(chunk_size)
         self.compression = "" if compression == "none" else compression
-        self._compress = _compressor(compression)
+        self.level = level
+        self._compress = _compressor(compression, level)
         # Summary registry (id -> record body), and the ids already written in the data section.
         self.schemas: dict[int, bytes] = {}
         self.channels: dict[int, bytes] = {}

@@ -25,7 +25,15 @@ from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
+from .eventmsg import (
+    ARROW_SCALE_M,
+    SPHERE_DIAMETER_M,
+    arrow_geometry,
+    event_bytes,
+    marker_bytes,
+)
 from .mcap_raw import McapWriter, Messages
+from .msgdefs import msgdef
 from .tables import publish
 
 TOPIC_WRENCH = "/collision/external_wrench"
@@ -57,11 +65,10 @@ float64 direction_std_deg
 string[] candidates
 """
 
-#: Marker sizes: sphere diameter [m]; arrow length per newton [m/N], clipped to [min, max] m.
-SPHERE_DIAMETER_M = 0.03
-ARROW_M_PER_N = 0.01
-ARROW_LENGTH_M = (0.05, 0.5)
 COPY_BATCH = 65536
+#: zstd level of the chunks written anew. On float64 wrench rows level 1 compresses as well as 3
+#: (ratio 0.449 both, a 600 s 1 kHz log) in half the time; the input's chunks are copied as is.
+ZSTD_LEVEL = 1
 
 
 class AnnotationWarning(UserWarning):
@@ -137,44 +144,32 @@ def _serialize(store: Any, msg: Any, typename: str, encoding: str) -> bytes:
     return bytes(store.serialize_cdr(msg, typename))
 
 
-def event_message(store: Any, ev: Event, frame: str) -> Any:
-    """The CollisionEvent message of one Event."""
+def _event_values(ev: Event, frame: str) -> dict[str, Any]:
     fr = ev.frame or frame
-    return build(
-        store,
-        EVENT_TYPE,
-        {
-            "header": {"stamp": _time(ev.t_peak_ns), "frame_id": fr},
-            "event": int(ev.event),
-            "log": ev.log,
-            "t_onset": _time(ev.t_onset_ns),
-            "t_end": _time(ev.t_end_ns),
-            "t_peak": _time(ev.t_peak_ns),
-            "link": ev.link,
-            "frame": fr,
-            "point": _xyz(ev.point),
-            "force": _xyz(ev.force),
-            "force_norm": ev.force_norm,
-            "normal": _xyz(ev.normal),
-            "link_point": _xyz(ev.link_point),
-            "point_std_mm": float(ev.point_std_mm),
-            "ambiguous": bool(ev.ambiguous),
-            "direction_std_deg": float(ev.direction_std_deg),
-            "candidates": list(ev.candidates),
-        },
-    )
+    return {
+        "header": {"stamp": _time(ev.t_peak_ns), "frame_id": fr},
+        "event": int(ev.event),
+        "log": ev.log,
+        "t_onset": _time(ev.t_onset_ns),
+        "t_end": _time(ev.t_end_ns),
+        "t_peak": _time(ev.t_peak_ns),
+        "link": ev.link,
+        "frame": fr,
+        "point": _xyz(ev.point),
+        "force": _xyz(ev.force),
+        "force_norm": ev.force_norm,
+        "normal": _xyz(ev.normal),
+        "link_point": _xyz(ev.link_point),
+        "point_std_mm": float(ev.point_std_mm),
+        "ambiguous": bool(ev.ambiguous),
+        "direction_std_deg": float(ev.direction_std_deg),
+        "candidates": list(ev.candidates),
+    }
 
 
-def marker_message(store: Any, ev: Event, frame: str) -> Any:
-    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
-    ending at the point (the force acts on the robot there), in the sensor frame."""
+def _marker_values(ev: Event, frame: str) -> dict[str, Any]:
     fr = ev.frame or frame
-    p = np.asarray(ev.point, float)
-    f = np.asarray(ev.force, float)
-    norm = float(np.linalg.norm(f))
-    length = float(np.clip(norm * ARROW_M_PER_N, *ARROW_LENGTH_M))
-    tail = p - (f / norm) * length if norm > 0 and np.all(np.isfinite(f)) else p
-    life = max(int(ev.t_end_ns) - int(ev.t_peak_ns), 0) + 1_000_000_000
+    p, tail, life = arrow_geometry(ev)
     header = {"stamp": _time(ev.t_peak_ns), "frame_id": fr}
     color = {"r": 1.0, "g": 0.55 if ev.ambiguous else 0.1, "b": 0.1, "a": 0.9}
     common = {
@@ -197,9 +192,22 @@ def marker_message(store: Any, ev: Event, frame: str) -> Any:
         "id": 2 * int(ev.event) + 1,
         "type": 0,
         "points": [_xyz(tail), _xyz(p)],
-        "scale": {"x": 0.01, "y": 0.02, "z": 0.03},
+        "scale": _xyz(ARROW_SCALE_M),
     }
-    return build(store, MARKER_ARRAY, {"markers": [sphere, arrow]})
+    return {"markers": [sphere, arrow]}
+
+
+def event_message(store: Any, ev: Event, frame: str) -> Any:
+    """The CollisionEvent message of one Event, built with rosbags (the reference for
+    `eventmsg.event_bytes`, which the writer uses)."""
+    return build(store, EVENT_TYPE, _event_values(ev, frame))
+
+
+def marker_message(store: Any, ev: Event, frame: str) -> Any:
+    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
+    ending at the point (the force acts on the robot there), in the sensor frame. Built with
+    rosbags: the reference for `eventmsg.marker_bytes`, which the writer uses."""
+    return build(store, MARKER_ARRAY, _marker_values(ev, frame))
 
 
 def _schema_name(typename: str, encoding: str) -> str:
@@ -214,8 +222,6 @@ def _add_new_channels(
     frame: str,
     events: Sequence[Event],
 ) -> None:
-    store = _store(encoding)
-    version = 1 if encoding == "ros1" else 2
     schema_enc = "ros1msg" if encoding == "ros1" else "ros2msg"
     sid0 = max(w.schemas, default=0) + 1
     cid0 = max(w.channels, default=0) + 1
@@ -231,34 +237,20 @@ def _add_new_channels(
     ]
     ids = {}
     for k, (topic, typename) in enumerate(specs):
-        text = store.generate_msgdef(typename, ros_version=version)[0]
+        text, md5 = msgdef(typename, encoding)
         sid = w.add_schema(_schema_name(typename, encoding), schema_enc, text.encode(), sid0 + k)
         meta = {}
         if encoding == "ros1":
-            meta = {"md5sum": store.generate_msgdef(typename, ros_version=1)[1], "callerid": "/cs"}
+            meta = {"md5sum": md5, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
     groups.append(Messages(ids[TOPIC_WRENCH], t, rosmsg.serialize_wrench(t, wr, frame, encoding)))
     if events:
         t_ev = np.array([int(ev.t_peak_ns) for ev in events], np.int64)
         groups.append(
-            Messages(
-                ids[TOPIC_EVENTS],
-                t_ev,
-                [
-                    _serialize(store, event_message(store, ev, frame), EVENT_TYPE, encoding)
-                    for ev in events
-                ],
-            )
+            Messages(ids[TOPIC_EVENTS], t_ev, [event_bytes(ev, frame, encoding) for ev in events])
         )
         groups.append(
-            Messages(
-                ids[TOPIC_MARKERS],
-                t_ev,
-                [
-                    _serialize(store, marker_message(store, ev, frame), MARKER_ARRAY, encoding)
-                    for ev in events
-                ],
-            )
+            Messages(ids[TOPIC_MARKERS], t_ev, [marker_bytes(ev, frame, encoding) for ev in events])
         )
     w.write_messages(groups)
 
@@ -663,7 +655,11 @@ def write_annotated(
                         profile = ""
                 encoding = "ros1" if profile == "ros1" else "cdr"
             w = McapWriter(
-                f, profile=profile or "ros2", chunk_size=chunk_size, compression=compression
+                f,
+                profile=profile or "ros2",
+                chunk_size=chunk_size,
+                compression=compression,
+                level=ZSTD_LEVEL,
             )
             for kind, p in sources:
                 if kind == "mcap":

@@ -1,0 +1,187 @@
+"""The annotated MCAP's hand-written messages and embedded schema texts against rosbags: the
+CollisionEvent and MarkerArray bytes of `eventmsg` equal rosbags' build + serialise for varied
+events in CDR and ROS 1, they decode with rosbags and with mcap-ros2-support, and `msgdefs`
+holds what rosbags generates for the three new channels.
+
+Run as a script to regenerate src/collision_sensing/io/msgdefs.py after changing a definition.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from collision_sensing.core.types import Event
+from collision_sensing.io import eventmsg, msgdefs, rosmsg
+from collision_sensing.io.writer import (
+    EVENT_TYPE,
+    MARKER_ARRAY,
+    _serialize,
+    _store,
+    event_message,
+    marker_message,
+)
+
+TYPES = (rosmsg.WRENCH, EVENT_TYPE, MARKER_ARRAY)
+
+
+def _random_events(n: int, seed: int) -> list[Event]:
+    """Events with the awkward cases mixed in: zero, tiny, huge and non-finite forces, negative
+    and large times, empty / long / non-ASCII strings, odd string lengths (CDR padding)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        force = rng.normal(0, 40, 3)
+        k = i % 7
+        if k == 1:
+            force = np.zeros(3)
+        elif k == 2:
+            force = np.array([1e-300, 0.0, 0.0])
+        elif k == 3:
+            force = np.array([math.nan, 1.0, 2.0])
+        elif k == 4:
+            force = np.array([math.inf, 0.0, -3.0])
+        t0 = int(rng.integers(-(2**40), 2**60)) if i % 5 else int(rng.integers(0, 10**9))
+        dur = int(rng.integers(0, 10**9))
+        names = ["", "a", "link_2", "ünïcode_link", "x" * int(rng.integers(1, 40))]
+        cands = tuple(names[j] for j in rng.integers(0, len(names), int(rng.integers(0, 4))))
+        out.append(
+            Event(
+                event=int(rng.integers(0, 2**30 - 1)),  # marker ids 2·event + 1 are int32
+                log=names[i % len(names)],
+                t_onset_ns=t0,
+                t_end_ns=t0 + dur,
+                t_peak_ns=t0 + int(rng.integers(-10, dur + 10)),
+                link=names[(i + 2) % len(names)],
+                frame=names[(i + 1) % len(names)],
+                point=tuple(rng.normal(0, 0.5, 3)),
+                force=tuple(force),
+                normal=tuple(rng.normal(0, 1, 3)),
+                link_point=tuple(rng.normal(0, 0.1, 3)),
+                point_std_mm=float(rng.exponential(3.0)),
+                ambiguous=bool(i % 2),
+                direction_std_deg=float(rng.exponential(1.0)) if i % 3 else math.nan,
+                candidates=cands,
+            )
+        )
+    return out
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+def test_hand_written_bytes_equal_rosbags(encoding: str) -> None:
+    store = _store(encoding)
+    events = _random_events(60, seed=3)
+    for ev in events:
+        for frame in ("ft_sensor", "s"):
+            ref = _serialize(store, event_message(store, ev, frame), EVENT_TYPE, encoding)
+            assert eventmsg.event_bytes(ev, frame, encoding) == ref
+            ref = _serialize(store, marker_message(store, ev, frame), MARKER_ARRAY, encoding)
+            assert eventmsg.marker_bytes(ev, frame, encoding) == ref
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+def test_bytes_decode_to_the_event(encoding: str) -> None:
+    store = _store(encoding)
+    de = store.deserialize_ros1 if encoding == "ros1" else store.deserialize_cdr
+    for ev in _random_events(14, seed=5):
+        msg = de(eventmsg.event_bytes(ev, "ft_sensor", encoding), EVENT_TYPE)
+        assert msg.header.frame_id == (ev.frame or "ft_sensor")
+        assert msg.t_onset.sec * 10**9 + msg.t_onset.nanosec == ev.t_onset_ns
+        assert msg.t_peak.sec * 10**9 + msg.t_peak.nanosec == ev.t_peak_ns
+        np.testing.assert_array_equal([msg.force.x, msg.force.y, msg.force.z], ev.force)
+        assert tuple(msg.candidates) == ev.candidates
+        assert msg.link == ev.link and msg.log == ev.log
+        ma = de(eventmsg.marker_bytes(ev, "ft_sensor", encoding), MARKER_ARRAY)
+        sphere, arrow = ma.markers
+        assert (sphere.id, arrow.id) == (2 * ev.event, 2 * ev.event + 1)
+        assert (sphere.type, arrow.type) == (2, 0)
+        assert sphere.color.g == pytest.approx(0.55 if ev.ambiguous else 0.1, rel=1e-7)
+        life = arrow.lifetime.sec * 10**9 + arrow.lifetime.nanosec
+        assert life == max(ev.t_end_ns - ev.t_peak_ns, 0) + 10**9
+        head = arrow.points[1]
+        np.testing.assert_array_equal([head.x, head.y, head.z], ev.point)
+
+
+def test_cdr_bytes_decode_with_mcap_ros2_support() -> None:
+    """An independent CDR decoder (mcap-ros2-support), given the embedded schema texts."""
+    from mcap.records import Schema
+    from mcap_ros2._dynamic import generate_dynamic
+
+    for typename, make in (
+        (EVENT_TYPE, eventmsg.event_bytes),
+        (MARKER_ARRAY, eventmsg.marker_bytes),
+    ):
+        text, _md5 = msgdefs.msgdef(typename, "cdr")
+        schema = Schema(id=1, name=typename, encoding="ros2msg", data=text.encode())
+        decode = generate_dynamic(schema.name, text)[typename]
+        for ev in _random_events(14, seed=8):
+            msg = decode(make(ev, "ft_sensor", "cdr"))
+            if typename == EVENT_TYPE:
+                assert msg.event == ev.event and msg.link == ev.link
+                assert list(msg.candidates) == list(ev.candidates)
+                assert msg.point_std_mm == ev.point_std_mm
+                assert msg.t_end.sec * 10**9 + msg.t_end.nanosec == ev.t_end_ns
+            else:
+                sphere, arrow = msg.markers
+                p = sphere.pose.position
+                np.testing.assert_array_equal([p.x, p.y, p.z], ev.point)
+                assert sphere.pose.orientation.w == 1.0
+                assert len(arrow.points) == 2 and len(sphere.points) == 0
+                assert arrow.ns == "collision"
+
+
+def _generated() -> dict[tuple[str, str], tuple[str, str]]:
+    out = {}
+    for encoding, version in (("cdr", 2), ("ros1", 1)):
+        store = _store(encoding)
+        for t in TYPES:
+            text, md5 = store.generate_msgdef(t, ros_version=version)
+            out[(t, encoding)] = (text, md5)
+    return out
+
+
+def test_embedded_schemas_are_what_rosbags_generates() -> None:
+    assert _generated() == msgdefs.MSGDEFS, (
+        "src/collision_sensing/io/msgdefs.py is stale: regenerate it with "
+        "`PYTHONPATH=src python tests/io/test_io_eventmsg.py`."
+    )
+
+
+def _write_module(path: Path) -> None:
+    lines = [
+        '"""Schema texts (and ROS 1 md5 sums) of the annotated MCAP\'s three new channels, as',
+        "rosbags generates them (`generate_msgdef`), so that writing needs no typestore. Generated",
+        "by `PYTHONPATH=src python tests/io/test_io_eventmsg.py` (then `ruff format` it); a test",
+        "checks it is current.",
+        '"""',
+        "",
+        "from __future__ import annotations",
+        "",
+        "MSGDEFS: dict[tuple[str, str], tuple[str, str]] = {",
+    ]
+    for (t, enc), (text, md5) in _generated().items():
+        lines.append(f"    ({t!r}, {enc!r}): (")
+        for part in text.splitlines(keepends=True):
+            lines.append(f"        {part!r}")
+        lines.append(f"        , {md5!r},")
+        lines.append("    ),")
+    lines += [
+        "}",
+        "",
+        "",
+        "def msgdef(typename: str, encoding: str) -> tuple[str, str]:",
+        '    """(schema text, md5) of a new channel\'s type, "cdr" (ros2msg) or "ros1" (ros1msg)."""',
+        "    return MSGDEFS[(typename, encoding)]",
+        "",
+    ]
+    path.write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    target = Path(__file__).resolve().parents[2] / "src/collision_sensing/io/msgdefs.py"
+    _write_module(target)
+    print(f"wrote {target}", file=sys.stderr)
