@@ -324,11 +324,15 @@ class StringDecoder(Decoder):
             self.n += len(starts)
             return
         s, n = int(starts[0]), int(lengths[0])
-        try:
-            msg = rosmsg.generic_decode(buf[s : s + n].tobytes(), self.msgtype, self.encoding)
-            self.text = str(msg.data)
-        except Exception:  # a malformed description is reported as missing, not fatal
-            self.bad += 1
+        payload = buf[s : s + n].tobytes()
+        # By hand first: rosbags' typestore costs ~0.3 s to build, for one string.
+        self.text = rosmsg.parse_string(payload, self.encoding)
+        if self.text is None:
+            try:
+                msg = rosmsg.generic_decode(payload, self.msgtype, self.encoding)
+                self.text = str(msg.data)
+            except Exception:  # a malformed description is reported as missing, not fatal
+                self.bad += 1
         self.n += len(starts)
 
 

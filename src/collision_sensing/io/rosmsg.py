@@ -216,6 +216,27 @@ def serialize_string(text: str, encoding: str) -> bytes:
     return struct.pack("<I", len(raw)) + raw
 
 
+def parse_string(payload: bytes, encoding: str) -> str | None:
+    """The text of a std_msgs/String payload, or None when it is not a plain little-endian one
+    (the caller then tries the generic deserialiser)."""
+    try:
+        if encoding == "cdr":
+            if payload[:4] != CDR_LE_HEADER:
+                return None
+            (n,) = struct.unpack_from("<I", payload, 4)
+            raw = payload[8 : 8 + n]
+            if n < 1 or len(raw) != n or raw[-1:] != b"\x00" or len(payload) - 8 - n >= 4:
+                return None
+            return raw[:-1].decode()
+        (n,) = struct.unpack_from("<I", payload, 0)
+        raw = payload[4 : 4 + n]
+        if len(raw) != n or len(payload) != 4 + n:
+            return None
+        return raw.decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+
+
 # --------------------------------------------------------------------------- parse templates
 
 
