@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import itertools
 import struct
+import threading
 import zlib
-from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections import defaultdict, deque
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import BinaryIO
 
@@ -36,6 +38,9 @@ OP_METADATA = 0x0C
 OP_METADATA_INDEX = 0x0D
 OP_SUMMARY_OFFSET = 0x0E
 OP_DATA_END = 0x0F
+
+#: write_messages joins prebuilt record runs when runs average at least this many messages.
+RUN_MIN_MESSAGES = 32
 
 #: opcode, length, channel_id, sequence, log_time, publish_time: the fixed part of a Message record.
 MESSAGE_HEADER = np.dtype(
@@ -238,10 +243,29 @@ def _compressor(compression: str, level: int | None = None):  # type: ignore[no-
     raise ValueError(f"unknown MCAP chunk compression {compression!r} (use zstd, lz4 or none)")
 
 
+_LOCAL = threading.local()
+
+
+def _pack(data: bytes | memoryview, compression: str, level: int | None) -> tuple[int, bytes]:
+    """(CRC-32 of data, data compressed): one compressor per thread (they are not shareable)."""
+    crc = zlib.crc32(data)
+    key = (compression, level)
+    cache: dict[tuple[str, int | None], Callable[[bytes | memoryview], bytes] | None]
+    cache = _LOCAL.__dict__.setdefault("compressors", {})
+    if key not in cache:
+        cache[key] = _compressor(compression, level)
+    fn = cache[key]
+    return crc, bytes(data) if fn is None else fn(data)
+
+
 class McapWriter:
     """Writes an indexed, chunked MCAP file to `stream` (a binary file opened for writing).
 
-    level: the zstd level of the chunks it compresses (default 3; ignored for lz4).
+    level: the zstd level of the chunks it compresses (default 3; ignored for lz4). workers > 0:
+    chunks built by `write_messages` are checksummed and compressed on that many helper threads
+    (zstd and zlib release the GIL) while the caller goes on; records still reach the file in
+    call order, and the bytes are the same as with workers=0. Call `finish` (or `close` when
+    giving up) to stop the helpers.
     """
 
     def __init__(
@@ -253,12 +277,18 @@ class McapWriter:
         chunk_size: int = 1 << 20,
         compression: str = "zstd",
         level: int | None = None,
+        workers: int = 0,
     ) -> None:
         self.f = stream
         self.chunk_size = int(chunk_size)
         self.compression = "" if compression == "none" else compression
         self.level = level
-        self._compress = _compressor(compression, level)
+        _compressor(self.compression, level)  # an unknown compression fails here, not later
+        self.workers = max(int(workers), 0)
+        self._pool: ThreadPoolExecutor | None = None
+        # Chunks being packed on the helpers, oldest first: (future, t_start, t_end, size, indexes)
+        self._packing: deque[tuple[Future[tuple[int, bytes]], int, int, int, Mapping[int, bytes]]]
+        self._packing = deque()
         # Summary registry (id -> record body), and the ids already written in the data section.
         self.schemas: dict[int, bytes] = {}
         self.channels: dict[int, bytes] = {}
@@ -302,6 +332,7 @@ class McapWriter:
         self.schemas.setdefault(sid, bytes(body))
         if (OP_SCHEMA, sid) not in self._written:
             self._written.add((OP_SCHEMA, sid))
+            self._drain(0)
             self.f.write(record(OP_SCHEMA, body))
 
     def add_channel_body(self, body: bytes) -> None:
@@ -310,6 +341,7 @@ class McapWriter:
         self.channels.setdefault(cid, bytes(body))
         if (OP_CHANNEL, cid) not in self._written:
             self._written.add((OP_CHANNEL, cid))
+            self._drain(0)
             self.f.write(record(OP_CHANNEL, body))
 
     def note_schema_body(self, body: bytes | memoryview) -> None:
@@ -328,6 +360,7 @@ class McapWriter:
         log_time, create_time = c.u64(), c.u64()
         name, media_type = c.string(), c.string()
         size = c.u64()
+        self._drain(0)
         offset = self.f.tell()
         rec = record(OP_ATTACHMENT, body)
         self.f.write(rec)
@@ -340,6 +373,7 @@ class McapWriter:
 
     def add_metadata_body(self, body: bytes) -> None:
         name = Cursor(body).string()
+        self._drain(0)
         offset = self.f.tell()
         rec = record(OP_METADATA, body)
         self.f.write(rec)
@@ -395,8 +429,90 @@ class McapWriter:
             base = ends[cuts[-1] - 1] if cuts[-1] else 0
             nxt = int(np.searchsorted(ends, base + self.chunk_size, side="left")) + 1
             cuts.append(min(max(nxt, cuts[-1] + 1), len(size)))
+        # Runs: stretches of consecutive rows of one group in file order. Few runs (channels in
+        # long stretches, e.g. the wrench rows between events): join whole runs of prebuilt
+        # records. Many: lay each chunk out with numpy.
+        brk = np.nonzero((src[1:] != src[:-1]) | (row[1:] != row[:-1] + 1))[0] + 1
+        if len(brk) * RUN_MIN_MESSAGES <= len(src) and not any(
+            isinstance(g.payload, tuple) for g in groups
+        ):
+            self._write_runs(groups, src, row, log, size, cuts, brk)
+            return
         for a, b in itertools.pairwise(cuts):
             self._write_chunk(groups, src[a:b], row[a:b], log[a:b], size[a:b])
+
+    def _write_runs(
+        self,
+        groups: Sequence[Messages],
+        src: np.ndarray,
+        row: np.ndarray,
+        log: np.ndarray,
+        size: np.ndarray,
+        cuts: list[int],
+        brk: np.ndarray,
+    ) -> None:
+        """Chunks as joins of record runs: each group's records (header + payload) are built
+        once for all its messages, then every chunk is one bytes.join of row slices."""
+        hsize = MESSAGE_HEADER.itemsize
+        recs: list[np.ndarray] = []  # (n, hsize + width) records, or (n, hsize) headers
+        for g in groups:
+            n = len(g.log_time)
+            hdr = np.empty(n, MESSAGE_HEADER)
+            hdr["op"] = OP_MESSAGE
+            hdr["ch"] = g.channel_id
+            hdr["seq"] = 0 if g.sequence is None else g.sequence
+            hdr["log"] = np.asarray(g.log_time, np.int64)
+            hdr["pub"] = g.log_time if g.publish_time is None else g.publish_time
+            hb = hdr.view(np.uint8).reshape(n, hsize)
+            if isinstance(g.payload, np.ndarray):
+                width = g.payload.shape[1]
+                hdr["len"] = width + hsize - 9
+                rec = np.empty((n, hsize + width), np.uint8)
+                rec[:, :hsize] = hb
+                rec[:, hsize:] = g.payload
+                recs.append(rec)
+            else:
+                hdr["len"] = np.fromiter((len(p) for p in g.payload), np.int64, n) + hsize - 9
+                recs.append(hb)
+        chan = np.array([g.channel_id for g in groups], np.int64)
+        cids = sorted(set(chan.tolist()))
+        off = np.cumsum(size) - size  # record offsets from the first record of this call
+        bounds = np.union1d(brk, np.asarray(cuts, np.int64)).tolist()
+        cut_set = set(cuts)
+        pieces: list[bytes | memoryview] = []
+        first = 0
+        for s_, e_ in itertools.pairwise(bounds):
+            g = groups[int(src[s_])]
+            rec = recs[int(src[s_])]
+            r0 = int(row[s_])
+            if isinstance(g.payload, np.ndarray):
+                pieces.append(memoryview(rec[r0 : r0 + e_ - s_]).cast("B"))
+            else:
+                for r in range(r0, r0 + e_ - s_):
+                    pieces.append(memoryview(rec[r]))
+                    pieces.append(g.payload[r])
+            if e_ in cut_set:
+                a, b = first, e_
+                ch = chan[src[a:b]]
+                indexes = {}
+                for cid in cids:
+                    sel = np.nonzero(ch == cid)[0] if len(cids) > 1 else np.arange(b - a)
+                    if len(sel):
+                        pairs = np.empty((len(sel), 2), "<u8")
+                        pairs[:, 0] = log[a:b][sel]
+                        pairs[:, 1] = off[a:b][sel] - off[a]
+                        indexes[cid] = pairs.tobytes()
+                lu = log[a:b].view(np.uint64)
+                self._emit_chunk(b"".join(pieces), int(lu.min()), int(lu.max()), indexes)
+                pieces, first = [], e_
+        # Statistics once for the whole call.
+        lu = log.view(np.uint64)
+        lo, hi = int(lu.min()), int(lu.max())
+        self.t_min = lo if self.t_min is None else min(self.t_min, lo)
+        self.t_max = hi if self.t_max is None else max(self.t_max, hi)
+        for g in groups:
+            self.counts[int(g.channel_id)] += len(g.log_time)
+        self.n_messages += len(log)
 
     def _write_chunk(
         self,
@@ -459,19 +575,50 @@ class McapWriter:
             indexes[int(cid)] = pairs.tobytes()
         self._note_times(log, channel_ids)
         lu = log.view(np.uint64)
-        self._emit_chunk(buf.tobytes(), int(lu.min()), int(lu.max()), indexes)
+        # buf is this chunk's own array: a view of it may go to the helper threads uncopied.
+        self._emit_chunk(memoryview(buf), int(lu.min()), int(lu.max()), indexes)
 
     def _emit_chunk(
-        self, data: bytes, t_start: int, t_end: int, indexes: Mapping[int, bytes]
+        self, data: bytes | memoryview, t_start: int, t_end: int, indexes: Mapping[int, bytes]
     ) -> None:
-        crc = zlib.crc32(data)
-        packed = data if self._compress is None else self._compress(data)
+        if self.workers:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="mcap-pack")
+            fut = self._pool.submit(_pack, data, self.compression, self.level)
+            self._packing.append((fut, t_start, t_end, len(data), indexes))
+            self._drain(self.workers + 1)  # a few chunks in flight: bounded memory
+            return
+        self._write_packed(_pack(data, self.compression, self.level), t_start, t_end, len(data),
+                           indexes)  # fmt: skip
+
+    def _write_packed(
+        self,
+        crc_packed: tuple[int, bytes],
+        t_start: int,
+        t_end: int,
+        size: int,
+        indexes: Mapping[int, bytes],
+    ) -> None:
+        crc, packed = crc_packed
         body = (
-            struct.pack("<QQQI", t_start, t_end, len(data), crc)
+            struct.pack("<QQQI", t_start, t_end, size, crc)
             + _str(self.compression)
             + struct.pack("<Q", len(packed))
         )
-        self.copy_chunk(body, packed, t_start, t_end, len(data), self.compression, indexes)
+        self._chunk_record(body, packed, t_start, t_end, size, self.compression, indexes)
+
+    def _drain(self, keep: int) -> None:
+        """Write packed chunks, oldest first, until at most `keep` are in flight."""
+        while len(self._packing) > keep:
+            fut, t_start, t_end, size, indexes = self._packing.popleft()
+            self._write_packed(fut.result(), t_start, t_end, size, indexes)
+
+    def close(self) -> None:
+        """Stop the helper threads (after `finish`, or to abandon the file)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._packing.clear()
 
     def copy_chunk(
         self,
@@ -488,6 +635,19 @@ class McapWriter:
         indexes: channel id -> the (log_time, offset) uint64 pairs as bytes. Statistics of copied
         chunks are the caller's business (`count_copied`).
         """
+        self._drain(0)
+        self._chunk_record(head, packed, t_start, t_end, uncompressed_size, compression, indexes)
+
+    def _chunk_record(
+        self,
+        head: bytes,
+        packed: bytes | memoryview,
+        t_start: int,
+        t_end: int,
+        uncompressed_size: int,
+        compression: str,
+        indexes: Mapping[int, bytes],
+    ) -> None:
         start = self.f.tell()
         self.f.write(struct.pack("<BQ", OP_CHUNK, len(head) + len(packed)))
         self.f.write(head)
@@ -508,6 +668,17 @@ class McapWriter:
             + _str(compression)
             + struct.pack("<QQ", len(packed), uncompressed_size)
         )
+
+    def count_channel(self, channel_id: int, log_time: np.ndarray) -> None:
+        """Account for copied messages of one channel, log_time (n,) uint64 ns."""
+        if not len(log_time):
+            return
+        lt = np.asarray(log_time).view(np.uint64)
+        lo, hi = int(lt.min()), int(lt.max())
+        self.t_min = lo if self.t_min is None else min(self.t_min, lo)
+        self.t_max = hi if self.t_max is None else max(self.t_max, hi)
+        self.counts[int(channel_id)] += len(lt)
+        self.n_messages += len(lt)
 
     def count_copied(self, log_time: np.ndarray, channel_ids: np.ndarray) -> None:
         """Account for copied messages in the statistics."""
@@ -548,6 +719,8 @@ class McapWriter:
     def finish(self) -> None:
         """Data end, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
         self.flush_loose()
+        self._drain(0)
+        self.close()
         self.f.write(record(OP_DATA_END, struct.pack("<I", 0)))
         summary_start = self.f.tell()
         summary = bytearray()

@@ -69,6 +69,8 @@ COPY_BATCH = 65536
 #: zstd level of the chunks written anew. On float64 wrench rows level 1 compresses as well as 3
 #: (ratio 0.449 both, a 600 s 1 kHz log) in half the time; the input's chunks are copied as is.
 ZSTD_LEVEL = 1
+#: Helper threads that checksum and compress the new chunks while the next ones are laid out.
+PACK_THREADS = min(os.cpu_count() or 1, 4) if (os.cpu_count() or 1) > 1 else 0
 
 
 class AnnotationWarning(UserWarning):
@@ -348,17 +350,15 @@ def _copy_chunk(
         raise ValueError("chunk records run past the chunk")
     known = bool(mis) and all(cid in w.channels for cid, _ in mis)
     if known:
-        indexes = dict(mis)
-        arrs = [np.frombuffer(p, "<u8").reshape(-1, 2) for _, p in mis]
-        logs = np.concatenate([a[:, 0] for a in arrs]).astype(np.int64)
-        cids = np.concatenate(
-            [np.full(len(a), c, np.int64) for (c, _), a in zip(mis, arrs, strict=True)]
-        )
-    else:
-        records = dec.decompress(compression, packed, usize)
-        if len(records) != usize:
-            raise ValueError("chunk does not decompress to its stated size")
-        indexes, logs, cids = _walk_chunk(records, w)
+        logs_by = [(cid, np.frombuffer(p, "<u8").reshape(-1, 2)[:, 0]) for cid, p in mis]
+        w.copy_chunk(bytes(head), packed, t0, t1, usize, compression, dict(mis))
+        for cid, log in logs_by:
+            w.count_channel(cid, log)
+        return
+    records = dec.decompress(compression, packed, usize)
+    if len(records) != usize:
+        raise ValueError("chunk does not decompress to its stated size")
+    indexes, logs, cids = _walk_chunk(records, w)
     w.copy_chunk(bytes(head), packed, t0, t1, usize, compression, indexes)
     w.count_copied(logs, cids)
 
@@ -660,16 +660,20 @@ def write_annotated(
                 chunk_size=chunk_size,
                 compression=compression,
                 level=ZSTD_LEVEL,
+                workers=PACK_THREADS,
             )
-            for kind, p in sources:
-                if kind == "mcap":
-                    _copy_mcap(p, w, notes)
-                elif kind == "sqlite":
-                    _copy_sqlite(p, w, comp, notes)
-                else:
-                    _copy_ros1(p, w, notes)
-            _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
-            w.finish()
+            try:
+                for kind, p in sources:
+                    if kind == "mcap":
+                        _copy_mcap(p, w, notes)
+                    elif kind == "sqlite":
+                        _copy_sqlite(p, w, comp, notes)
+                    else:
+                        _copy_ros1(p, w, notes)
+                _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
+                w.finish()
+            finally:
+                w.close()
         publish(tmp, target)
     except CollisionSensingError:
         Path(tmp).unlink(missing_ok=True)

@@ -1,0 +1,93 @@
+"""McapWriter's fast paths give the same bytes as its plain ones: chunks packed on helper threads
+(workers) versus inline, and chunks joined from record runs versus laid out message by message;
+and the file reads back with the mcap library, message for message."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from collision_sensing.io import mcap_raw
+from collision_sensing.io.mcap_raw import McapWriter, Messages
+
+
+def _groups(seed: int) -> list[Messages]:
+    """A fixed-size channel at 1 kHz, a few variable-size messages between its samples (some at
+    the same stamps: the stable merge must keep group order), and a second fixed channel."""
+    rng = np.random.default_rng(seed)
+    n = 20_000
+    t = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 1_000_000
+    fixed = rng.integers(0, 256, (n, 57), dtype=np.uint8)
+    k = 37
+    t_ev = np.sort(rng.choice(t, k, replace=False))
+    ev = [
+        rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8).tobytes() for _ in range(k)
+    ]
+    t2 = t[::50] + 7
+    other = rng.integers(0, 256, (len(t2), 8), dtype=np.uint8)
+    return [
+        Messages(1, t, fixed),
+        Messages(2, t_ev, ev),
+        Messages(3, t2, other, sequence=np.arange(len(t2), dtype=np.uint32)),
+    ]
+
+
+def _write(groups: list[Messages], **kw: object) -> bytes:
+    f = io.BytesIO()
+    w = McapWriter(f, chunk_size=64 * 1024, **kw)  # type: ignore[arg-type]
+    sid = w.add_schema("a/msg/A", "ros2msg", b"int32 x")
+    for cid in (1, 2, 3):
+        w.add_channel(f"/t{cid}", "cdr", sid, {}, cid)
+    w.write_messages(groups[:2])
+    w.add_metadata("between", {"k": "v"})  # a direct write while chunks may be in flight
+    w.add_attachment_body(mcap_raw.attachment_body(5, 6, "a.txt", "text/plain", b"hello"))
+    w.write_messages(groups[2:])
+    w.finish()
+    return f.getvalue()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_helper_threads_give_the_same_bytes(compression: str) -> None:
+    groups = _groups(1)
+    inline = _write(groups, compression=compression, workers=0)
+    assert _write(groups, compression=compression, workers=2) == inline
+    assert _write(groups, compression=compression, workers=1) == inline
+
+
+def test_record_runs_give_the_same_bytes_as_the_layout_path(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    groups = _groups(2)
+    monkeypatch.setattr(mcap_raw, "RUN_MIN_MESSAGES", 1)  # every call joins runs
+    runs = _write(groups, compression="none")
+    monkeypatch.setattr(mcap_raw, "RUN_MIN_MESSAGES", 10**9)  # never
+    laid_out = _write(groups, compression="none")
+    assert runs == laid_out
+
+
+def test_written_file_reads_back_in_order() -> None:
+    from mcap.reader import make_reader
+
+    groups = _groups(3)
+    data = _write(groups, compression="zstd", workers=2, level=1)
+    reader = make_reader(io.BytesIO(data))
+    got: dict[int, list[tuple[int, int, bytes]]] = {1: [], 2: [], 3: []}
+    for _s, ch, m in reader.iter_messages(log_time_order=False):
+        got[ch.id].append((m.log_time, m.sequence, bytes(m.data)))
+    for g in groups:
+        rows = got[g.channel_id]
+        assert [r[0] for r in rows] == np.asarray(g.log_time).tolist()
+        payloads = (
+            [bytes(p) for p in g.payload]
+            if not isinstance(g.payload, np.ndarray)
+            else [p.tobytes() for p in g.payload]
+        )
+        assert [r[2] for r in rows] == payloads
+        seq = [0] * len(rows) if g.sequence is None else g.sequence.tolist()
+        assert [r[1] for r in rows] == seq
+    stats = reader.get_summary().statistics
+    assert stats.message_count == sum(len(g.log_time) for g in groups)
+    assert stats.channel_message_counts == {g.channel_id: len(g.log_time) for g in groups}
+    assert stats.metadata_count == 1 and stats.attachment_count == 1
