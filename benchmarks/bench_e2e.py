@@ -56,6 +56,7 @@ def main() -> None:
     run(rec, arm, s)  # warm-up: compiled kernels, caches
     t_run, res = _timed(lambda: run(rec, arm, s))
     out = tmp / "e2e.annotated.mcap"
+    out.unlink(missing_ok=True)  # else the rename also frees a previous run's 120 MB (~0.05 s)
     t_write, _ = _timed(lambda: write_annotated(log, out, ext_t_ns=res.aligned.t_ns,
                                                 ext_wrench=res.external, frame=arm.sensor_link,
                                                 events=res.events))
