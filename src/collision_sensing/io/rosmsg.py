@@ -319,8 +319,15 @@ def gather(buf: np.ndarray, starts: np.ndarray, width: int, offset: int = 0) -> 
     """
     buf = np.asarray(buf, np.uint8).reshape(-1)
     rows = max(buf.shape[0] - width + 1, 0)
-    win = np.lib.stride_tricks.as_strided(buf, (rows, width), (1, 1), writeable=False)
-    return win[np.asarray(starts, np.int64) + offset]
+    idx = np.asarray(starts, np.int64) + offset
+    if width == 0 or rows == 0:
+        win = np.lib.stride_tricks.as_strided(buf, (rows, width), (1, 1), writeable=False)
+        return win[idx]
+    # Rows as single `width`-byte void items: numpy copies each with one memcpy, about twice as
+    # fast as a (rows, width) uint8 window, which copies byte by byte.
+    items = np.ndarray((rows,), np.dtype((np.void, width)), buffer=buf, strides=(1,))
+    out: np.ndarray = items[idx].view(np.uint8).reshape(len(idx), width)
+    return out
 
 
 def rows_view(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
