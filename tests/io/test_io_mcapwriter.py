@@ -67,6 +67,20 @@ def test_record_runs_give_the_same_bytes_as_the_layout_path(
     assert runs == laid_out
 
 
+def test_prebuilt_records_give_the_same_bytes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Payloads serialised into message_records (as write_annotated does for the wrench)."""
+    groups = _groups(4)
+    g = groups[0]
+    recs = mcap_raw.message_records(g.channel_id, g.log_time, g.payload.shape[1])
+    recs[:, mcap_raw.MESSAGE_HEADER.itemsize :] = g.payload
+    view = recs[:, mcap_raw.MESSAGE_HEADER.itemsize :]
+    prebuilt = [Messages(g.channel_id, g.log_time, view, records=recs), *groups[1:]]
+    plain = _write(groups, compression="none")
+    assert _write(prebuilt, compression="none") == plain
+    monkeypatch.setattr(mcap_raw, "RUN_MIN_MESSAGES", 10**9)  # the layout path takes the view
+    assert _write(prebuilt, compression="none") == plain
+
+
 def test_written_file_reads_back_in_order() -> None:
     from mcap.reader import make_reader
 

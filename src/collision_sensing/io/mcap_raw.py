@@ -192,6 +192,34 @@ class Messages:
     payload: np.ndarray | Sequence[bytes] | tuple[np.ndarray, np.ndarray, np.ndarray]
     publish_time: np.ndarray | None = None
     sequence: np.ndarray | None = None
+    #: (n, 31 + size) whole Message records from `message_records`, payload = records[:, 31:]:
+    #: the writer then uses them as they are instead of assembling header + payload.
+    records: np.ndarray | None = None
+
+
+def message_records(
+    channel_id: int,
+    log_time: np.ndarray,
+    size: int,
+    publish_time: np.ndarray | None = None,
+    sequence: np.ndarray | None = None,
+) -> np.ndarray:
+    """(n, 31 + size) uint8 Message records with their headers filled and room for fixed-size
+    payloads in [:, 31:] (serialise into that view; pass both as Messages(payload=..., records=...)).
+    log_time (n,) int ns; publish_time defaults to log_time, sequence to 0."""
+    t = np.asarray(log_time, np.int64)
+    n = t.shape[0]
+    hsize = MESSAGE_HEADER.itemsize
+    hdr = np.empty(n, MESSAGE_HEADER)
+    hdr["op"] = OP_MESSAGE
+    hdr["len"] = size + hsize - 9
+    hdr["ch"] = channel_id
+    hdr["seq"] = 0 if sequence is None else sequence
+    hdr["log"] = t
+    hdr["pub"] = t if publish_time is None else publish_time
+    rec = np.empty((n, hsize + size), np.uint8)
+    rec[:, :hsize] = hdr.view(np.uint8).reshape(n, hsize)
+    return rec
 
 
 def _fixed_rows(
@@ -457,6 +485,12 @@ class McapWriter:
         recs: list[np.ndarray] = []  # (n, hsize + width) records, or (n, hsize) headers
         for g in groups:
             n = len(g.log_time)
+            if g.records is not None:
+                width = g.payload.shape[1] if isinstance(g.payload, np.ndarray) else -1
+                if g.records.shape != (n, hsize + width):
+                    raise ValueError("Messages.records does not match its payload")
+                recs.append(g.records)
+                continue
             hdr = np.empty(n, MESSAGE_HEADER)
             hdr["op"] = OP_MESSAGE
             hdr["ch"] = g.channel_id
@@ -485,7 +519,7 @@ class McapWriter:
             g = groups[int(src[s_])]
             rec = recs[int(src[s_])]
             r0 = int(row[s_])
-            if isinstance(g.payload, np.ndarray):
+            if isinstance(g.payload, np.ndarray) or g.records is not None:
                 pieces.append(memoryview(rec[r0 : r0 + e_ - s_]).cast("B"))
             else:
                 for r in range(r0, r0 + e_ - s_):

@@ -159,9 +159,11 @@ def _put(block: np.ndarray, layout: Layout, name: str, values: np.ndarray) -> No
     block[:, off : off + width] = col.view(np.uint8).reshape(block.shape[0], width)
 
 
-def _stamped_block(layout: Layout, t_ns: np.ndarray) -> np.ndarray:
+def _stamped_block(layout: Layout, t_ns: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     n = int(np.asarray(t_ns).shape[0])
-    block = np.empty((n, layout.size), np.uint8)
+    if out is not None and out.shape != (n, layout.size):
+        raise ValueError(f"out has shape {out.shape}, expected {(n, layout.size)}")
+    block = np.empty((n, layout.size), np.uint8) if out is None else out
     block[:] = layout.template
     sec, nsec = split_stamps(t_ns)
     _put(block, layout, "sec", sec)
@@ -172,11 +174,16 @@ def _stamped_block(layout: Layout, t_ns: np.ndarray) -> np.ndarray:
 
 
 def serialize_wrench(
-    t_ns: np.ndarray, wrench: np.ndarray, frame_id: str, encoding: str
+    t_ns: np.ndarray,
+    wrench: np.ndarray,
+    frame_id: str,
+    encoding: str,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(n,) ns + (n, 6) wrench -> (n, size) uint8 WrenchStamped payloads."""
+    """(n,) ns + (n, 6) wrench -> (n, size) uint8 WrenchStamped payloads (written into `out`,
+    an (n, size) uint8 array or view, when given; size = wrench_layout(...).size)."""
     layout = wrench_layout(frame_id, encoding)
-    block = _stamped_block(layout, t_ns)
+    block = _stamped_block(layout, t_ns, out)
     _put(block, layout, "wrench", np.asarray(wrench, np.float64).reshape(-1, 6))
     return block
 

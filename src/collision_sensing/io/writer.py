@@ -245,7 +245,13 @@ def _add_new_channels(
         if encoding == "ros1":
             meta = {"md5sum": md5, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
-    groups.append(Messages(ids[TOPIC_WRENCH], t, rosmsg.serialize_wrench(t, wr, frame, encoding)))
+    # Serialised straight into whole Message records: no separate payload block to copy.
+    size = rosmsg.wrench_layout(frame, encoding).size
+    recs = raw.message_records(ids[TOPIC_WRENCH], t, size)
+    body = rosmsg.serialize_wrench(
+        t, wr, frame, encoding, out=recs[:, raw.MESSAGE_HEADER.itemsize :]
+    )
+    groups.append(Messages(ids[TOPIC_WRENCH], t, body, records=recs))
     if events:
         t_ev = np.array([int(ev.t_peak_ns) for ev in events], np.int64)
         groups.append(
