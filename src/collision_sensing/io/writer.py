@@ -15,6 +15,8 @@ import struct
 import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -216,22 +218,43 @@ def _schema_name(typename: str, encoding: str) -> str:
     return typename.replace("/msg/", "/") if encoding == "ros1" else typename
 
 
-def _add_new_channels(
-    w: McapWriter,
-    encoding: str,
-    ext_t_ns: np.ndarray,
-    ext_wrench: np.ndarray,
-    frame: str,
-    events: Sequence[Event],
-) -> None:
+@dataclass
+class _NewMessages:
+    """The new channels' payloads, serialised before their channel ids are known (so that this
+    can run while the input is copied): wrench records (channel id 0 until `_add_new_channels`
+    sets it) and the per-event bytes."""
+
+    t_ns: np.ndarray
+    records: np.ndarray
+    wrench: np.ndarray
+    t_ev: np.ndarray
+    events: list[bytes]
+    markers: list[bytes]
+
+
+def _prepare(
+    encoding: str, t: np.ndarray, wr: np.ndarray, frame: str, events: Sequence[Event]
+) -> _NewMessages:
+    # Serialised straight into whole Message records: no separate payload block to copy.
+    size = rosmsg.wrench_layout(frame, encoding).size
+    recs = raw.message_records(0, t, size)
+    body = rosmsg.serialize_wrench(
+        t, wr, frame, encoding, out=recs[:, raw.MESSAGE_HEADER.itemsize :]
+    )
+    return _NewMessages(
+        t,
+        recs,
+        body,
+        np.array([int(ev.t_peak_ns) for ev in events], np.int64),
+        [event_bytes(ev, frame, encoding) for ev in events],
+        [marker_bytes(ev, frame, encoding) for ev in events],
+    )
+
+
+def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
     schema_enc = "ros1msg" if encoding == "ros1" else "ros2msg"
     sid0 = max(w.schemas, default=0) + 1
     cid0 = max(w.channels, default=0) + 1
-    groups = []
-    t = np.asarray(ext_t_ns, np.int64).reshape(-1)
-    wr = np.asarray(ext_wrench, np.float64).reshape(-1, 6)
-    if wr.shape[0] != t.shape[0]:
-        raise OutputError(f"ext_wrench has {wr.shape[0]} rows but ext_t_ns has {t.shape[0]}.")
     specs = [
         (TOPIC_WRENCH, rosmsg.WRENCH),
         (TOPIC_EVENTS, EVENT_TYPE),
@@ -245,21 +268,12 @@ def _add_new_channels(
         if encoding == "ros1":
             meta = {"md5sum": md5, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
-    # Serialised straight into whole Message records: no separate payload block to copy.
-    size = rosmsg.wrench_layout(frame, encoding).size
-    recs = raw.message_records(ids[TOPIC_WRENCH], t, size)
-    body = rosmsg.serialize_wrench(
-        t, wr, frame, encoding, out=recs[:, raw.MESSAGE_HEADER.itemsize :]
-    )
-    groups.append(Messages(ids[TOPIC_WRENCH], t, body, records=recs))
-    if events:
-        t_ev = np.array([int(ev.t_peak_ns) for ev in events], np.int64)
-        groups.append(
-            Messages(ids[TOPIC_EVENTS], t_ev, [event_bytes(ev, frame, encoding) for ev in events])
-        )
-        groups.append(
-            Messages(ids[TOPIC_MARKERS], t_ev, [marker_bytes(ev, frame, encoding) for ev in events])
-        )
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
+    groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
+    if new.events:
+        groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
+        groups.append(Messages(ids[TOPIC_MARKERS], new.t_ev, new.markers))
     w.write_messages(groups)
 
 
@@ -637,6 +651,10 @@ def write_annotated(
     if target.resolve() in src_paths:
         raise OutputError(f"Refusing to overwrite the input {target}; choose another output path.")
     evs = list(events)
+    t = np.asarray(ext_t_ns, np.int64).reshape(-1)
+    wr = np.asarray(ext_wrench, np.float64).reshape(-1, 6)
+    if wr.shape[0] != t.shape[0]:
+        raise OutputError(f"ext_wrench has {wr.shape[0]} rows but ext_t_ns has {t.shape[0]}.")
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -668,7 +686,17 @@ def write_annotated(
                 level=ZSTD_LEVEL,
                 workers=PACK_THREADS,
             )
+            # The new messages are serialised on a helper while this thread copies the input
+            # (mostly file I/O, which releases the GIL).
+            helper = (
+                ThreadPoolExecutor(1, thread_name_prefix="cs-annotate") if PACK_THREADS else None
+            )
             try:
+                prep = (
+                    helper.submit(_prepare, encoding, t, wr, frame, evs)
+                    if helper is not None
+                    else None
+                )
                 for kind, p in sources:
                     if kind == "mcap":
                         _copy_mcap(p, w, notes)
@@ -676,10 +704,13 @@ def write_annotated(
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
-                _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
+                new = prep.result() if prep is not None else _prepare(encoding, t, wr, frame, evs)
+                _add_new_channels(w, encoding, new)
                 w.finish()
             finally:
                 w.close()
+                if helper is not None:
+                    helper.shutdown(wait=True, cancel_futures=True)
         publish(tmp, target)
     except CollisionSensingError:
         Path(tmp).unlink(missing_ok=True)
