@@ -652,9 +652,11 @@ def write_annotated(
         raise OutputError(f"Refusing to overwrite the input {target}; choose another output path.")
     evs = list(events)
     t = np.asarray(ext_t_ns, np.int64).reshape(-1)
-    wr = np.asarray(ext_wrench, np.float64).reshape(-1, 6)
-    if wr.shape[0] != t.shape[0]:
-        raise OutputError(f"ext_wrench has {wr.shape[0]} rows but ext_t_ns has {t.shape[0]}.")
+    wr = np.asarray(ext_wrench, np.float64)
+    if wr.size != 6 * t.shape[0]:  # checked before any file is made; rows of 6 values each
+        rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
+        raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
+    wr = wr.reshape(-1, 6)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
