@@ -72,7 +72,8 @@ COPY_BATCH = 65536
 #: (ratio 0.449 both, a 600 s 1 kHz log) in half the time; the input's chunks are copied as is.
 ZSTD_LEVEL = 1
 #: Helper threads that checksum and compress the new chunks while the next ones are laid out.
-PACK_THREADS = min(os.cpu_count() or 1, 4) if (os.cpu_count() or 1) > 1 else 0
+_CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+PACK_THREADS = min(_CORES, 4) if _CORES > 1 else 0
 
 
 class AnnotationWarning(UserWarning):
