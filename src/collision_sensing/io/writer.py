@@ -68,9 +68,11 @@ string[] candidates
 """
 
 COPY_BATCH = 65536
-#: zstd level of the chunks written anew. On float64 wrench rows level 1 compresses as well as 3
-#: (ratio 0.449 both, a 600 s 1 kHz log) in half the time; the input's chunks are copied as is.
-ZSTD_LEVEL = 1
+#: zstd level of the chunks written anew (the input's chunks are copied as they are). Measured
+#: on the new channels of a 600 s, 1 kHz log (66 MB of records, mostly float64 noise): level 3
+#: 43.2 MB, level 1 42.6 MB, -1 44.3 MB, -3 45.4 MB (+6.5%, +2.3% of the whole file) at about
+#: half the compression CPU of level 1; lz4 50.8 MB at the CPU of -3.
+ZSTD_LEVEL = -3
 #: Helper threads that checksum and compress the new chunks while the next ones are laid out.
 _CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 PACK_THREADS = min(_CORES, 4) if _CORES > 1 else 0
