@@ -5,6 +5,7 @@ and the file reads back with the mcap library, message for message."""
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -105,3 +106,52 @@ def test_written_file_reads_back_in_order() -> None:
     assert stats.message_count == sum(len(g.log_time) for g in groups)
     assert stats.channel_message_counts == {g.channel_id: len(g.log_time) for g in groups}
     assert stats.metadata_count == 1 and stats.attachment_count == 1
+
+
+def test_annotated_copy_is_the_same_with_and_without_helper_threads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One core (no helpers: new messages serialised and chunks packed inline) or several: the
+    annotated MCAP is the same file, byte for byte."""
+    from collision_sensing.core.types import Event
+    from collision_sensing.io import write_annotated, write_log, writer
+
+    n = 6000
+    rng = np.random.default_rng(5)
+    t = 10**9 + np.arange(n, dtype=np.int64) * 10**6
+    src = write_log(
+        tmp_path / "in.mcap", "mcap", ft_t_ns=t, wrench=rng.normal(size=(n, 6)),
+        ft_frame="ft_sensor", joint_t_ns=t + 7, joint_names=list("abc"),
+        joint_position=rng.normal(size=(n, 3)), chunk_size=32 * 1024,
+    )  # fmt: skip
+    events = [
+        Event(
+            event=k,
+            log="in",
+            t_onset_ns=int(t[s]),
+            t_end_ns=int(t[s + 50]),
+            t_peak_ns=int(t[s + 20]),
+            link="b",
+            frame="ft_sensor",
+            point=(0.1, 0.2, 0.3 + k),
+            force=(1.0, -2.0, 3.0),
+            normal=(0.0, 0.0, 1.0),
+            link_point=(0.0, 0.1, 0.0),
+            point_std_mm=1.5,
+            ambiguous=bool(k % 2),
+            direction_std_deg=0.5,
+            candidates=("b", "c") if k % 2 else (),
+        )
+        for k, s in enumerate(range(100, n - 100, 700))
+    ]
+    ext = rng.normal(size=(n, 6))
+
+    def annotate(name: str) -> bytes:
+        out = tmp_path / name
+        write_annotated(src, out, ext_t_ns=t, ext_wrench=ext, frame="ft_sensor", events=events,
+                        chunk_size=64 * 1024)  # fmt: skip
+        return out.read_bytes()
+
+    threaded = annotate("threads.mcap")
+    monkeypatch.setattr(writer, "PACK_THREADS", 0)
+    assert annotate("inline.mcap") == threaded
