@@ -5,7 +5,9 @@ chunk indexes and the summary are rebuilt, with the new offsets), so copying cos
 as reading the file. ROS 2 sqlite3 and ROS 1 bags are copied message by message (payload bytes
 unchanged) into an MCAP with the ros2 resp. ros1 profile. The new channels use the input's
 encoding: CDR for ROS 2 inputs, ROS 1 serialisation for ROS 1 inputs (copied bytes stay unchanged
-that way). The output is written under a temporary name beside the target and renamed at the end.
+that way), serialised without rosbags (`eventmsg`, `msgdefs`): the wrench in bulk into whole
+records while the input is copied, the new chunks compressed on helper threads. The output is
+written under a temporary name beside the target and renamed at the end.
 """
 
 from __future__ import annotations
