@@ -159,9 +159,11 @@ def _put(block: np.ndarray, layout: Layout, name: str, values: np.ndarray) -> No
     block[:, off : off + width] = col.view(np.uint8).reshape(block.shape[0], width)
 
 
-def _stamped_block(layout: Layout, t_ns: np.ndarray) -> np.ndarray:
+def _stamped_block(layout: Layout, t_ns: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     n = int(np.asarray(t_ns).shape[0])
-    block = np.empty((n, layout.size), np.uint8)
+    if out is not None and out.shape != (n, layout.size):
+        raise ValueError(f"out has shape {out.shape}, expected {(n, layout.size)}")
+    block = np.empty((n, layout.size), np.uint8) if out is None else out
     block[:] = layout.template
     sec, nsec = split_stamps(t_ns)
     _put(block, layout, "sec", sec)
@@ -172,11 +174,16 @@ def _stamped_block(layout: Layout, t_ns: np.ndarray) -> np.ndarray:
 
 
 def serialize_wrench(
-    t_ns: np.ndarray, wrench: np.ndarray, frame_id: str, encoding: str
+    t_ns: np.ndarray,
+    wrench: np.ndarray,
+    frame_id: str,
+    encoding: str,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(n,) ns + (n, 6) wrench -> (n, size) uint8 WrenchStamped payloads."""
+    """(n,) ns + (n, 6) wrench -> (n, size) uint8 WrenchStamped payloads (written into `out`,
+    an (n, size) uint8 array or view, when given; size = wrench_layout(...).size)."""
     layout = wrench_layout(frame_id, encoding)
-    block = _stamped_block(layout, t_ns)
+    block = _stamped_block(layout, t_ns, out)
     _put(block, layout, "wrench", np.asarray(wrench, np.float64).reshape(-1, 6))
     return block
 
@@ -214,6 +221,27 @@ def serialize_string(text: str, encoding: str) -> bytes:
         body = struct.pack("<I", len(raw) + 1) + raw + b"\x00"
         return CDR_LE_HEADER + body
     return struct.pack("<I", len(raw)) + raw
+
+
+def parse_string(payload: bytes, encoding: str) -> str | None:
+    """The text of a std_msgs/String payload, or None when it is not a plain little-endian one
+    (the caller then tries the generic deserialiser)."""
+    try:
+        if encoding == "cdr":
+            if payload[:4] != CDR_LE_HEADER:
+                return None
+            (n,) = struct.unpack_from("<I", payload, 4)
+            raw = payload[8 : 8 + n]
+            if n < 1 or len(raw) != n or raw[-1:] != b"\x00" or len(payload) - 8 - n >= 4:
+                return None
+            return raw[:-1].decode()
+        (n,) = struct.unpack_from("<I", payload, 0)
+        raw = payload[4 : 4 + n]
+        if len(raw) != n or len(payload) != 4 + n:
+            return None
+        return raw.decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
 
 
 # --------------------------------------------------------------------------- parse templates
@@ -298,8 +326,15 @@ def gather(buf: np.ndarray, starts: np.ndarray, width: int, offset: int = 0) -> 
     """
     buf = np.asarray(buf, np.uint8).reshape(-1)
     rows = max(buf.shape[0] - width + 1, 0)
-    win = np.lib.stride_tricks.as_strided(buf, (rows, width), (1, 1), writeable=False)
-    return win[np.asarray(starts, np.int64) + offset]
+    idx = np.asarray(starts, np.int64) + offset
+    if width == 0 or rows == 0:
+        win = np.lib.stride_tricks.as_strided(buf, (rows, width), (1, 1), writeable=False)
+        return win[idx]
+    # Rows as single `width`-byte void items: numpy copies each with one memcpy, about twice as
+    # fast as a (rows, width) uint8 window, which copies byte by byte.
+    items = np.ndarray((rows,), np.dtype((np.void, width)), buffer=buf, strides=(1,))
+    out: np.ndarray = items[idx].view(np.uint8).reshape(len(idx), width)
+    return out
 
 
 def rows_view(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:

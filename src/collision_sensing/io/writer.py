@@ -5,7 +5,9 @@ chunk indexes and the summary are rebuilt, with the new offsets), so copying cos
 as reading the file. ROS 2 sqlite3 and ROS 1 bags are copied message by message (payload bytes
 unchanged) into an MCAP with the ros2 resp. ros1 profile. The new channels use the input's
 encoding: CDR for ROS 2 inputs, ROS 1 serialisation for ROS 1 inputs (copied bytes stay unchanged
-that way). The output is written under a temporary name beside the target and renamed at the end.
+that way), serialised without rosbags (`eventmsg`, `msgdefs`): the wrench in bulk into whole
+records while the input is copied, the new chunks compressed on helper threads. The output is
+written under a temporary name beside the target and renamed at the end.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import struct
 import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -25,7 +29,15 @@ from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
+from .eventmsg import (
+    ARROW_SCALE_M,
+    SPHERE_DIAMETER_M,
+    arrow_geometry,
+    event_bytes,
+    marker_bytes,
+)
 from .mcap_raw import McapWriter, Messages
+from .msgdefs import msgdef
 from .tables import publish
 
 TOPIC_WRENCH = "/collision/external_wrench"
@@ -57,11 +69,15 @@ float64 direction_std_deg
 string[] candidates
 """
 
-#: Marker sizes: sphere diameter [m]; arrow length per newton [m/N], clipped to [min, max] m.
-SPHERE_DIAMETER_M = 0.03
-ARROW_M_PER_N = 0.01
-ARROW_LENGTH_M = (0.05, 0.5)
 COPY_BATCH = 65536
+#: zstd level of the chunks written anew (the input's chunks are copied as they are). Measured
+#: on the new channels of a 600 s, 1 kHz log (66 MB of records, mostly float64 noise): level 3
+#: 43.2 MB, level 1 42.6 MB, -1 44.3 MB, -3 45.4 MB (+6.5%, +2.3% of the whole file) at about
+#: half the compression CPU of level 1; lz4 50.8 MB at the CPU of -3.
+ZSTD_LEVEL = -3
+#: Helper threads that checksum and compress the new chunks while the next ones are laid out.
+_CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+PACK_THREADS = min(_CORES, 4) if _CORES > 1 else 0
 
 
 class AnnotationWarning(UserWarning):
@@ -137,44 +153,32 @@ def _serialize(store: Any, msg: Any, typename: str, encoding: str) -> bytes:
     return bytes(store.serialize_cdr(msg, typename))
 
 
-def event_message(store: Any, ev: Event, frame: str) -> Any:
-    """The CollisionEvent message of one Event."""
+def _event_values(ev: Event, frame: str) -> dict[str, Any]:
     fr = ev.frame or frame
-    return build(
-        store,
-        EVENT_TYPE,
-        {
-            "header": {"stamp": _time(ev.t_peak_ns), "frame_id": fr},
-            "event": int(ev.event),
-            "log": ev.log,
-            "t_onset": _time(ev.t_onset_ns),
-            "t_end": _time(ev.t_end_ns),
-            "t_peak": _time(ev.t_peak_ns),
-            "link": ev.link,
-            "frame": fr,
-            "point": _xyz(ev.point),
-            "force": _xyz(ev.force),
-            "force_norm": ev.force_norm,
-            "normal": _xyz(ev.normal),
-            "link_point": _xyz(ev.link_point),
-            "point_std_mm": float(ev.point_std_mm),
-            "ambiguous": bool(ev.ambiguous),
-            "direction_std_deg": float(ev.direction_std_deg),
-            "candidates": list(ev.candidates),
-        },
-    )
+    return {
+        "header": {"stamp": _time(ev.t_peak_ns), "frame_id": fr},
+        "event": int(ev.event),
+        "log": ev.log,
+        "t_onset": _time(ev.t_onset_ns),
+        "t_end": _time(ev.t_end_ns),
+        "t_peak": _time(ev.t_peak_ns),
+        "link": ev.link,
+        "frame": fr,
+        "point": _xyz(ev.point),
+        "force": _xyz(ev.force),
+        "force_norm": ev.force_norm,
+        "normal": _xyz(ev.normal),
+        "link_point": _xyz(ev.link_point),
+        "point_std_mm": float(ev.point_std_mm),
+        "ambiguous": bool(ev.ambiguous),
+        "direction_std_deg": float(ev.direction_std_deg),
+        "candidates": list(ev.candidates),
+    }
 
 
-def marker_message(store: Any, ev: Event, frame: str) -> Any:
-    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
-    ending at the point (the force acts on the robot there), in the sensor frame."""
+def _marker_values(ev: Event, frame: str) -> dict[str, Any]:
     fr = ev.frame or frame
-    p = np.asarray(ev.point, float)
-    f = np.asarray(ev.force, float)
-    norm = float(np.linalg.norm(f))
-    length = float(np.clip(norm * ARROW_M_PER_N, *ARROW_LENGTH_M))
-    tail = p - (f / norm) * length if norm > 0 and np.all(np.isfinite(f)) else p
-    life = max(int(ev.t_end_ns) - int(ev.t_peak_ns), 0) + 1_000_000_000
+    p, tail, life = arrow_geometry(ev)
     header = {"stamp": _time(ev.t_peak_ns), "frame_id": fr}
     color = {"r": 1.0, "g": 0.55 if ev.ambiguous else 0.1, "b": 0.1, "a": 0.9}
     common = {
@@ -197,33 +201,65 @@ def marker_message(store: Any, ev: Event, frame: str) -> Any:
         "id": 2 * int(ev.event) + 1,
         "type": 0,
         "points": [_xyz(tail), _xyz(p)],
-        "scale": {"x": 0.01, "y": 0.02, "z": 0.03},
+        "scale": _xyz(ARROW_SCALE_M),
     }
-    return build(store, MARKER_ARRAY, {"markers": [sphere, arrow]})
+    return {"markers": [sphere, arrow]}
+
+
+def event_message(store: Any, ev: Event, frame: str) -> Any:
+    """The CollisionEvent message of one Event, built with rosbags (the reference for
+    `eventmsg.event_bytes`, which the writer uses)."""
+    return build(store, EVENT_TYPE, _event_values(ev, frame))
+
+
+def marker_message(store: Any, ev: Event, frame: str) -> Any:
+    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
+    ending at the point (the force acts on the robot there), in the sensor frame. Built with
+    rosbags: the reference for `eventmsg.marker_bytes`, which the writer uses."""
+    return build(store, MARKER_ARRAY, _marker_values(ev, frame))
 
 
 def _schema_name(typename: str, encoding: str) -> str:
     return typename.replace("/msg/", "/") if encoding == "ros1" else typename
 
 
-def _add_new_channels(
-    w: McapWriter,
-    encoding: str,
-    ext_t_ns: np.ndarray,
-    ext_wrench: np.ndarray,
-    frame: str,
-    events: Sequence[Event],
-) -> None:
-    store = _store(encoding)
-    version = 1 if encoding == "ros1" else 2
+@dataclass
+class _NewMessages:
+    """The new channels' payloads, serialised before their channel ids are known (so that this
+    can run while the input is copied): wrench records (channel id 0 until `_add_new_channels`
+    sets it) and the per-event bytes."""
+
+    t_ns: np.ndarray
+    records: np.ndarray
+    wrench: np.ndarray
+    t_ev: np.ndarray
+    events: list[bytes]
+    markers: list[bytes]
+
+
+def _prepare(
+    encoding: str, t: np.ndarray, wr: np.ndarray, frame: str, events: Sequence[Event]
+) -> _NewMessages:
+    # Serialised straight into whole Message records: no separate payload block to copy.
+    size = rosmsg.wrench_layout(frame, encoding).size
+    recs = raw.message_records(0, t, size)
+    body = rosmsg.serialize_wrench(
+        t, wr, frame, encoding, out=recs[:, raw.MESSAGE_HEADER.itemsize :]
+    )
+    return _NewMessages(
+        t,
+        recs,
+        body,
+        np.array([int(ev.t_peak_ns) for ev in events], np.int64),
+        [event_bytes(ev, frame, encoding) for ev in events],
+        [marker_bytes(ev, frame, encoding) for ev in events],
+    )
+
+
+def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
     schema_enc = "ros1msg" if encoding == "ros1" else "ros2msg"
     sid0 = max(w.schemas, default=0) + 1
     cid0 = max(w.channels, default=0) + 1
-    groups = []
-    t = np.asarray(ext_t_ns, np.int64).reshape(-1)
-    wr = np.asarray(ext_wrench, np.float64).reshape(-1, 6)
-    if wr.shape[0] != t.shape[0]:
-        raise OutputError(f"ext_wrench has {wr.shape[0]} rows but ext_t_ns has {t.shape[0]}.")
     specs = [
         (TOPIC_WRENCH, rosmsg.WRENCH),
         (TOPIC_EVENTS, EVENT_TYPE),
@@ -231,35 +267,18 @@ def _add_new_channels(
     ]
     ids = {}
     for k, (topic, typename) in enumerate(specs):
-        text = store.generate_msgdef(typename, ros_version=version)[0]
+        text, md5 = msgdef(typename, encoding)
         sid = w.add_schema(_schema_name(typename, encoding), schema_enc, text.encode(), sid0 + k)
         meta = {}
         if encoding == "ros1":
-            meta = {"md5sum": store.generate_msgdef(typename, ros_version=1)[1], "callerid": "/cs"}
+            meta = {"md5sum": md5, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
-    groups.append(Messages(ids[TOPIC_WRENCH], t, rosmsg.serialize_wrench(t, wr, frame, encoding)))
-    if events:
-        t_ev = np.array([int(ev.t_peak_ns) for ev in events], np.int64)
-        groups.append(
-            Messages(
-                ids[TOPIC_EVENTS],
-                t_ev,
-                [
-                    _serialize(store, event_message(store, ev, frame), EVENT_TYPE, encoding)
-                    for ev in events
-                ],
-            )
-        )
-        groups.append(
-            Messages(
-                ids[TOPIC_MARKERS],
-                t_ev,
-                [
-                    _serialize(store, marker_message(store, ev, frame), MARKER_ARRAY, encoding)
-                    for ev in events
-                ],
-            )
-        )
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
+    groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
+    if new.events:
+        groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
+        groups.append(Messages(ids[TOPIC_MARKERS], new.t_ev, new.markers))
     w.write_messages(groups)
 
 
@@ -356,17 +375,15 @@ def _copy_chunk(
         raise ValueError("chunk records run past the chunk")
     known = bool(mis) and all(cid in w.channels for cid, _ in mis)
     if known:
-        indexes = dict(mis)
-        arrs = [np.frombuffer(p, "<u8").reshape(-1, 2) for _, p in mis]
-        logs = np.concatenate([a[:, 0] for a in arrs]).astype(np.int64)
-        cids = np.concatenate(
-            [np.full(len(a), c, np.int64) for (c, _), a in zip(mis, arrs, strict=True)]
-        )
-    else:
-        records = dec.decompress(compression, packed, usize)
-        if len(records) != usize:
-            raise ValueError("chunk does not decompress to its stated size")
-        indexes, logs, cids = _walk_chunk(records, w)
+        logs_by = [(cid, np.frombuffer(p, "<u8").reshape(-1, 2)[:, 0]) for cid, p in mis]
+        w.copy_chunk(bytes(head), packed, t0, t1, usize, compression, dict(mis))
+        for cid, log in logs_by:
+            w.count_channel(cid, log)
+        return
+    records = dec.decompress(compression, packed, usize)
+    if len(records) != usize:
+        raise ValueError("chunk does not decompress to its stated size")
+    indexes, logs, cids = _walk_chunk(records, w)
     w.copy_chunk(bytes(head), packed, t0, t1, usize, compression, indexes)
     w.count_copied(logs, cids)
 
@@ -639,6 +656,12 @@ def write_annotated(
     if target.resolve() in src_paths:
         raise OutputError(f"Refusing to overwrite the input {target}; choose another output path.")
     evs = list(events)
+    t = np.asarray(ext_t_ns, np.int64).reshape(-1)
+    wr = np.asarray(ext_wrench, np.float64)
+    if wr.size != 6 * t.shape[0]:  # checked before any file is made; rows of 6 values each
+        rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
+        raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
+    wr = wr.reshape(-1, 6)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -663,17 +686,38 @@ def write_annotated(
                         profile = ""
                 encoding = "ros1" if profile == "ros1" else "cdr"
             w = McapWriter(
-                f, profile=profile or "ros2", chunk_size=chunk_size, compression=compression
+                f,
+                profile=profile or "ros2",
+                chunk_size=chunk_size,
+                compression=compression,
+                level=ZSTD_LEVEL,
+                workers=PACK_THREADS,
             )
-            for kind, p in sources:
-                if kind == "mcap":
-                    _copy_mcap(p, w, notes)
-                elif kind == "sqlite":
-                    _copy_sqlite(p, w, comp, notes)
-                else:
-                    _copy_ros1(p, w, notes)
-            _add_new_channels(w, encoding, ext_t_ns, ext_wrench, frame, evs)
-            w.finish()
+            # The new messages are serialised on a helper while this thread copies the input
+            # (mostly file I/O, which releases the GIL).
+            helper = (
+                ThreadPoolExecutor(1, thread_name_prefix="cs-annotate") if PACK_THREADS else None
+            )
+            try:
+                prep = (
+                    helper.submit(_prepare, encoding, t, wr, frame, evs)
+                    if helper is not None
+                    else None
+                )
+                for kind, p in sources:
+                    if kind == "mcap":
+                        _copy_mcap(p, w, notes)
+                    elif kind == "sqlite":
+                        _copy_sqlite(p, w, comp, notes)
+                    else:
+                        _copy_ros1(p, w, notes)
+                new = prep.result() if prep is not None else _prepare(encoding, t, wr, frame, evs)
+                _add_new_channels(w, encoding, new)
+                w.finish()
+            finally:
+                w.close()
+                if helper is not None:
+                    helper.shutdown(wait=True, cancel_futures=True)
         publish(tmp, target)
     except CollisionSensingError:
         Path(tmp).unlink(missing_ok=True)
