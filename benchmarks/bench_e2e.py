@@ -18,18 +18,20 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_read import floor  # noqa: E402
+from bench_read import floor
 
-from collision_sensing.config import load_arm, settings_from_toml  # noqa: E402
-from collision_sensing.core.pipeline import run  # noqa: E402
-from collision_sensing.evaluate import evaluate  # noqa: E402
-from collision_sensing.io.open import open_log  # noqa: E402
-from collision_sensing.io.tables import read_events_csv, write_events_csv  # noqa: E402
-from collision_sensing.io.writer import write_annotated  # noqa: E402
-from collision_sensing.robots import builtin_urdf  # noqa: E402
-from collision_sensing.sim.simulate import simulate, write_simulation  # noqa: E402
+from collision_sensing.config import load_arm, settings_from_toml
+from collision_sensing.core.pipeline import run
+from collision_sensing.evaluate import evaluate
+from collision_sensing.io.open import open_log
+from collision_sensing.io.tables import read_events_csv, write_events_csv
+from collision_sensing.io.writer import write_annotated
+from collision_sensing.robots import builtin_urdf
+from collision_sensing.sim.simulate import simulate, write_simulation
 
 
 def main() -> None:
@@ -81,8 +83,11 @@ def main() -> None:
            str(tmp / "e2e.toml")]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
     subprocess.run(cmd, env=env, check=True, capture_output=True)
-    t_cli = min(_timed(lambda: subprocess.run(cmd, env=env, check=True, capture_output=True))[0]
-                for _ in range(2))
+    t_cli = np.inf
+    for _ in range(2):
+        (tmp / "e2e.cli.mcap").unlink(missing_ok=True)  # as for the write row above
+        t_cli = min(t_cli, _timed(lambda: subprocess.run(cmd, env=env, check=True,
+                                                          capture_output=True))[0])
     t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
                                                "process"], env=env, check=True))[0]
                 for _ in range(2))
