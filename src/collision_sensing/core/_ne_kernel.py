@@ -376,10 +376,10 @@ def _fk_kernel(
 if AVAILABLE:
     _sample_c = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")(_sample)
     kernel: Any = numba.njit(parallel=True, cache=True, fastmath=False, nogil=True)(_kernel)
-    torque_kernel: Any = numba.njit(parallel=True, cache=True, fastmath=False, nogil=True)(
-        _torque_kernel
-    )
-    fk_kernel: Any = numba.njit(parallel=True, cache=True, fastmath=False, nogil=True)(_fk_kernel)
+    # Joint torques and poses run on the contact samples only (tens of thousands): one thread is
+    # as fast there, and parallel loops take seconds longer to compile on the first run.
+    torque_kernel: Any = numba.njit(cache=True, fastmath=False, nogil=True)(_torque_kernel)
+    fk_kernel: Any = numba.njit(cache=True, fastmath=False, nogil=True)(_fk_kernel)
 else:  # pragma: no cover - exercised only without numba
     kernel = None
     torque_kernel = None

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ._jit import jit, prange
+from ._jit import jit
 from .transforms import Array
 
 #: Samples of odd extension at each end (scipy's default for one second-order section).
@@ -81,7 +81,7 @@ def _filtfilt(b: Any, a: Any, x: Any, bounds: Any, pad: int, out: Any) -> None: 
     g = (b[0] + b[1] + b[2]) / (a[0] + a[1] + a[2])
     zi2 = b[2] - a[2] * g  # steady state of the transposed direct form for a unit step
     zi1 = b[1] - a[1] * g + zi2
-    for job in prange(bounds.shape[0] * c):
+    for job in range(bounds.shape[0] * c):
         s0 = bounds[job // c, 0]
         n = bounds[job // c, 1] - s0
         j = job % c
@@ -112,4 +112,4 @@ def _filtfilt(b: Any, a: Any, x: Any, bounds: Any, pad: int, out: Any) -> None: 
             out[s0 + i, j] = ext[pad + i]
 
 
-_filtfilt = jit(_filtfilt, parallel=True)
+_filtfilt = jit(_filtfilt)
