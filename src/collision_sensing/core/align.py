@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy import fft as sfft
 
 from ..errors import DataError
 from . import _align_kernel
@@ -183,12 +182,12 @@ def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...
     x0 = x.mean(axis=1, keepdims=True)  # a fit keeps constants: out with them, for the rounding
     xp = np.zeros((c, (nb - 1) * hop + nfft))
     np.subtract(x, x0, out=xp[:, half : half + n])
-    spec = sfft.rfft(sliding_window_view(xp, nfft, axis=1)[:, ::hop], axis=2)  # (c, nb, f)
+    spec = np.fft.rfft(sliding_window_view(xp, nfft, axis=1)[:, ::hop], axis=2)  # (c, nb, f)
     out = []
     for d in derivs:
-        k = sfft.rfft(_savgol_coeffs(win, polyorder, d, h), n=nfft)
+        k = np.fft.rfft(_savgol_coeffs(win, polyorder, d, h), n=nfft)
         # the last hop samples of each frame are the linear convolution: together, all of it
-        y = sfft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)[:, :n]
+        y = np.fft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)[:, :n]
         if d == 0:
             y += x0
         y[:, :half] = _end_fit(x[:, :win], polyorder, d, h, np.arange(half))

@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
-from scipy.special import chdtri
 
 from . import _detect_kernel as _k
+from .stats import chi2_isf
 from .transforms import Array
 
 #: Rows further than this many robust sigmas from the median are left out of a noise estimate.
@@ -113,7 +112,7 @@ def quad(x: Array, cov: Array) -> Array:
 def _inv_chol(cov: Array) -> Array:
     """Inverse of the lower Cholesky factor of cov (so that x^T cov^-1 x = |L^-1 x|^2)."""
     L = np.linalg.cholesky(cov)
-    out: Array = np.ascontiguousarray(np.tril(solve_triangular(L, np.eye(L.shape[0]), lower=True)))
+    out: Array = np.ascontiguousarray(np.tril(np.linalg.solve(L, np.eye(L.shape[0]))))
     return out
 
 
@@ -155,8 +154,8 @@ def detect(
     quiet = max(1, round(merge_gap_s / dt_s))
     min_len = max(1, round(min_duration_s / dt_s))
     search = max(1, round(onset_search_s / dt_s))
-    thr_on = float(chdtri(n_c, false_alarm_per_sample))
-    thr_off = float(chdtri(n_c, release_probability))
+    thr_on = chi2_isf(false_alarm_per_sample, n_c)
+    thr_off = chi2_isf(release_probability, n_c)
 
     free = valid.copy()
     events = np.zeros((0, 2), dtype=np.int64)

@@ -12,7 +12,6 @@ from pathlib import PurePath
 from typing import cast
 
 import numpy as np
-from scipy.special import chdtri
 
 from ..errors import DataError
 from ._detect_kernel import prefix as prefix_sums
@@ -24,6 +23,7 @@ from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
 from .model import Arm
 from .settings import Settings
+from .stats import chi2_isf
 from .surfaces import arm_surfaces, nearest_on_link
 from .transforms import Array
 from .types import ContactEstimate, Event, Recording
@@ -237,7 +237,7 @@ def _noise_inflation(ext: Array, det: Detection, valid: np.ndarray, W: int, gap:
         d = (cs[t + N] - cs[t]) / N - (cs[t - gap] - cs[t - gap - W]) / W
         chi = ((d @ L_inv.T) ** 2).sum(axis=1) / (1.0 / N + 1.0 / W)
         # the median of a chi-square with C dof, for robustness to the odd blip
-        ratios[k] = max(1.0, float(np.median(chi)) / float(chdtri(ext.shape[1], 0.5)))
+        ratios[k] = max(1.0, float(np.median(chi)) / chi2_isf(0.5, ext.shape[1]))
     logN = np.log(Ns)
     return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
 
