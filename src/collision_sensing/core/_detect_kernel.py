@@ -61,26 +61,7 @@ def _stat(
                 m = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo)
                 ea[t, j] = m
                 d[j] = m - (cs[hi, j] - cs[lo2, j]) / (hi - lo2)
-            acc = 0.0
-            for i in range(c):
-                y = 0.0
-                for j in range(i + 1):
-                    y += Linv[i, j] * d[j]
-                acc += y * y
-            stat[t] = acc
-
-
-def _quad(x: Any, Linv: Any, out: Any) -> None:  # pragma: no cover
-    """out[t] = |Linv x[t]|^2 (Linv lower triangular)."""
-    n, c = x.shape
-    for t in _prange(n):
-        s = 0.0
-        for i in range(c):
-            y = 0.0
-            for j in range(i + 1):
-                y += Linv[i, j] * x[t, j]
-            s += y * y
-        out[t] = s
+            stat[t] = _q(d, Linv)
 
 
 def _block_medians(
@@ -278,13 +259,12 @@ def _onset(
     return lo
 
 
-# _q and _onset first: _scan calls them compiled.
+# _q and _onset first: _stat and _scan call them compiled.
 _q = _compile(_q)
 _onset = _compile(_onset)
 prefix = _compile(_prefix)
 jump_rows = _compile(_jump_rows)
 stat = _compile(_stat)
-quad = _compile(_quad)
 block_medians = _compile(_block_medians)
 interp_rows = _compile(_interp_rows)
 scan = _compile(_scan)

@@ -102,13 +102,6 @@ def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) 
     return out
 
 
-def quad(x: Array, cov: Array) -> Array:
-    """x_t^T cov^-1 x_t for rows x (T, C)."""
-    out = np.empty(x.shape[0])
-    _k.quad(np.ascontiguousarray(x, dtype=np.float64), _inv_chol(cov), out)
-    return out
-
-
 def _inv_chol(cov: Array) -> Array:
     """Inverse of the lower Cholesky factor of cov (so that x^T cov^-1 x = |L^-1 x|^2)."""
     L = np.linalg.cholesky(cov)
