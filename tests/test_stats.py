@@ -23,3 +23,14 @@ def test_edges_and_bad_input():
         chi2_sf(1.0, 2.5)
     with pytest.raises(ValueError, match="strictly between"):
         chi2_isf(0.0, 6)
+
+
+def test_erf_equals_scipy():
+    import numpy as np
+    from scipy.special import erf as ref
+
+    from collision_sensing.core.stats import erf
+
+    x = np.linspace(-6.0, 6.0, 2001).reshape(1, -1, 1)
+    np.testing.assert_allclose(erf(x), ref(x), rtol=1e-14, atol=1e-16)
+    assert erf(x).shape == x.shape

@@ -10,7 +10,6 @@ a Jacobian covariance) or ``solver="paper"`` (the paper's compatibility solution
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
@@ -21,6 +20,7 @@ import numpy as np
 from ..errors import LocalizationError
 from .kinematics import LinkPoses, joint_axes
 from .model import Arm
+from .stats import erf
 from .surfaces import (
     ArmSurfaces,
     _project3,
@@ -66,7 +66,6 @@ def _sym2_eig(c11: Array, c12: Array, c22: Array) -> tuple[Array, Array]:
 def _equiv_table() -> tuple[Array, Array]:
     """g(ρ): radius, in units of the larger std s1, of the circle holding TWO_SIGMA_P of a 2-D
     Gaussian with stds s1 and ρ s1, on a grid of ρ in [0, 1] (g(0) = 2, g(1) = 2.486)."""
-    erf = np.vectorize(math.erf, otypes=[float])  # once per process, on a small grid
 
     rho = np.linspace(0.0, 1.0, 401)
     xg, wg = np.polynomial.legendre.leggauss(96)

@@ -1,9 +1,16 @@
-"""Chi-square tail quantiles for whole degrees of freedom, in closed form (no scipy.stats or
-scipy.special import at start-up: the detector needs three numbers from them per log)."""
+"""Chi-square tail quantiles for whole degrees of freedom in closed form, and a vectorised error
+function: no scipy.stats or scipy.special import at start-up (the detector needs three numbers
+from them per log, the uncertainty table one grid of erf)."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import numpy as np
+
+from ._jit import jit
+from .transforms import Array
 
 
 def chi2_sf(x: float, dof: int) -> float:
@@ -44,3 +51,19 @@ def chi2_isf(p: float, dof: int) -> float:
         if hi - lo <= 1e-13 * hi:
             break
     return 0.5 * (lo + hi)
+
+
+def erf(x: Array) -> Array:
+    """The error function of every element of x (math.erf, compiled into a loop)."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(a)
+    _erf(a.reshape(-1), out.reshape(-1))
+    return out
+
+
+def _erf(x: Any, out: Any) -> None:  # pragma: no cover - compiled
+    for i in range(x.size):
+        out[i] = math.erf(x[i])
+
+
+_erf = jit(_erf)
