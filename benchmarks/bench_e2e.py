@@ -53,6 +53,22 @@ def main() -> None:
               f"({log.stat().st_size / 1e6:.1f} MB)")
 
     t_floor = min(_timed(lambda: floor(log))[0] for _ in range(2))
+    # The command itself in a new process, first (no threads of this process about): start-up
+    # (interpreter, imports, loading the cached compiled kernels) included; the first call after
+    # an install also compiles the kernels, which the untimed first run here takes care of.
+    cmd = [sys.executable, "-m", "collision_sensing", "localize", str(log), "-o",
+           str(tmp / "e2e.cli.mcap"), "--csv", str(tmp / "e2e.cli.csv"), "--config",
+           str(tmp / "e2e.toml")]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    t_cli = np.inf
+    for _ in range(2):
+        (tmp / "e2e.cli.mcap").unlink(missing_ok=True)  # as for the write row above
+        t_cli = min(t_cli, _timed(lambda: subprocess.run(cmd, env=env, check=True,
+                                                          capture_output=True))[0])
+    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
+                                               "process"], env=env, check=True))[0]
+                for _ in range(2))
     t_read, rec = _timed(lambda: open_log(log))
     s = settings_from_toml(tmp / "e2e.toml")
     arm = load_arm(urdf_path=None, robot=None, urdf_text=rec.urdf, sensor_frame=rec.ft_frame,
@@ -76,21 +92,6 @@ def main() -> None:
     for name, t in rows:
         print(f"{name:<30}{t:>10.3f}{t / n * 1e6:>11.2f}{t / t_floor:>9.2f}")
     print(f"{'end to end':<30}{total:>10.3f}{total / n * 1e6:>11.2f}{total / t_floor:>9.2f}")
-    # The command itself in a new process: start-up (interpreter, imports, cached compiled
-    # kernels) included; the first call after an install also compiles the kernels.
-    cmd = [sys.executable, "-m", "collision_sensing", "localize", str(log), "-o",
-           str(tmp / "e2e.cli.mcap"), "--csv", str(tmp / "e2e.cli.csv"), "--config",
-           str(tmp / "e2e.toml")]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
-    subprocess.run(cmd, env=env, check=True, capture_output=True)
-    t_cli = np.inf
-    for _ in range(2):
-        (tmp / "e2e.cli.mcap").unlink(missing_ok=True)  # as for the write row above
-        t_cli = min(t_cli, _timed(lambda: subprocess.run(cmd, env=env, check=True,
-                                                          capture_output=True))[0])
-    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
-                                               "process"], env=env, check=True))[0]
-                for _ in range(2))
     print(f"{'cs localize (new process)':<30}{t_cli:>10.3f}{t_cli / n * 1e6:>11.2f}"
           f"{t_cli / t_floor:>9.2f}")
     print(f"{'  of which start-up, imports':<30}{t_imp:>10.3f}{t_imp / n * 1e6:>11.2f}"
