@@ -159,3 +159,17 @@ def test_event_uncertainties_cover_the_errors(static_and_moving):
     for z in (z_pos, z_dir):
         assert np.mean(z < 2.0) >= 0.8, np.sort(z)
         assert 0.25 < np.median(z) < 1.5, np.median(z)
+
+
+def test_block_summaries_equal_per_sample_summaries(monkeypatch):
+    """Summaries from block means (5 samples at 1 kHz) against every sample localised, on the
+    async scenario whose joints (125 Hz) and F/T (1 kHz, jittered) beat against the blocks."""
+    import collision_sensing.core.pipeline as pipeline
+
+    blocks = [_run("async", s)[0].events for s in (41, 42)]
+    monkeypatch.setattr(pipeline, "_localise_step", lambda *_: 1)
+    every = [_run("async", s)[0].events for s in (41, 42)]
+    d_mm = [np.linalg.norm(np.subtract(a.point, b.point)) * 1e3
+            for ea, eb in zip(blocks, every, strict=True) for a, b in zip(ea, eb, strict=True)]
+    assert len(d_mm) >= 6
+    assert max(d_mm) < 0.01, d_mm  # the sensor noise allows ~0.03 mm

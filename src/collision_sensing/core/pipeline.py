@@ -189,7 +189,8 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     if preps:
         inflation = _noise_inflation(external, det, al.valid, preps[0].base_hi - preps[0].base_lo,
                                      max(1, round(s.baseline_gap_s / dt_s)))
-        items = blocks + ([_Block(p.sub, p.w, p.fn) for p in preps] if track_samples else [])
+        items = blocks + ([_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples
+                          else [])
         est, poses = _localise_all(arm, al, det, [*preps, *preps][: len(items)], items, step,
                                    var_gain, kt, cur_sigma, s)
         bounds = np.concatenate([[0], np.cumsum([b.idx.size for b in items])])
@@ -279,12 +280,13 @@ def _localise_step(fc_hz: float, dt_s: float) -> int:
 
 @dataclass(frozen=True, eq=False)
 class _Block:
-    """Samples to localise for one event: at samples idx (k,) (for poses and joint torques), the
-    wrenches w (k, 6) and their force norms fn (k,)."""
+    """Samples to localise for one event: at samples idx (k,) (for joint torques), the wrenches
+    w (k, 6), their force norms fn (k,) and the joint positions q (k, n) for the poses."""
 
     idx: np.ndarray
     w: Array
     fn: Array
+    q: Array
 
 
 def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
@@ -320,16 +322,20 @@ def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
     bw = np.add.reduceat(w, b_first, axis=0) / b_size[:, None] if b_first.size else w[:0]
     b_idx = idx[b_first + (b_size - 1) // 2]
     bfn = np.linalg.norm(bw[:, :3], axis=1)
+    # The pose for a block's mean wrench: at its mean joint positions (both averaged alike, so
+    # that interpolation error between joint samples averages out as the wrench noise does).
+    qa = al.q[idx]
+    bq = np.add.reduceat(qa, b_first, axis=0) / b_size[:, None] if b_first.size else qa[:0]
     b_cut = np.searchsorted(eid[b_first], np.arange(1, ev.shape[0]))
     s_cut = e_first[1:]
     preps, blocks = [], []
-    for k, (sub, wk, fk, bi, bwk, bfk) in enumerate(zip(
+    for k, (sub, wk, fk, bi, bwk, bfk, bqk) in enumerate(zip(
             np.split(idx, s_cut), np.split(w, s_cut), np.split(fn, s_cut), np.split(b_idx, b_cut),
-            np.split(bw, b_cut), np.split(bfn, b_cut), strict=True)):
+            np.split(bw, b_cut), np.split(bfn, b_cut), np.split(bq, b_cut), strict=True)):
         if peak[k] >= s.min_force_n and sub.size:
             preps.append(_Prepared(int(ev[k, 0]), int(ev[k, 1]), sub, wk, fk, float(peak[k]),
                                    int(base_lo[k]), int(base_hi[k])))
-            blocks.append(_Block(bi, bwk, bfk))
+            blocks.append(_Block(bi, bwk, bfk, bqk))
     return preps, blocks
 
 
@@ -342,7 +348,7 @@ def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
     sub = np.concatenate([b.idx for b in items])
     w = np.concatenate([b.w for b in items])
     counts = np.array([b.idx.size for b in items])
-    poses = forward_kinematics(arm, al.q[sub])
+    poses = forward_kinematics(arm, np.concatenate([b.q for b in items]))
     jt, tcov, jumps = None, None, None
     if al.current is not None and cur_sigma is not None:
         base_rows = [np.arange(p.base_lo, p.base_hi, step) for p in preps]
