@@ -11,13 +11,16 @@ import io
 import math
 import os
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..core.types import EVENT_COLUMNS, SAMPLE_COLUMNS, Event
 from ..errors import DataError, OutputError
+
+#: Rows of the per-sample CSV formatted at a time (memory stays flat however long the log).
+SAMPLE_ROWS_PER_PIECE = 50_000
 
 #: Written after EVENT_COLUMNS (CONTRACT.md allows extra columns after them).
 EVENT_EXTRA_COLUMNS: tuple[str, ...] = ("direction_std_deg", "candidates")
@@ -64,7 +67,9 @@ def publish(tmp: str | os.PathLike[str], target: Path) -> None:
     os.replace(tmp, target)
 
 
-def _atomic_write(path: Path, text: str) -> Path:
+def _atomic_write(path: Path, text: str | Iterable[str]) -> Path:
+    """Write text (or its pieces, one after another) to a temporary file beside path, then rename
+    it into place; nothing is left behind on an error or an interrupt."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -72,7 +77,8 @@ def _atomic_write(path: Path, text: str) -> Path:
         raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
     try:
         with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            f.write(text)
+            for piece in [text] if isinstance(text, str) else text:
+                f.write(piece)
         publish(tmp, path)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
@@ -190,34 +196,35 @@ def write_samples_csv(
     if len(links) != n:
         raise DataError(f"link has {len(links)} entries for {n} samples.")
     # One %-format per row (floats through %r: the shortest repr that round-trips, done in C);
-    # rows with NaN or a negative stamp take the slow path that writes empty fields.
+    # rows with NaN or a negative stamp take the slow path that writes empty fields. In pieces
+    # of SAMPLE_ROWS_PER_PIECE rows, so that memory does not grow with the log.
     num = np.concatenate([wr, ex], axis=1)
     loc = np.concatenate([pt, fo], axis=1)
     slow = (t < 0) | np.isnan(num).any(axis=1) | (on & np.isnan(loc).any(axis=1))
     sec, nsec = np.divmod(np.abs(t), 1_000_000_000)
-    cols = [
-        sec.tolist(),
-        nsec.tolist(),
-        *num.T.tolist(),
-        on.astype(int).tolist(),
-        links,
-        *loc.T.tolist(),
-    ]
     fmt_off = "%d.%09d," + ",".join(["%r"] * 12) + ",%d" + "," * 7
     fmt_on = "%d.%09d," + ",".join(["%r"] * 12) + ",%d,%s," + ",".join(["%r"] * 6)
-    lines = [",".join(SAMPLE_COLUMNS)]
-    lines.extend(
-        (fmt_on % row if row[14] else fmt_off % row[:15]) for row in zip(*cols, strict=True)
-    )
-    for i in np.nonzero(slow)[0].tolist():
-        parts = [seconds_str(int(t[i])), *(_num(v) for v in num[i]), "1" if on[i] else "0"]
-        if on[i]:
-            parts.append(links[i])
-            parts.extend(_num(v) for v in loc[i])
-        else:
-            parts.extend([""] * 7)
-        lines[i + 1] = ",".join(parts)
-    return _atomic_write(Path(path), "\n".join(lines) + "\n")
+
+    def pieces() -> Iterator[str]:
+        yield ",".join(SAMPLE_COLUMNS) + "\n"
+        for a in range(0, n, SAMPLE_ROWS_PER_PIECE):
+            b = min(n, a + SAMPLE_ROWS_PER_PIECE)
+            cols = [sec[a:b].tolist(), nsec[a:b].tolist(), *num[a:b].T.tolist(),
+                    on[a:b].astype(int).tolist(), links[a:b], *loc[a:b].T.tolist()]
+            lines = [(fmt_on % row if row[14] else fmt_off % row[:15])
+                     for row in zip(*cols, strict=True)]
+            for i in (np.nonzero(slow[a:b])[0] + a).tolist():
+                parts = [seconds_str(int(t[i])), *(_num(v) for v in num[i]),
+                         "1" if on[i] else "0"]
+                if on[i]:
+                    parts.append(links[i])
+                    parts.extend(_num(v) for v in loc[i])
+                else:
+                    parts.extend([""] * 7)
+                lines[i - a] = ",".join(parts)
+            yield "\n".join(lines) + "\n"
+
+    return _atomic_write(Path(path), pieces())
 
 
 def read_samples_csv(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
