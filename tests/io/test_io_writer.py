@@ -450,6 +450,31 @@ def test_samples_csv_round_trip(tmp_path: Path) -> None:
     assert list(back["link"][98:102]) == ["", "", "link_4", "link_4"]
 
 
+
+def test_samples_csv_in_pieces_equals_one_piece(tmp_path: Path, monkeypatch) -> None:
+    """Rows are formatted a piece at a time; the slow path (NaN values, negative stamps) lands on
+    the right rows across piece boundaries."""
+    from collision_sensing.io import tables
+
+    rng = np.random.default_rng(9)
+    n = 53
+    t = np.arange(n, dtype=np.int64) * 1_000_000 - 5_000_000  # the first five stamps negative
+    contact = np.zeros(n, bool)
+    contact[6:30] = True
+    wr, ex = rng.normal(size=(n, 6)), rng.normal(size=(n, 6))
+    wr[[13, 14, 41], 2] = np.nan
+    pt = np.where(contact[:, None], rng.normal(size=(n, 3)), np.nan)
+    pt[20, 1] = np.nan  # in contact, one coordinate missing
+    fo = np.where(contact[:, None], rng.normal(size=(n, 3)), np.nan)
+    kw = {"t_ns": t, "wrench": wr, "ext_wrench": ex, "contact": contact,
+              "link": np.where(contact, "link_2", ""), "point": pt, "force": fo}
+    whole = write_samples_csv(tmp_path / "whole.csv", **kw).read_bytes()
+    monkeypatch.setattr(tables, "SAMPLE_ROWS_PER_PIECE", 7)
+    assert write_samples_csv(tmp_path / "pieces.csv", **kw).read_bytes() == whole
+    lines = whole.decode().splitlines()
+    assert len(lines) == n + 1 and lines[14 + 1].split(",")[3] == ""  # NaN as an empty field
+    assert lines[1].startswith("-0.005")
+
 def test_annotated_copy_of_every_conformance_file(third_party: Path, tmp_path: Path) -> None:
     """Every MCAP variant (chunked or not, with or without indexes, summary, repeated records):
     the copy yields the same messages, attachments and metadata as the .json says the input
