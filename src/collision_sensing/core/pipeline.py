@@ -187,12 +187,13 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     # per-sample track (cs export) localises every sample besides.
     preps, blocks = _prepare(al, smooth, det, s, step)
     if preps:
-        inflation = _noise_inflation(external, det, al.valid, preps[0].base_hi - preps[0].base_lo,
+        inflation = _noise_inflation(external, det, al.valid,
+                                     max(5, round(s.baseline_window_s / dt_s)),
                                      max(1, round(s.baseline_gap_s / dt_s)))
         items = blocks + ([_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples
                           else [])
-        est, poses = _localise_all(arm, al, det, [*preps, *preps][: len(items)], items, step,
-                                   var_gain, kt, cur_sigma, s)
+        est, poses = _localise_all(arm, al, det, preps * (2 if track_samples else 1), items,
+                                   step, var_gain, kt, cur_sigma, s)
         bounds = np.concatenate([[0], np.cumsum([b.idx.size for b in items])])
         sums = []
         for k, (p, blk) in enumerate(zip(preps, blocks, strict=True)):
