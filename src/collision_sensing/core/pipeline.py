@@ -468,6 +468,8 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     sliding = bool(_median(spread / np.maximum(std_m, 1e-6)) > SLIDE_SIGMAS)
     half_ns = PEAK_WINDOW_S * 1e9
     sel = np.abs(t_sub[cen] - t_peak) <= half_ns if sliding else np.ones(cen.size, dtype=bool)
+    if not sel.any():  # a sliding contact's blocks near t_peak are not central: the nearest one
+        sel[np.argmin(np.abs(t_sub[cen] - t_peak))] = True
     near = cen[sel]
     wts = 1.0 / np.maximum(std_m[sel], 1e-6) ** 2
     pt = (pt_l[near] * wts[:, None]).sum(axis=0) / wts.sum()
