@@ -182,6 +182,16 @@ def _sample(
         N[i, 2] = c0 * f1 - c1 * f0 + h2
 
 
+def _scratch(n_l: int) -> Any:  # pragma: no cover - compiled
+    """One thread's work arrays for `_sample` over n_l nodes: R (identity at the root), p, w, al,
+    ao, s, F, N."""
+    R = np.zeros((n_l, 3, 3))
+    for a in range(3):
+        R[0, a, a] = 1.0
+    return (R, np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)),
+            np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)))
+
+
 def _kernel(
     parent: Any,
     jidx: Any,
@@ -218,16 +228,7 @@ def _kernel(
     for ch in numba.prange(n_chunks):
         t0 = ch * n_t // n_chunks
         t1 = (ch + 1) * n_t // n_chunks
-        R = np.zeros((n_l, 3, 3))
-        p = np.zeros((n_l, 3))
-        w = np.zeros((n_l, 3))
-        al = np.zeros((n_l, 3))
-        ao = np.zeros((n_l, 3))
-        s = np.zeros((n_l, 3))
-        F = np.zeros((n_l, 3))
-        N = np.zeros((n_l, 3))
-        for a in range(3):
-            R[0, a, a] = 1.0
+        R, p, w, al, ao, s, F, N = _scratch_c(n_l)
         for t in range(t0, t1):
             _sample_c(
                 t, parent, jidx, jtype, Ro, to, axis, K1, K2, body, mass, com, inertia, g, q, qd,
@@ -276,16 +277,7 @@ def _torque_kernel(
     for ch in numba.prange(n_chunks):
         t0 = ch * n_t // n_chunks
         t1 = (ch + 1) * n_t // n_chunks
-        R = np.zeros((n_l, 3, 3))
-        p = np.zeros((n_l, 3))
-        w = np.zeros((n_l, 3))
-        al = np.zeros((n_l, 3))
-        ao = np.zeros((n_l, 3))
-        s = np.zeros((n_l, 3))
-        F = np.zeros((n_l, 3))
-        N = np.zeros((n_l, 3))
-        for a in range(3):
-            R[0, a, a] = 1.0
+        R, p, w, al, ao, s, F, N = _scratch_c(n_l)
         for t in range(t0, t1):
             _sample_c(
                 t, parent, jidx, jtype, Ro, to, axis, K1, K2, body, mass, com, inertia, g, q, qd,
@@ -375,6 +367,7 @@ def _fk_kernel(
 
 if AVAILABLE:
     _sample_c = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")(_sample)
+    _scratch_c = numba.njit(cache=True, nogil=True, inline="always")(_scratch)
     kernel: Any = numba.njit(parallel=True, cache=True, fastmath=False, nogil=True)(_kernel)
     # Joint torques and poses run on the contact samples only (tens of thousands): one thread is
     # as fast there, and parallel loops take seconds longer to compile on the first run.
