@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 
 from ._jit import jit as _compile
-from ._jit import prange as _prange
 
 
 def _prefix(e: Any, cs: Any) -> None:  # pragma: no cover
@@ -32,7 +31,7 @@ def _jump_rows(cs: Any, rows: Any, k: int, W: int, gap: int, jump: Any) -> None:
     of the residual: the mean of rows t-k+1..t (shorter at the start) minus the mean of rows
     t-gap-W .. t-gap-1 (what there is of them; the first row uses itself)."""
     c = cs.shape[1]
-    for i in _prange(rows.size):
+    for i in range(rows.size):
         t = rows[i]
         lo = max(t - k + 1, 0)
         hi = max(t - gap, 1)
@@ -50,18 +49,16 @@ def _stat(
     `_jump_rows`), from the prefix sums cs (T+1, C)."""
     n = cs.shape[0] - 1
     c = cs.shape[1]
-    n_chunks = max(1, min(n // 4096, 64))
-    for ch in _prange(n_chunks):
-        d = np.empty(c)
-        for t in range(ch * n // n_chunks, (ch + 1) * n // n_chunks):
-            lo = max(t - k + 1, 0)
-            hi = max(t - gap, 1)
-            lo2 = max(hi - W, 0)
-            for j in range(c):
-                m = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo)
-                ea[t, j] = m
-                d[j] = m - (cs[hi, j] - cs[lo2, j]) / (hi - lo2)
-            stat[t] = _q(d, Linv)
+    d = np.empty(c)
+    for t in range(n):
+        lo = max(t - k + 1, 0)
+        hi = max(t - gap, 1)
+        lo2 = max(hi - W, 0)
+        for j in range(c):
+            m = (cs[t + 1, j] - cs[lo, j]) / (t + 1 - lo)
+            ea[t, j] = m
+            d[j] = m - (cs[hi, j] - cs[lo2, j]) / (hi - lo2)
+        stat[t] = _q(d, Linv)
 
 
 def _block_medians(
@@ -89,7 +86,7 @@ def _interp_rows(t: Any, c: Any, m: Any, out: Any) -> None:  # pragma: no cover
     (np.interp on every column)."""
     n_c = c.size
     i1 = np.searchsorted(c, t)
-    for i in _prange(t.size):
+    for i in range(t.size):
         k = min(max(i1[i], 1), n_c - 1)
         u = (t[i] - c[k - 1]) / (c[k] - c[k - 1])
         u = min(max(u, 0.0), 1.0)

@@ -1,5 +1,5 @@
-"""numba when it is installed: `jit` compiles a plain-Python loop (cached), `prange` spreads a loop
-over cores; without numba both fall back to plain Python (correct, slow)."""
+"""numba when it is installed: `jit` compiles a plain-Python loop (cached, one thread); without
+numba the loop runs as plain Python (correct, slow)."""
 
 from __future__ import annotations
 
@@ -13,13 +13,10 @@ except ImportError:  # pragma: no cover - exercised only without numba
 
 AVAILABLE = numba is not None
 
-#: A loop over independent iterations, run on all cores when compiled.
-prange: Any = numba.prange if AVAILABLE else range
 
-
-def jit(fn: Callable[..., Any], parallel: bool = False) -> Callable[..., Any]:
+def jit(fn: Callable[..., Any]) -> Callable[..., Any]:
     """fn compiled with numba (cached on disk, GIL released), or fn itself without numba."""
     if not AVAILABLE:
         return fn
-    out: Callable[..., Any] = numba.njit(cache=True, nogil=True, parallel=parallel)(fn)
+    out: Callable[..., Any] = numba.njit(cache=True, nogil=True)(fn)
     return out
