@@ -470,7 +470,7 @@ def test_jump_rule_contradiction_is_ambiguous() -> None:
 
 def test_paper_compatibility_path_is_exact_without_noise() -> None:
     """The six five-of-six solutions (forced past the rank test) agree on the exact contact."""
-    from collision_sensing.core.localize import _whitener, solve_paper
+    from collision_sensing.core.solvers import solve_paper, whitener
 
     arm = paper_arm()
     poses, link, c, p, _, _, _ = random_contacts(arm, 1200, seed=31, max_incidence_deg=60.0)
@@ -489,7 +489,7 @@ def test_paper_compatibility_path_is_exact_without_noise() -> None:
         link,
         start,
         np.where(ok, hits.patch[t, link], 0),
-        _whitener(default_wrench_cov()),
+        whitener(default_wrench_cov()),
         rank_tol=-1.0,
     )
     err = np.linalg.norm(fit.point - c, axis=1)[ok]

@@ -36,8 +36,7 @@ from .core.regressor import (
     structural_basis,
 )
 from .core.settings import Settings
-from .core.transforms import Array
-from .core.types import Recording
+from .core.types import Array, Recording
 from .errors import ConfigError, DataError, OutputError
 
 if sys.version_info >= (3, 11):

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.dynamics import contact_joint_torques
 from .core.kinematics import LinkPoses, forward_kinematics, joint_axes
 from .core.localize import localize
 from .core.metrics import errors
 from .core.model import Arm, build_arm
-from .core.transforms import Array
+from .core.types import Array
 from .core.urdf import load_urdf
 from .errors import OutputError
 from .robots import builtin_sensor_link, builtin_urdf
@@ -126,12 +127,9 @@ def paper_arm() -> Arm:
 
 
 def _true_joint_torques(arm: Arm, poses: LinkPoses, c: Array, p: Array, link: int) -> Array:
-    """External joint torques of a contact (c, p) on link `link`, from the joint axes alone (n,)."""
+    """External joint torques (n,) of a contact (c, p) on link `link`, from the joint axes alone."""
     z, o = joint_axes(arm, poses)
-    tq = np.zeros(arm.n_joints)
-    for k in arm.joints_supporting(link):
-        tq[k] = float(z[0, k] @ np.cross(c - o[0, k], p))
-    return tq
+    return np.asarray(contact_joint_torques(arm, z, o, np.array([link]), c[None], p[None])[0])
 
 
 def run_trials(

@@ -17,7 +17,7 @@ import numpy as np
 
 from .core.kinematics import forward_kinematics
 from .core.model import Arm, Primitive
-from .core.pipeline import Result
+from .core.types import Result
 from .core.types import Event
 from .errors import CollisionSensingError, OutputError
 

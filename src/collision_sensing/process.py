@@ -8,7 +8,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .config import load_arm, settings_from_toml
-from .core.pipeline import Progress, Result, run
+from .core.pipeline import Progress, run
+from .core.types import Result
 from .core.settings import Settings
 from .core.types import Recording
 from .errors import OutputError

@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from ..core.pipeline import Result
+from ..core.types import Result
 from ..errors import ConfigError
 from ..robots import BUILTIN
 from .app import app

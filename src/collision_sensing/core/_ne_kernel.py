@@ -188,8 +188,16 @@ def _scratch(n_l: int) -> Any:  # pragma: no cover - compiled
     R = np.zeros((n_l, 3, 3))
     for a in range(3):
         R[0, a, a] = 1.0
-    return (R, np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)),
-            np.zeros((n_l, 3)), np.zeros((n_l, 3)), np.zeros((n_l, 3)))
+    return (
+        R,
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+        np.zeros((n_l, 3)),
+    )
 
 
 def _kernel(

@@ -19,7 +19,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import DataError
 from . import _align_kernel
-from .transforms import Array
+from .types import Array
 
 #: Use the compiled read-off loops when numba is installed (False forces the numpy path, e.g. in
 #: tests).

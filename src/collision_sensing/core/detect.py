@@ -17,7 +17,7 @@ import numpy as np
 
 from . import _detect_kernel as _k
 from .stats import chi2_isf
-from .transforms import Array
+from .types import Array
 
 #: Rows further than this many robust sigmas from the median are left out of a noise estimate.
 TRIM_SIGMAS = 5.0

@@ -16,9 +16,18 @@ from typing import Any
 import numpy as np
 
 from . import _ne_kernel
-from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
+from .kinematics import (
+    _apply_const,
+    _compose_const,
+    check_q,
+    joint_frame_rotations,
+    joint_wrench_map,
+    support_mask,
+    wrench_joint_torques,
+)
 from .model import Arm
-from .transforms import Array, cross, skew
+from .transforms import cross, skew
+from .types import Array
 
 #: Default gravity in the URDF root frame, m/s².
 GRAVITY_ROOT: Array = np.array([0.0, 0.0, -9.81])
@@ -336,22 +345,15 @@ def contact_wrench(point: Array, force: Array) -> Array:
 def contact_joint_torques(
     arm: Arm, z: Array, o: Array, link: Array, point: Array, force: Array
 ) -> Array:
-    """External joint torques of point contacts: tau_k = z_k . ((c - o_k) x p) for every joint k
-    that carries the contact's link, 0 for the others, shape (T, n).
+    """External joint torques of point contacts, J_kᵀ p for every joint k that carries the
+    contact's link (z_k · ((c − o_k) × p) for a revolute joint, z_k · p for a prismatic one), 0 for
+    the others, shape (T, n) N m (N for a prismatic joint).
 
     z, o (T, n, 3) joint axes and origins in S (from `kinematics.joint_axes`); link (T,) indices
-    into `arm.link_names`; point c and force p (T, 3) in S, m and N. The motors answer with the
-    opposite torque: a contact changes the measured joint torques by -tau.
+    into `arm.link_names` (-1: no contact); point c and force p (T, 3) in S, m and N. The motors
+    answer with the opposite torque: a contact changes the measured joint torques by -tau.
     """
     link = np.asarray(link, dtype=np.int64)
-    carries = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
-    for i in range(len(arm.link_names)):
-        carries[i, arm.joints_supporting(i)] = True
-    lever = np.asarray(point)[:, None, :] - o
-    m = cross(lever, np.broadcast_to(np.asarray(force)[:, None, :], lever.shape))
-    tau = np.einsum("tki,tki->tk", z, m)
-    # prismatic joints carry the force along their axis, not a moment
-    for k, li in enumerate(arm.joint_link):
-        if arm.joint_type[li] == "prismatic":
-            tau[:, k] = np.einsum("ti,ti->t", z[:, k], force)
-    return np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau, 0.0)
+    tau = wrench_joint_torques(joint_wrench_map(arm, z, o), contact_wrench(point, force))
+    carries = support_mask(arm)[np.clip(link, 0, None)] & (link >= 0)[:, None]
+    return np.where(carries, tau, 0.0)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ._jit import jit
-from .transforms import Array
+from .types import Array
 
 #: Samples of odd extension at each end (scipy's default for one second-order section).
 PADLEN = 9

@@ -15,7 +15,8 @@ import numpy as np
 from ..errors import DataError
 from . import _ne_kernel
 from .model import Arm
-from .transforms import Array, skew
+from .transforms import cross, skew
+from .types import Array, BoolArray
 
 #: Use the compiled kernel when numba is installed (False forces the numpy path, e.g. in tests).
 USE_KERNEL = True
@@ -136,6 +137,38 @@ def joint_axes(arm: Arm, poses: LinkPoses) -> tuple[Array, Array]:
         z[:, k] = _apply_const(poses.R[:, i], arm.axis[i])
         o[:, k] = poses.p[:, i]
     return z, o
+
+
+def support_mask(arm: Arm) -> BoolArray:
+    """(L, n) bool: joint k supports link i (is on the path from the sensor to it)."""
+    mask = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
+    for i in range(len(arm.link_names)):
+        mask[i, arm.joints_supporting(i)] = True
+    return mask
+
+
+def joint_wrench_map(arm: Arm, z: Array, o: Array) -> Array:
+    """G (T, n, 6): joint k's torque (N m; N for a prismatic joint) from a wrench w = (f, τ) (N, N m
+    about S's origin, in S) on a body joint k carries, τ_k = G_k · w (the transposed Jacobian).
+
+    Revolute: τ_k = z_kᵀ(τ − o_k × f), so G_k = (−z_k × o_k, z_k); prismatic: the force along the
+    axis, G_k = (z_k, 0). z, o (T, n, 3) the joint axes and origins in S (`joint_axes`).
+    """
+    G = np.empty((*z.shape[:-1], 6))
+    G[..., :3] = -cross(z, o)
+    G[..., 3:] = z
+    for k, li in enumerate(arm.joint_link):
+        if arm.joint_type[li] == "prismatic":
+            G[:, k, :3] = z[:, k]
+            G[:, k, 3:] = 0.0
+    return G
+
+
+def wrench_joint_torques(G: Array, wrench: Array) -> Array:
+    """τ (T, n) = G w per sample: the joint torques of wrenches (T, 6) through `joint_wrench_map`
+    G (T, n, 6) (every joint loaded; mask with `support_mask` for a contact on one link)."""
+    w = wrench[:, None, :]
+    return np.asarray(sum(G[..., 3 + i] * w[..., 3 + i] + G[..., i] * w[..., i] for i in range(3)))
 
 
 def com_positions(arm: Arm, poses: LinkPoses) -> Array:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .transforms import Array
+from .types import Array
 
 
 @dataclass(frozen=True, eq=False)

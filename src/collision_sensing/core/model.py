@@ -12,7 +12,8 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ModelError
-from .transforms import Array, invert_transform, transform
+from .transforms import invert_transform, transform
+from .types import Array
 
 JointType = Literal["revolute", "continuous", "prismatic", "fixed"]
 PrimitiveKind = Literal["sphere", "cylinder", "box"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import PurePath
 from typing import cast
 
@@ -25,8 +25,7 @@ from .model import Arm
 from .settings import Settings
 from .stats import chi2_isf
 from .surfaces import arm_surfaces, nearest_on_link
-from .transforms import Array
-from .types import ContactEstimate, Event, Recording
+from .types import Array, ContactEstimate, Event, Recording, Result, SampleTrack
 
 #: A current jump counts when it exceeds this many noise sigmas (the scale-free rule).
 JUMP_SIGMAS = 6.0
@@ -43,35 +42,6 @@ PEAK_WINDOW_S = 0.005
 Progress = Callable[[str], None]
 
 
-@dataclass(frozen=True, eq=False)
-class SampleTrack:
-    """Per F/T sample localisation (NaN / -1 outside contacts): link (T,), point, force (T, 3) in S."""
-
-    link: np.ndarray
-    point: Array
-    force: Array
-
-
-@dataclass(frozen=True, eq=False)
-class Result:
-    """Everything the pipeline computed for one recording.
-
-    aligned: the arrays on the F/T stamps; model_wrench (T, 6) w_gravity + w_dynamics; external
-    (T, 6) the compensated external wrench (offset removed); detection; events; track (per sample);
-    timings: seconds per phase; notes: warnings for the user.
-    """
-
-    arm: Arm
-    aligned: Aligned
-    model_wrench: Array
-    external: Array
-    detection: Detection
-    events: list[Event]
-    track: SampleTrack
-    timings: dict[str, float] = field(default_factory=dict)
-    notes: tuple[str, ...] = ()
-
-
 def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarray, list[str]]:
     """Column of each arm joint in a channel's names (-1 where absent), and notes on what is missing."""
     index = {n: i for i, n in enumerate(names)}
@@ -79,8 +49,7 @@ def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarr
     notes = []
     missing = [n for n, c in zip(arm.joint_names, cols, strict=True) if c < 0]
     if missing:
-        notes.append(f"{what}: no data for joint(s) {', '.join(missing)} of the model; "
-                     "taken as 0")
+        notes.append(f"{what}: no data for joint(s) {', '.join(missing)} of the model; taken as 0")
     return cols, notes
 
 
@@ -110,8 +79,14 @@ def _lowpass(fc_hz: float, fs_hz: float) -> tuple[tuple[Array, Array] | None, fl
     return ba, noise_gain(*ba)
 
 
-def run(rec: Recording, arm: Arm, settings: Settings | None = None,
-        progress: Progress | None = None, *, track_samples: bool = False) -> Result:
+def run(
+    rec: Recording,
+    arm: Arm,
+    settings: Settings | None = None,
+    progress: Progress | None = None,
+    *,
+    track_samples: bool = False,
+) -> Result:
     """The whole pipeline on one recording (see the module docstring and METHOD.md section 5).
 
     track_samples: localise every contact sample for `Result.track` (the per-sample CSV); without
@@ -139,10 +114,19 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
         cur = take_columns(rec.current, ccols)
         for k, name in enumerate(arm.joint_names):
             kt[k] = s.torque_constants.get(name, np.nan)
-    al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,
-               current_t_ns=rec.current_t_ns, current=cur, wrench_sign=s.wrench_sign,
-               derivative_window_s=s.derivative_window_s,
-               derivative_polyorder=s.derivative_polyorder, max_joint_gap_s=s.max_joint_gap_s)
+    al = align(
+        rec.ft_t_ns,
+        rec.wrench,
+        rec.joint_t_ns,
+        qj,
+        qd=qdj,
+        current_t_ns=rec.current_t_ns,
+        current=cur,
+        wrench_sign=s.wrench_sign,
+        derivative_window_s=s.derivative_window_s,
+        derivative_polyorder=s.derivative_polyorder,
+        max_joint_gap_s=s.max_joint_gap_s,
+    )
     notes += al.notes
     timings["align"] = time.perf_counter() - t0
 
@@ -155,19 +139,30 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
 
     say("detect")
     t1 = time.perf_counter()
-    det = detect(al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
-                 detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
-                 baseline_gap_s=s.baseline_gap_s, false_alarm_per_sample=s.false_alarm_per_sample,
-                 release_probability=s.release_probability, min_duration_s=s.min_duration_s,
-                 merge_gap_s=s.merge_gap_s, onset_search_s=s.onset_search_s,
-                 offset_window_s=s.offset_window_s)
+    det = detect(
+        al.t_ns,
+        residual,
+        al.valid,
+        noise_cov=noise_cov(s),
+        detect_window_s=s.detect_window_s,
+        baseline_window_s=s.baseline_window_s,
+        baseline_gap_s=s.baseline_gap_s,
+        false_alarm_per_sample=s.false_alarm_per_sample,
+        release_probability=s.release_probability,
+        min_duration_s=s.min_duration_s,
+        merge_gap_s=s.merge_gap_s,
+        onset_search_s=s.onset_search_s,
+        offset_window_s=s.offset_window_s,
+    )
     external = residual - det.offset
     timings["detect"] = time.perf_counter() - t1
 
     say("localise")
     t1 = time.perf_counter()
     n = al.t_ns.size
-    track = SampleTrack(-np.ones(n, dtype=np.int64), np.full((n, 3), np.nan), np.full((n, 3), np.nan))
+    track = SampleTrack(
+        -np.ones(n, dtype=np.int64), np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+    )
     events: list[Event] = []
     dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
     lowpass, var_gain = _lowpass(s.contact_lowpass_hz, 1.0 / dt_s)
@@ -187,13 +182,28 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     # per-sample track (cs export) localises every sample besides.
     preps, blocks = _prepare(al, smooth, det, s, step)
     if preps:
-        inflation = _noise_inflation(external, det, al.valid,
-                                     max(5, round(s.baseline_window_s / dt_s)),
-                                     max(1, round(s.baseline_gap_s / dt_s)))
-        items = blocks + ([_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples
-                          else [])
-        est, poses = _localise_all(arm, al, det, preps * (2 if track_samples else 1), items,
-                                   step, var_gain, kt, cur_sigma, s)
+        inflation = _noise_inflation(
+            external,
+            det,
+            al.valid,
+            max(5, round(s.baseline_window_s / dt_s)),
+            max(1, round(s.baseline_gap_s / dt_s)),
+        )
+        items = blocks + (
+            [_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples else []
+        )
+        est, poses = _localise_all(
+            arm,
+            al,
+            det,
+            preps * (2 if track_samples else 1),
+            items,
+            step,
+            var_gain,
+            kt,
+            cur_sigma,
+            s,
+        )
         bounds = np.concatenate([[0], np.cumsum([b.idx.size for b in items])])
         sums = []
         for k, (p, blk) in enumerate(zip(preps, blocks, strict=True)):
@@ -201,8 +211,18 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
             e_p = _rows(est, sl)
             if not track_samples:
                 _fill_track(track, blk, e_p)
-            sm = _summarise(arm, al, p, blk, e_p, LinkPoses(poses.R[sl], poses.p[sl]),
-                            var_gain, step, s, inflation)
+            sm = _summarise(
+                arm,
+                al,
+                p,
+                blk,
+                e_p,
+                LinkPoses(poses.R[sl], poses.p[sl]),
+                var_gain,
+                step,
+                s,
+                inflation,
+            )
             if sm is not None:
                 sums.append(sm)
         if track_samples:
@@ -214,8 +234,9 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
 
 
-def _noise_inflation(ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int
-                     ) -> Callable[[int], float]:
+def _noise_inflation(
+    ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int
+) -> Callable[[int], float]:
     """How much the mean of N contact-free samples, against the mean of the W samples ending
     `gap` before them, varies beyond what white noise of covariance det.cov allows (a variance
     ratio, at least 1), as a function of N; measured on up to INFLATION_ROWS evenly spread
@@ -290,8 +311,9 @@ class _Block:
     q: Array
 
 
-def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
-             step: int) -> tuple[list[_Prepared], list[_Block]]:
+def _prepare(
+    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int
+) -> tuple[list[_Prepared], list[_Block]]:
     """The events worth localising (peak force at least min_force_n) and their blocks of `step`
     samples (means of the used ones, placed at their middle sample), all events at once."""
     ev = det.events
@@ -330,19 +352,47 @@ def _prepare(al: Aligned, smooth: Array, det: Detection, s: Settings,
     b_cut = np.searchsorted(eid[b_first], np.arange(1, ev.shape[0]))
     s_cut = e_first[1:]
     preps, blocks = [], []
-    for k, (sub, wk, fk, bi, bwk, bfk, bqk) in enumerate(zip(
-            np.split(idx, s_cut), np.split(w, s_cut), np.split(fn, s_cut), np.split(b_idx, b_cut),
-            np.split(bw, b_cut), np.split(bfn, b_cut), np.split(bq, b_cut), strict=True)):
+    for k, (sub, wk, fk, bi, bwk, bfk, bqk) in enumerate(
+        zip(
+            np.split(idx, s_cut),
+            np.split(w, s_cut),
+            np.split(fn, s_cut),
+            np.split(b_idx, b_cut),
+            np.split(bw, b_cut),
+            np.split(bfn, b_cut),
+            np.split(bq, b_cut),
+            strict=True,
+        )
+    ):
         if peak[k] >= s.min_force_n and sub.size:
-            preps.append(_Prepared(int(ev[k, 0]), int(ev[k, 1]), sub, wk, fk, float(peak[k]),
-                                   int(base_lo[k]), int(base_hi[k])))
+            preps.append(
+                _Prepared(
+                    int(ev[k, 0]),
+                    int(ev[k, 1]),
+                    sub,
+                    wk,
+                    fk,
+                    float(peak[k]),
+                    int(base_lo[k]),
+                    int(base_hi[k]),
+                )
+            )
             blocks.append(_Block(bi, bwk, bfk, bqk))
     return preps, blocks
 
 
-def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
-                  items: list[_Block], step: int, var_gain: float, kt: Array,
-                  cur_sigma: Array | None, s: Settings) -> tuple[ContactEstimate, LinkPoses]:
+def _localise_all(
+    arm: Arm,
+    al: Aligned,
+    det: Detection,
+    preps: list[_Prepared],
+    items: list[_Block],
+    step: int,
+    var_gain: float,
+    kt: Array,
+    cur_sigma: Array | None,
+    s: Settings,
+) -> tuple[ContactEstimate, LinkPoses]:
     """Localise the samples of items[i] (of event preps[i]) all at once, with the joint-torque (or
     current-jump) evidence of each event against its own pre-onset window (every `step`-th
     sample of it)."""
@@ -360,8 +410,9 @@ def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
             known = np.isfinite(kt)
             kk = np.where(known, kt, 0.0)
             both = np.concatenate([base, sub])
-            tau_model = joint_torques(arm, al.q[both], al.qd[both], al.qdd[both],
-                                      np.asarray(s.gravity, dtype=float))
+            tau_model = joint_torques(
+                arm, al.q[both], al.qd[both], al.qdd[both], np.asarray(s.gravity, dtype=float)
+            )
             rho = al.current[both] * kk - tau_model
             bias = np.add.reduceat(rho[: base.size], starts, axis=0) / n_base[:, None]
             jt = -(rho[base.size :] - np.repeat(bias, counts, axis=0))
@@ -370,10 +421,20 @@ def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
             tcov = np.diag(np.where(known, np.maximum(var, 1e-12), 1e6))
         else:
             before = np.add.reduceat(al.current[base], starts, axis=0) / n_base[:, None]
-            jumps = (np.abs(al.current[sub] - np.repeat(before, counts, axis=0))
-                     > JUMP_SIGMAS * cur_sigma)
-    est = localize(arm, poses, w, cov=det.cov * var_gain, solver=cast(Solver, s.solver),
-                   joint_torque=jt, torque_cov=tcov, joint_jump=jumps)
+            jumps = (
+                np.abs(al.current[sub] - np.repeat(before, counts, axis=0))
+                > JUMP_SIGMAS * cur_sigma
+            )
+    est = localize(
+        arm,
+        poses,
+        w,
+        cov=det.cov * var_gain,
+        solver=cast(Solver, s.solver),
+        joint_torque=jt,
+        torque_cov=tcov,
+        joint_jump=jumps,
+    )
     if jt is None:  # the scores are chi-squares only with joint torques
         est = replace(est, candidate_score=None)
     return est, poses
@@ -381,8 +442,14 @@ def _localise_all(arm: Arm, al: Aligned, det: Detection, preps: list[_Prepared],
 
 def _rows(est: ContactEstimate, rows: slice | np.ndarray) -> ContactEstimate:
     """The estimates of some rows (every per-sample field indexed alike)."""
-    vals = {f.name: (getattr(est, f.name)[rows] if isinstance(getattr(est, f.name), np.ndarray)
-                     else getattr(est, f.name)) for f in fields(est)}
+    vals = {
+        f.name: (
+            getattr(est, f.name)[rows]
+            if isinstance(getattr(est, f.name), np.ndarray)
+            else getattr(est, f.name)
+        )
+        for f in fields(est)
+    }
     return ContactEstimate(**vals)
 
 
@@ -412,9 +479,18 @@ class _Summary:
     direction_std_deg: float
 
 
-def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEstimate,
-               poses: LinkPoses, var_gain: float, step: int, s: Settings,
-               inflation: Callable[[int], float]) -> _Summary | None:
+def _summarise(
+    arm: Arm,
+    al: Aligned,
+    p: _Prepared,
+    blk: _Block,
+    est: ContactEstimate,
+    poses: LinkPoses,
+    var_gain: float,
+    step: int,
+    s: Settings,
+    inflation: Callable[[int], float],
+) -> _Summary | None:
     """One event's summary from its blocks of `step` samples, their estimates and poses;
     inflation(N): how much more a mean over N samples varies than white noise would let it."""
     if not est.valid.any():
@@ -435,8 +511,11 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
         link = int(order[0])
         # Summed over blocks of `step` samples: the low-pass leaves neighbouring samples
         # correlated, so a sum at the full rate would count the same evidence several times.
-        ambiguous = bool(len(order) > 1 and np.isfinite(total[order[1]])
-                         and total[order[1]] - total[order[0]] < 9.0)
+        ambiguous = bool(
+            len(order) > 1
+            and np.isfinite(total[order[1]])
+            and total[order[1]] - total[order[0]] < 9.0
+        )
         if ambiguous:
             candidates = tuple(arm.link_names[i] for i in order[1:] if np.isfinite(total[i]))
     else:
@@ -459,8 +538,11 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
         cen = np.flatnonzero(on_link)
     # t_peak at the full rate: the middle of a held contact's central part, else its maximum.
     cen_all = np.flatnonzero(p.fn >= s.central_fraction * peak)
-    i_peak = int(p.sub[cen_all[(cen_all.size - 1) // 2]] if _is_plateau(p.fn[cen_all], peak)
-                 else p.sub[cen_all[np.argmax(p.fn[cen_all])]])
+    i_peak = int(
+        p.sub[cen_all[(cen_all.size - 1) // 2]]
+        if _is_plateau(p.fn[cen_all], peak)
+        else p.sub[cen_all[np.argmax(p.fn[cen_all])]]
+    )
     t_peak = int(al.t_ns[i_peak])
     std_mm = est.point_std_mm[cen]
     std_m = np.where(np.isfinite(std_mm), std_mm, 1.0) * 1e-3
@@ -490,8 +572,9 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
-    return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
-                    dir_std)
+    return _Summary(
+        p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std, dir_std
+    )
 
 
 def _finish(arm: Arm, al: Aligned, sums: list[_Summary], log_name: str) -> list[Event]:
@@ -511,11 +594,20 @@ def _finish(arm: Arm, al: Aligned, sums: list[_Summary], log_name: str) -> list[
     normal_S = np.einsum("eij,ej->ei", R_l, np.stack([x.nrm for x in sums]))
     return [
         Event(
-            event=k + 1, log=log_name, t_onset_ns=int(al.t_ns[x.a]),
-            t_end_ns=int(al.t_ns[x.b - 1]), t_peak_ns=int(al.t_ns[x.i_peak]), link=arm.link_names[x.link],
-            frame=arm.sensor_link, point=_tup(point_S[k]), force=_tup(x.force),
-            normal=_tup(normal_S[k]), link_point=_tup(pt[k]), point_std_mm=x.point_std_mm,
-            ambiguous=x.ambiguous, direction_std_deg=x.direction_std_deg,
+            event=k + 1,
+            log=log_name,
+            t_onset_ns=int(al.t_ns[x.a]),
+            t_end_ns=int(al.t_ns[x.b - 1]),
+            t_peak_ns=int(al.t_ns[x.i_peak]),
+            link=arm.link_names[x.link],
+            frame=arm.sensor_link,
+            point=_tup(point_S[k]),
+            force=_tup(x.force),
+            normal=_tup(normal_S[k]),
+            link_point=_tup(pt[k]),
+            point_std_mm=x.point_std_mm,
+            ambiguous=x.ambiguous,
+            direction_std_deg=x.direction_std_deg,
             candidates=x.candidates,
         )
         for k, x in enumerate(sums)
@@ -548,7 +640,9 @@ def _tup(v: Array) -> tuple[float, float, float]:
 def check_recording(rec: Recording) -> None:
     """Shape checks on a recording before the pipeline; DataError naming the array."""
     if rec.wrench.ndim != 2 or rec.wrench.shape[1] != 6 or rec.wrench.shape[0] != rec.ft_t_ns.size:
-        raise DataError(f"{rec.source}: F/T wrench has shape {rec.wrench.shape}, expected "
-                        f"({rec.ft_t_ns.size}, 6).")
+        raise DataError(
+            f"{rec.source}: F/T wrench has shape {rec.wrench.shape}, expected "
+            f"({rec.ft_t_ns.size}, 6)."
+        )
     if rec.joint_position.shape[0] != rec.joint_t_ns.size:
         raise DataError(f"{rec.source}: joint positions and stamps differ in length.")

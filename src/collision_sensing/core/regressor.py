@@ -31,7 +31,7 @@ from .detect import robust_cov
 from .dynamics import link_motion
 from .kinematics import check_q
 from .model import Arm
-from .transforms import Array
+from .types import Array
 
 #: Names of the ten parameters of one body, in the order of π_b.
 PARAM_NAMES: tuple[str, ...] = (

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ._jit import jit
-from .transforms import Array
+from .types import Array
 
 
 def chi2_sf(x: float, dof: int) -> float:

@@ -20,10 +20,8 @@ import numpy as np
 
 from .kinematics import LinkPoses
 from .model import Arm, Primitive
-from .transforms import Array
-
-IntArray = np.ndarray
-BoolArray = np.ndarray
+from .soa import Vec3, split3
+from .types import Array, BoolArray, IntArray
 
 #: Points this close (m) outside a patch's bounds still count as inside them.
 BOUND_TOL_M = 1e-9
@@ -299,15 +297,6 @@ def line_quadric_roots(a: Array, c0: Array, d: Array) -> tuple[Array, Array, Arr
 
 # Structure-of-arrays helpers: a point set is a tuple of three (T,) arrays, so that the per-patch
 # loops below touch contiguous memory and skip the terms a patch's zero coefficients remove.
-Vec3 = tuple[Array, Array, Array]
-
-
-def _split(v: Array) -> Vec3:
-    return (
-        np.ascontiguousarray(v[..., 0]),
-        np.ascontiguousarray(v[..., 1]),
-        np.ascontiguousarray(v[..., 2]),
-    )
 
 
 def _in_link(
@@ -315,10 +304,10 @@ def _in_link(
 ) -> tuple[Vec3, Vec3 | None]:
     """Points x_S (T, 3) (and directions v_S) of S in link li's frame, as SoA triples."""
     R = poses.R[:, li]
-    x = _split(np.einsum("tji,tj->ti", R, x_S - poses.p[:, li]))
+    x = split3(np.einsum("tji,tj->ti", R, x_S - poses.p[:, li]))
     if v_S is None:
         return x, None
-    return x, _split(np.einsum("tji,tj->ti", R, v_S))
+    return x, split3(np.einsum("tji,tj->ti", R, v_S))
 
 
 def _affine(R: Array, t: Array, x: Vec3) -> Vec3:
@@ -369,7 +358,8 @@ def _clamp3(lo: Array, hi: Array, rad2: float, x: Vec3) -> Vec3:
     return y[0], y[1], y[2]
 
 
-def _project3(surf: ArmSurfaces, k: int, x: Vec3) -> Vec3:
+def project3(surf: ArmSurfaces, k: int, x: Vec3) -> Vec3:
+    """SoA points x in patch k's frame onto the bounded patch: retract, clamp, retract."""
     a = surf.a[k]
     return _retract3(a, _clamp3(surf.lo[k], surf.hi[k], float(surf.rad2[k]), _retract3(a, x)))
 
@@ -413,7 +403,7 @@ def inside_other(surf: ArmSurfaces, k: int, x_patch: Array, tol: float = INSIDE_
     another primitive of the same link (and so are not on the link's surface)."""
     shape = x_patch.shape[:-1]
     flat = x_patch.reshape(-1, 3)
-    return _inside_others(surf, k, _split(flat), tol).reshape(shape)
+    return _inside_others(surf, k, split3(flat), tol).reshape(shape)
 
 
 def _roots3(a: Array, c: Vec3, d: Vec3) -> tuple[Array, Array, BoolArray, Array, Array]:
@@ -526,7 +516,7 @@ def nearest_to_line(
             lam1, lam2, ok, A, B = _roots3(a, c, d)
             vertex = -B / np.where(A > 1e-300, A, 1.0)
             for lam in (np.where(ok, lam1, vertex), np.where(ok, lam2, vertex)):
-                y = _project3(surf, kk, (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2]))
+                y = project3(surf, kk, (c[0] + lam * d[0], c[1] + lam * d[1], c[2] + lam * d[2]))
                 rel = (y[0] - c[0], y[1] - c[1], y[2] - c[2])
                 al = rel[0] * d[0] + rel[1] * d[1] + rel[2] * d[2]
                 dist = np.sqrt(np.maximum(rel[0] ** 2 + rel[1] ** 2 + rel[2] ** 2 - al * al, 0.0))
@@ -572,7 +562,7 @@ def nearest_on_link(
         for k in np.flatnonzero(surf.patch_link == li):
             kk = int(k)
             x, _ = _into_patch(surf, kk, x_l)
-            y = _project3(surf, kk, x)
+            y = project3(surf, kk, x)
             dist = np.sqrt((y[0] - x[0]) ** 2 + (y[1] - x[1]) ** 2 + (y[2] - x[2]) ** 2)
             better = mine & (dist < best)
             best = np.where(better, dist, best)
@@ -684,6 +674,7 @@ __all__ = [
     "patch_poses",
     "plane_pair_quadric",
     "primitive_quadrics",
+    "project3",
     "project_to_patch",
     "retract",
     "sample_surface",

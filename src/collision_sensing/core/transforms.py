@@ -6,9 +6,8 @@ Arrays are float64; stacked inputs carry the sample axis first, shape ``(T, ...)
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from .types import Array
 
 
 def matrix_from_rpy(rpy: Array) -> Array:

@@ -8,12 +8,21 @@ tx, ty, tz [N m].
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
-from .transforms import Array
-
+#: A float64 array; shapes, frames and units are given where it is used.
+Array = NDArray[np.float64]
+#: Integer and boolean arrays (indices, masks).
 IntArray = np.ndarray
+BoolArray = np.ndarray
+
+if TYPE_CHECKING:  # the pipeline's result names the stage types; they import this module
+    from .align import Aligned
+    from .detect import Detection
+    from .model import Arm
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,3 +181,32 @@ SAMPLE_COLUMNS: tuple[str, ...] = (
     "force_y",
     "force_z",
 )
+
+
+@dataclass(frozen=True, eq=False)
+class SampleTrack:
+    """Per F/T sample localisation (NaN / -1 outside contacts): link (T,), point, force (T, 3) in S."""
+
+    link: np.ndarray
+    point: Array
+    force: Array
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Everything the pipeline computed for one recording.
+
+    aligned: the arrays on the F/T stamps; model_wrench (T, 6) w_gravity + w_dynamics; external
+    (T, 6) the compensated external wrench (offset removed); detection; events; track (per sample);
+    timings: seconds per phase; notes: warnings for the user.
+    """
+
+    arm: Arm
+    aligned: Aligned
+    model_wrench: Array
+    external: Array
+    detection: Detection
+    events: list[Event]
+    track: SampleTrack
+    timings: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()

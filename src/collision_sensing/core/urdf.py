@@ -18,7 +18,8 @@ from defusedxml import DefusedXmlException
 
 from ..errors import ModelError
 from .model import Inertial, Joint, JointType, Link, Primitive, RobotModel
-from .transforms import Array, transform_from_xyz_rpy
+from .transforms import transform_from_xyz_rpy
+from .types import Array
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 #: URDF joint types that exist but are not serial one-dof joints; cs cannot follow them.

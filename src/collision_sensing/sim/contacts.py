@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.transforms import Array
+from ..core.types import Array
 from .physics import Contact
 
 

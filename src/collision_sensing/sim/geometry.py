@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Arm, Primitive
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ModelError
 
 #: A point closer than this to another primitive's inside does not count as inside it, m.

@@ -18,7 +18,7 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ModelError
 
 #: Standard gravity along the URDF root's -z (CONTRACT.md), m/s².

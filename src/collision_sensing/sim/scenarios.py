@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ModelError
 from .contacts import ContactSpec, push_direction
 from .geometry import _to_prim, contact_links, inside, line_entries, sample_surface_point

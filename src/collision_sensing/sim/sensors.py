@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.transforms import Array
+from ..core.types import Array
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.model import Arm, build_arm
-from ..core.transforms import Array
-from ..core.types import EVENT_COLUMNS, Event, Recording
+from ..core.types import EVENT_COLUMNS, Array, Event, Recording
 from ..core.urdf import load_urdf
 from ..errors import OutputError
 from .geometry import contact_links, line_entries

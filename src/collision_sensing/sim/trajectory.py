@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 
 
 @dataclass(frozen=True, eq=False)
