@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_read import floor
 
-from collision_sensing.config import load_arm, settings_from_toml
+from collision_sensing.app.config import load_arm, settings_from_toml
+from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.pipeline import run
-from collision_sensing.evaluate import evaluate
 from collision_sensing.io.open import open_log
 from collision_sensing.io.tables import read_events_csv, write_events_csv
 from collision_sensing.io.writer import write_annotated

@@ -26,6 +26,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from collision_sensing.app.paper import paper_arm  # noqa: E402
 from collision_sensing.core.kinematics import forward_kinematics, joint_axes  # noqa: E402
 from collision_sensing.core.localize import (  # noqa: E402
     default_wrench_cov,
@@ -35,7 +36,6 @@ from collision_sensing.core.localize import (  # noqa: E402
 from collision_sensing.core.model import Arm, build_arm  # noqa: E402
 from collision_sensing.core.surfaces import arm_surfaces, sample_surface  # noqa: E402
 from collision_sensing.core.urdf import load_urdf  # noqa: E402
-from collision_sensing.paper import paper_arm  # noqa: E402
 
 UR5 = Path(sys.prefix) / (
     "lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/"

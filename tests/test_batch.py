@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collision_sensing.batch import find_logs, output_names
+from collision_sensing.app.batch import find_logs, output_names
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import simulate, write_simulation
 
@@ -320,7 +320,7 @@ def test_batch_plots_one_per_log_and_event(tmp_path):
 
 def crash_on_boom(path, name, out_dir, opts, plots=False, log=None):
     """A stand-in for process_log whose worker dies (as on a segfault) on logs named boom*."""
-    from collision_sensing.batch import _say, process_log
+    from collision_sensing.app.batch import _say, process_log
 
     _say(name, "read")
     if name.startswith("boom"):
@@ -329,8 +329,8 @@ def crash_on_boom(path, name, out_dir, opts, plots=False, log=None):
 
 
 def test_a_crashing_worker_costs_one_log(tmp_path):
-    from collision_sensing.batch import LogResult, Observer, _Item, _run_local
-    from collision_sensing.process import Options
+    from collision_sensing.app.batch import LogResult, Observer, _Item, _run_local
+    from collision_sensing.app.process import Options
 
     src = REPO / "sample_logs"
     logs = [src / "paper_static.mcap", src / "paper_async.bag", src / "paper_moving_ros2"]

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from collision_sensing.calibrate import (
+from collision_sensing.app.calibrate import (
     auto_calibrate,
     auto_calibrate_message,
     calibrate,
@@ -21,6 +21,7 @@ from collision_sensing.calibrate import (
     read_calibration,
     write_calibration,
 )
+from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.dynamics import sensor_wrench
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.pipeline import run
@@ -28,7 +29,6 @@ from collision_sensing.core.regressor import N_PARAM, Segment, identify, pi_from
 from collision_sensing.core.settings import Settings
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import ConfigError
-from collision_sensing.evaluate import evaluate
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import simulate
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from collision_sensing.config import settings_from_toml
+from collision_sensing.app.config import settings_from_toml
 from collision_sensing.core.settings import Settings
 from collision_sensing.errors import ConfigError
 

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from collision_sensing.app.evaluate import evaluate_files
 from collision_sensing.cli import app as app_module
 from collision_sensing.cli.app import main
 from collision_sensing.errors import DataError
-from collision_sensing.evaluate import evaluate_files
 from collision_sensing.io.tables import read_events_csv
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import simulate, truth_csv_text

@@ -417,7 +417,7 @@ def test_failure_during_write_leaves_nothing(
                 os.close(fd)
                 Path(tmp).unlink(missing_ok=True)
 
-        monkeypatch.setattr("collision_sensing.process.write_events_csv", write_csv)
+        monkeypatch.setattr("collision_sensing.app.process.write_events_csv", write_csv)
     code, stdout, err = cs("localize", str(log), "--config", TOML, "-o", str(out / "o.mcap"),
                            "--csv", str(out / "e.csv"))  # fmt: skip
     expected = 130 if where == "interrupt" else 1

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from collision_sensing.app.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
 from collision_sensing.core.kinematics import LinkPoses, forward_kinematics, joint_axes
 from collision_sensing.core.localize import (
     default_wrench_cov,
@@ -25,7 +26,6 @@ from collision_sensing.core.model import Arm, build_arm
 from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surface
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
-from collision_sensing.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
 
 UR5 = Path(
     "/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"

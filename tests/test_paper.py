@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collision_sensing.paper import (
+from collision_sensing.app.paper import (
     PAPER_Q,
     experiment_points,
     paper_arm,

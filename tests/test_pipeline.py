@@ -7,11 +7,11 @@ import warnings
 import numpy as np
 import pytest
 
+from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.pipeline import run
 from collision_sensing.core.settings import Settings
 from collision_sensing.core.urdf import load_urdf
-from collision_sensing.evaluate import evaluate
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim.simulate import simulate
 

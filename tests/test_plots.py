@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from collision_sensing.app.process import Options, analyse
 from collision_sensing.io.tables import read_events_csv
-from collision_sensing.process import Options, analyse
 
 from .cli_run import cs
 
 mpimg = pytest.importorskip("matplotlib.image")
-plots = pytest.importorskip("collision_sensing.plots")
+plots = pytest.importorskip("collision_sensing.app.plots")
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -146,7 +146,7 @@ def test_plots_and_batch_import_matplotlib_and_dask_only_when_used():
     import sys
 
     code = (
-        "import sys, collision_sensing.plots, collision_sensing.batch, collision_sensing.cli.batch; "
+        "import sys, collision_sensing.app.plots, collision_sensing.app.batch, collision_sensing.cli.batch; "
         "print(','.join(m for m in ('matplotlib', 'dask', 'distributed') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -24,7 +24,7 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from ..batch import BatchError, LogResult, Observer
+from ..app.batch import BatchError, LogResult, Observer
 from .app import app
 from .localize import (
     AutoCalOpt,
@@ -226,7 +226,7 @@ def batch(
     """Find, isolate and localise the collisions in many logs at once. Exit status 1 if any log
     failed (each is listed with its reason; the others are still processed); Ctrl-C stops cleanly
     (rerun with --skip-existing to finish)."""
-    from ..batch import find_logs, run_batch
+    from ..app.batch import find_logs, run_batch
 
     if quiet and verbose:
         raise typer.BadParameter("give --quiet or --verbose, not both")
@@ -238,7 +238,7 @@ def batch(
     opts = replace(opts, calibration=None if calibration is None else str(calibration),
                    auto_calibrate=auto_calibrate)
     if plots:
-        from ..plots import require_matplotlib
+        from ..app.plots import require_matplotlib
 
         require_matplotlib()
     found = find_logs(logs, glob or (), exclude=[out_dir])

@@ -71,9 +71,9 @@ def calibrate(
     contacts out and weighting down any it misses. The file records the URDF it was made for; use
     it with `cs localize --calibration CALIB.toml`.
     """
-    from ..calibrate import calibrate as run
-    from ..calibrate import parameter_rows, write_calibration
-    from ..config import load_arm, settings_from_toml
+    from ..app.calibrate import calibrate as run
+    from ..app.calibrate import parameter_rows, write_calibration
+    from ..app.config import load_arm, settings_from_toml
     from ..core.settings import Settings
     from ..io.open import open_log
 

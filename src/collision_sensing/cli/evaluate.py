@@ -34,7 +34,7 @@ def evaluate(
 
     Errors: size %, direction °, position % and mm, link right or wrong, onset error ms.
     """
-    from ..evaluate import evaluate_files
+    from ..app.evaluate import evaluate_files
 
     ev = evaluate_files(events, truth, tolerance_ms=tolerance_ms)
     if as_json:

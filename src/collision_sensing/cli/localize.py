@@ -49,7 +49,7 @@ GravityOpt = Annotated[str | None, typer.Option(
 def _options(urdf: Path | None, robot: str | None, config: Path | None, ft_topic: str | None,
              joint_topic: str | None, current_topic: str | None, solver: str | None,
              wrench_sign: float | None, gravity: str | None):  # type: ignore[no-untyped-def]
-    from ..process import Options
+    from ..app.process import Options
 
     if urdf is not None and robot is not None:
         raise typer.BadParameter("give --urdf or --robot, not both")
@@ -133,10 +133,10 @@ def localize(
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
-    from ..process import analyse, default_output, write_outputs
+    from ..app.process import analyse, default_output, write_outputs
 
     if plots is not None:
-        from ..plots import require_matplotlib
+        from ..app.plots import require_matplotlib
 
         require_matplotlib()
 
@@ -153,8 +153,8 @@ def localize(
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap,
                                 opts=opts)
         if plots is not None:
-            from ..batch import log_stem
-            from ..plots import write_plots
+            from ..app.batch import log_stem
+            from ..app.plots import write_plots
 
             say("plot")
             written += write_plots(res, plots, log_stem(log))
@@ -196,7 +196,7 @@ def export(
 ) -> None:
     """Write the per-sample time series of LOG (raw and compensated wrench, contact flag,
     localisation) as CSV."""
-    from ..process import analyse, write_outputs
+    from ..app.process import analyse, write_outputs
 
     opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
                     wrench_sign, gravity)

@@ -43,7 +43,7 @@ def paper(
     ] = 200,
 ) -> None:
     """Reproduce the paper's experiments 1 and 2 on the built-in paper arm, both solvers."""
-    from ..paper import run_paper, write_paper
+    from ..app.paper import run_paper, write_paper
 
     res = run_paper(
         noise_force_n=noise_force,

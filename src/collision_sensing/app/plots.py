@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from .core.kinematics import forward_kinematics
-from .core.model import Arm, Primitive
-from .core.pipeline import Result
-from .core.types import Event
-from .errors import CollisionSensingError, OutputError
+from ..core.kinematics import forward_kinematics
+from ..core.model import Arm, Primitive
+from ..core.pipeline import Result
+from ..core.types import Event
+from ..errors import CollisionSensingError, OutputError
 
 #: Timeline figure: inches and dots per inch (1000 x 640 px).
 TIMELINE_SIZE_IN = (10.0, 6.4)

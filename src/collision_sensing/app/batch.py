@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import CollisionSensingError, OutputError
+from ..errors import CollisionSensingError, OutputError
 from .process import Options
 
 #: Files a directory walk picks up when no --glob is given (ROS 2 bag directories always).
@@ -258,7 +258,7 @@ def process_log(
     Runs in a worker process (local pool or Dask worker). On failure, outputs written by this
     attempt are removed, so a log is either complete (events CSV present) or absent.
     """
-    from .io.open import detect
+    from ..io.open import detect
     from .process import analyse, write_outputs
 
     t0 = time.perf_counter()
@@ -480,7 +480,7 @@ def _mp_context() -> Any:
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
     if "forkserver" in methods:
-        ctx.set_forkserver_preload(["collision_sensing.process"])
+        ctx.set_forkserver_preload(["collision_sensing.app.process"])
     return ctx
 
 
@@ -729,8 +729,8 @@ def _atomic_text(path: Path, text: str) -> Path:
 
 def write_combined_events(path: Path, results: Sequence[LogResult], out_dir: Path) -> Path:
     """The per-log events CSVs one after the other (one header), in input order."""
-    from .core.types import EVENT_COLUMNS
-    from .io.tables import EVENT_EXTRA_COLUMNS
+    from ..core.types import EVENT_COLUMNS
+    from ..io.tables import EVENT_EXTRA_COLUMNS
 
     parts = [",".join((*EVENT_COLUMNS, *EVENT_EXTRA_COLUMNS)) + "\n"]
     for r in results:

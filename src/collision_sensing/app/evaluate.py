@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .core.metrics import errors
-from .core.types import Event
-from .io.tables import read_events_csv
+from ..core.metrics import errors
+from ..core.types import Event
+from ..io.tables import read_events_csv
 
 #: Default slack on the time-overlap test, ms.
 TOLERANCE_MS = 50.0

@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.kinematics import LinkPoses, forward_kinematics, joint_axes
-from .core.localize import localize
-from .core.metrics import errors
-from .core.model import Arm, build_arm
-from .core.transforms import Array
-from .core.urdf import load_urdf
-from .errors import OutputError
-from .robots import builtin_sensor_link, builtin_urdf
+from ..core.kinematics import LinkPoses, forward_kinematics, joint_axes
+from ..core.localize import localize
+from ..core.metrics import errors
+from ..core.model import Arm, build_arm
+from ..core.transforms import Array
+from ..core.urdf import load_urdf
+from ..errors import OutputError
+from ..robots import builtin_sensor_link, builtin_urdf
 
 #: The pose of both experiments, rad (METHOD.md section 7's reconstruction of the lost signs).
 PAPER_Q = (math.pi / 6, -math.pi / 6, -math.pi / 4)

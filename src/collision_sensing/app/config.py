@@ -22,11 +22,11 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .core.model import Arm, build_arm
-from .core.settings import Settings
-from .core.urdf import load_urdf, load_urdf_file
-from .errors import ConfigError, ModelError
-from .robots import BUILTIN, builtin_sensor_link, builtin_urdf
+from ..core.model import Arm, build_arm
+from ..core.settings import Settings
+from ..core.urdf import load_urdf, load_urdf_file
+from ..errors import ConfigError, ModelError
+from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
 
 if sys.version_info >= (3, 11):
     import tomllib

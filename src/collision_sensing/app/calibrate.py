@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from .core.align import Aligned, align
-from .core.detect import detect
-from .core.dynamics import sensor_wrench
-from .core.model import Arm, RobotModel
-from .core.pipeline import joint_columns, noise_cov, take_columns
-from .core.regressor import (
+from ..core.align import Aligned, align
+from ..core.detect import detect
+from ..core.dynamics import sensor_wrench
+from ..core.model import Arm, RobotModel
+from ..core.pipeline import joint_columns, noise_cov, take_columns
+from ..core.regressor import (
     N_PARAM,
     PARAM_NAMES,
     PARAM_SHARE,
@@ -35,10 +35,10 @@ from .core.regressor import (
     regressor,
     structural_basis,
 )
-from .core.settings import Settings
-from .core.transforms import Array
-from .core.types import Recording
-from .errors import ConfigError, DataError, OutputError
+from ..core.settings import Settings
+from ..core.transforms import Array
+from ..core.types import Recording
+from ..errors import ConfigError, DataError, OutputError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -484,7 +484,7 @@ def calibration_toml(cal: Calibration) -> str:
         *(f"  {_str(c)}," for c in cal.combinations),
         "]",
     ]
-    from .core.regressor import body_inertials
+    from ..core.regressor import body_inertials
 
     mass, com, I_c = body_inertials(cal.pi)
     for b, link in enumerate(cal.body_links):

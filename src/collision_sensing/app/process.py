@@ -7,14 +7,14 @@ import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ..core.pipeline import Progress, Result, run
+from ..core.settings import Settings
+from ..core.types import Recording
+from ..errors import OutputError
+from ..io.open import open_log
+from ..io.tables import write_events_csv, write_samples_csv
+from ..io.writer import write_annotated
 from .config import load_arm, settings_from_toml
-from .core.pipeline import Progress, Result, run
-from .core.settings import Settings
-from .core.types import Recording
-from .errors import OutputError
-from .io.open import open_log
-from .io.tables import write_events_csv, write_samples_csv
-from .io.writer import write_annotated
 
 
 @dataclass(frozen=True)
