@@ -1,5 +1,5 @@
-"""Compiled Newton-Euler kernels (numba), one pass per sample, parallel over chunks: the sensor
-wrench, the joint torques, and forward kinematics.
+"""Compiled Newton-Euler kernels (numba), one pass per sample: the sensor wrench (parallel over
+chunks of samples), the joint torques, and forward kinematics.
 
 Same mathematics as `dynamics._chunk_wrench`, `dynamics.joint_torques` and
 `kinematics.forward_kinematics` (the numpy paths, kept as the fallback when numba is not installed
@@ -9,7 +9,7 @@ on 3-vectors, which dominates there (about 10x).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -21,39 +21,57 @@ except ImportError:  # pragma: no cover - exercised only without numba
 AVAILABLE = numba is not None
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
+#: The kernels' code of every URDF joint type: the one table the packers use.
+JOINT_CODE = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE, "prismatic": PRISMATIC}
+
+
+class ArmConsts(NamedTuple):
+    """An arm's constants for the kernels, per node (S is node 0; a node's parent comes first).
+
+    parent, jidx (column of q, -1 for none), jtype (`JOINT_CODE`) (L,) int64; Ro (L, 3, 3) and to
+    (L, 3) m the fixed rotation and offset from the parent; axis (L, 3) the joint axis in the node's
+    frame; K1 = Ro K, K2 = Ro K² (L, 3, 3) with K = skew(axis). Bodies: body (L,) int64 the index
+    of node i's body (-1: none); mass (B,) kg; com (B, 3) m in the node's frame; inertia (B, 3, 3)
+    kg m² about the CoM (empty for kinematics alone).
+    """
+
+    parent: Any
+    jidx: Any
+    jtype: Any
+    Ro: Any
+    to: Any
+    axis: Any
+    K1: Any
+    K2: Any
+    body: Any
+    mass: Any
+    com: Any
+    inertia: Any
+
+
+class Work(NamedTuple):
+    """One thread's work arrays for `_sample`, per node: R (L, 3, 3), p, w, al, ao, s, F, N (L, 3)."""
+
+    R: Any
+    p: Any
+    w: Any
+    al: Any
+    ao: Any
+    s: Any
+    F: Any
+    N: Any
 
 
 def _sample(
-    t: int,
-    parent: Any,
-    jidx: Any,
-    jtype: Any,
-    Ro: Any,
-    to: Any,
-    axis: Any,
-    K1: Any,
-    K2: Any,
-    body: Any,
-    mass: Any,
-    com: Any,
-    inertia: Any,
-    g: Any,
-    q: Any,
-    qd: Any,
-    qdd: Any,
-    dyn: bool,
-    R: Any,
-    p: Any,
-    w: Any,
-    al: Any,
-    ao: Any,
-    s: Any,
-    F: Any,
-    N: Any,
+    t: int, c: ArmConsts, g: Any, q: Any, qd: Any, qdd: Any, dyn: bool, work: Work
 ) -> None:  # pragma: no cover - compiled
     """Forward pass for sample t: per node i >= 1 its pose R[i], p[i], motion w, al, ao and joint
     axis s[i] in S, and the wrench its body needs, F[i] = m (a_c - g), N[i] = c x F + I al + w x I w
     about S's origin (zero without a body; velocities and accelerations zero unless dyn)."""
+    parent, jidx, jtype, Ro, to = c.parent, c.jidx, c.jtype, c.Ro, c.to
+    axis, K1, K2 = c.axis, c.K1, c.K2
+    body, mass, com, inertia = c.body, c.mass, c.com, c.inertia
+    R, p, w, al, ao, s, F, N = work.R, work.p, work.w, work.al, work.ao, work.s, work.F, work.N
     n_l = parent.shape[0]
     M = np.empty((3, 3))
     r = np.empty(3)
@@ -182,13 +200,12 @@ def _sample(
         N[i, 2] = c0 * f1 - c1 * f0 + h2
 
 
-def _scratch(n_l: int) -> Any:  # pragma: no cover - compiled
-    """One thread's work arrays for `_sample` over n_l nodes: R (identity at the root), p, w, al,
-    ao, s, F, N."""
+def _scratch(n_l: int) -> Work:  # pragma: no cover - compiled
+    """One thread's `Work` over n_l nodes (R the identity at the root)."""
     R = np.zeros((n_l, 3, 3))
     for a in range(3):
         R[0, a, a] = 1.0
-    return (
+    return Work(
         R,
         np.zeros((n_l, 3)),
         np.zeros((n_l, 3)),
@@ -201,47 +218,29 @@ def _scratch(n_l: int) -> Any:  # pragma: no cover - compiled
 
 
 def _kernel(
-    parent: Any,
-    jidx: Any,
-    jtype: Any,
-    Ro: Any,
-    to: Any,
-    axis: Any,
-    K1: Any,
-    K2: Any,
-    body: Any,
-    mass: Any,
-    com: Any,
-    inertia: Any,
-    g: Any,
-    q: Any,
-    qd: Any,
-    qdd: Any,
-    dyn: bool,
-    out: Any,
+    c: ArmConsts, g: Any, q: Any, qd: Any, qdd: Any, dyn: bool, out: Any
 ) -> None:  # pragma: no cover - compiled
     """The wrench (T, 6) the arm exerts on the sensor: -sum of what its bodies need."""
     n_t = q.shape[0]
-    n_l = parent.shape[0]
+    n_l = c.parent.shape[0]
+    body, mass, com = c.body, c.mass, c.com
     n_chunks = max(1, min(n_t // 256, 64))
     # the weight of everything rigidly on S (body 0), the same for every sample
     fx0 = fy0 = fz0 = tx0 = ty0 = tz0 = 0.0
     b0 = body[0]
     if b0 >= 0:
-        c0, c1, c2 = com[b0, 0], com[b0, 1], com[b0, 2]
+        r0, r1, r2 = com[b0, 0], com[b0, 1], com[b0, 2]
         fx0, fy0, fz0 = mass[b0] * g[0], mass[b0] * g[1], mass[b0] * g[2]
-        tx0 = c1 * fz0 - c2 * fy0
-        ty0 = c2 * fx0 - c0 * fz0
-        tz0 = c0 * fy0 - c1 * fx0
+        tx0 = r1 * fz0 - r2 * fy0
+        ty0 = r2 * fx0 - r0 * fz0
+        tz0 = r0 * fy0 - r1 * fx0
     for ch in numba.prange(n_chunks):
         t0 = ch * n_t // n_chunks
         t1 = (ch + 1) * n_t // n_chunks
-        R, p, w, al, ao, s, F, N = _scratch_c(n_l)
+        work = _scratch_c(n_l)
+        F, N = work.F, work.N
         for t in range(t0, t1):
-            _sample_c(
-                t, parent, jidx, jtype, Ro, to, axis, K1, K2, body, mass, com, inertia, g, q, qd,
-                qdd, dyn, R, p, w, al, ao, s, F, N,
-            )  # fmt: skip
+            _sample_c(t, c, g, q, qd, qdd, dyn, work)
             fx, fy, fz, tx, ty, tz = fx0, fy0, fz0, tx0, ty0, tz0
             for i in range(1, n_l):
                 fx -= F[i, 0]
@@ -259,118 +258,81 @@ def _kernel(
 
 
 def _torque_kernel(
-    parent: Any,
-    jidx: Any,
-    jtype: Any,
-    Ro: Any,
-    to: Any,
-    axis: Any,
-    K1: Any,
-    K2: Any,
-    body: Any,
-    mass: Any,
-    com: Any,
-    inertia: Any,
-    g: Any,
-    q: Any,
-    qd: Any,
-    qdd: Any,
-    out: Any,
+    c: ArmConsts, g: Any, q: Any, qd: Any, qdd: Any, out: Any
 ) -> None:  # pragma: no cover - compiled
     """Inverse dynamics (T, n): each joint's share of the wrenches of the bodies it carries, the
     backward pass summing them from the tips (a node's parent comes before it)."""
-    n_t = q.shape[0]
-    n_l = parent.shape[0]
-    n_chunks = max(1, min(n_t // 256, 64))
-    for ch in numba.prange(n_chunks):
-        t0 = ch * n_t // n_chunks
-        t1 = (ch + 1) * n_t // n_chunks
-        R, p, w, al, ao, s, F, N = _scratch_c(n_l)
-        for t in range(t0, t1):
-            _sample_c(
-                t, parent, jidx, jtype, Ro, to, axis, K1, K2, body, mass, com, inertia, g, q, qd,
-                qdd, True, R, p, w, al, ao, s, F, N,
-            )  # fmt: skip
-            for i in range(n_l - 1, 0, -1):
-                # F, N of node i now hold the sums over its subtree (its children added below)
-                f0, f1, f2 = F[i, 0], F[i, 1], F[i, 2]
-                if jtype[i] == PRISMATIC:  # a force along the axis
-                    tau = s[i, 0] * f0 + s[i, 1] * f1 + s[i, 2] * f2
-                else:  # the moment about the joint's origin, N - o x F, along the axis
-                    o0, o1, o2 = p[i, 0], p[i, 1], p[i, 2]
-                    m0 = N[i, 0] - (o1 * f2 - o2 * f1)
-                    m1 = N[i, 1] - (o2 * f0 - o0 * f2)
-                    m2 = N[i, 2] - (o0 * f1 - o1 * f0)
-                    tau = s[i, 0] * m0 + s[i, 1] * m1 + s[i, 2] * m2
-                out[t, jidx[i]] = tau  # every node past S is moved by a joint
-                par = parent[i]
-                if par > 0:  # S carries nothing a joint needs
-                    for a in range(3):
-                        F[par, a] += F[i, a]
-                        N[par, a] += N[i, a]
+    n_l = c.parent.shape[0]
+    parent, jidx, jtype = c.parent, c.jidx, c.jtype
+    work = _scratch_c(n_l)
+    p, s, F, N = work.p, work.s, work.F, work.N
+    for t in range(q.shape[0]):
+        _sample_c(t, c, g, q, qd, qdd, True, work)
+        for i in range(n_l - 1, 0, -1):
+            # F, N of node i now hold the sums over its subtree (its children added below)
+            f0, f1, f2 = F[i, 0], F[i, 1], F[i, 2]
+            if jtype[i] == PRISMATIC:  # a force along the axis
+                tau = s[i, 0] * f0 + s[i, 1] * f1 + s[i, 2] * f2
+            else:  # the moment about the joint's origin, N - o x F, along the axis
+                o0, o1, o2 = p[i, 0], p[i, 1], p[i, 2]
+                m0 = N[i, 0] - (o1 * f2 - o2 * f1)
+                m1 = N[i, 1] - (o2 * f0 - o0 * f2)
+                m2 = N[i, 2] - (o0 * f1 - o1 * f0)
+                tau = s[i, 0] * m0 + s[i, 1] * m1 + s[i, 2] * m2
+            out[t, jidx[i]] = tau  # every node past S is moved by a joint
+            par = parent[i]
+            if par > 0:  # S carries nothing a joint needs
+                for a in range(3):
+                    F[par, a] += F[i, a]
+                    N[par, a] += N[i, a]
 
 
-def _fk_kernel(
-    parent: Any,
-    jidx: Any,
-    jtype: Any,
-    Ro: Any,
-    to: Any,
-    axis: Any,
-    K1: Any,
-    K2: Any,
-    q: Any,
-    R: Any,
-    p: Any,
-) -> None:  # pragma: no cover - compiled
+def _fk_kernel(c: ArmConsts, q: Any, R: Any, p: Any) -> None:  # pragma: no cover - compiled
     """Forward kinematics: every link's R (T, L, 3, 3) and p (T, L, 3) in S, constants per link
-    (`kinematics._packed_links`; link 0 is S, a link's parent comes before it)."""
-    n_t = q.shape[0]
+    (`kinematics.kernel_links`: S is link 0, a link's parent comes before it)."""
+    parent, jidx, jtype, Ro, to = c.parent, c.jidx, c.jtype, c.Ro, c.to
+    axis, K1, K2 = c.axis, c.K1, c.K2
     n_l = parent.shape[0]
-    n_chunks = max(1, min(n_t // 256, 64))
-    for ch in numba.prange(n_chunks):
-        t0 = ch * n_t // n_chunks
-        t1 = (ch + 1) * n_t // n_chunks
-        M = np.empty((3, 3))
-        for t in range(t0, t1):
-            for a in range(3):
-                p[t, 0, a] = 0.0
-                for b in range(3):
-                    R[t, 0, a, b] = 1.0 if a == b else 0.0
-            for i in range(1, n_l):
-                par = parent[i]
-                jt = jtype[i]
-                qj = q[t, jidx[i]] if jidx[i] >= 0 else 0.0
-                if jt == REVOLUTE:
-                    sn = np.sin(qj)
-                    cs1 = 1.0 - np.cos(qj)
-                    for a in range(3):
-                        for b in range(3):
-                            M[a, b] = Ro[i, a, b] + sn * K1[i, a, b] + cs1 * K2[i, a, b]
-                else:
-                    for a in range(3):
-                        for b in range(3):
-                            M[a, b] = Ro[i, a, b]
+    M = np.empty((3, 3))
+    for t in range(q.shape[0]):
+        for a in range(3):
+            p[t, 0, a] = 0.0
+            for b in range(3):
+                R[t, 0, a, b] = 1.0 if a == b else 0.0
+        for i in range(1, n_l):
+            par = parent[i]
+            jt = jtype[i]
+            qj = q[t, jidx[i]] if jidx[i] >= 0 else 0.0
+            if jt == REVOLUTE:
+                sn = np.sin(qj)
+                cs1 = 1.0 - np.cos(qj)
                 for a in range(3):
                     for b in range(3):
-                        R[t, i, a, b] = (
-                            R[t, par, a, 0] * M[0, b]
-                            + R[t, par, a, 1] * M[1, b]
-                            + R[t, par, a, 2] * M[2, b]
-                        )
+                        M[a, b] = Ro[i, a, b] + sn * K1[i, a, b] + cs1 * K2[i, a, b]
+            else:
                 for a in range(3):
-                    r = (
-                        R[t, par, a, 0] * to[i, 0]
-                        + R[t, par, a, 1] * to[i, 1]
-                        + R[t, par, a, 2] * to[i, 2]
+                    for b in range(3):
+                        M[a, b] = Ro[i, a, b]
+            for a in range(3):
+                for b in range(3):
+                    R[t, i, a, b] = (
+                        R[t, par, a, 0] * M[0, b]
+                        + R[t, par, a, 1] * M[1, b]
+                        + R[t, par, a, 2] * M[2, b]
                     )
-                    if jt == PRISMATIC:
-                        r += (
-                            R[t, i, a, 0] * axis[i, 0]
-                            + R[t, i, a, 1] * axis[i, 1]
-                            + R[t, i, a, 2] * axis[i, 2]
-                        ) * qj
-                    p[t, i, a] = p[t, par, a] + r
+            for a in range(3):
+                r = (
+                    R[t, par, a, 0] * to[i, 0]
+                    + R[t, par, a, 1] * to[i, 1]
+                    + R[t, par, a, 2] * to[i, 2]
+                )
+                if jt == PRISMATIC:
+                    r += (
+                        R[t, i, a, 0] * axis[i, 0]
+                        + R[t, i, a, 1] * axis[i, 1]
+                        + R[t, i, a, 2] * axis[i, 2]
+                    ) * qj
+                p[t, i, a] = p[t, par, a] + r
 
 
 if AVAILABLE:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
@@ -22,11 +21,12 @@ from .kinematics import (
     check_q,
     joint_frame_rotations,
     joint_wrench_map,
+    pack_frames,
     support_mask,
     wrench_joint_torques,
 )
 from .model import Arm
-from .transforms import cross, skew
+from .transforms import cross
 from .types import Array
 
 #: Default gravity in the URDF root frame, m/s².
@@ -38,19 +38,14 @@ USE_KERNEL = True
 
 
 @lru_cache(maxsize=32)
-def _packed(arm: Arm) -> tuple[Any, ...]:
-    """The arm's constants as flat arrays for the compiled kernel, fixed joints folded away.
+def kernel_nodes(arm: Arm) -> _ne_kernel.ArmConsts:
+    """The arm's constants for the compiled dynamics kernels, fixed joints folded away.
 
     Kernel nodes are S (node 0) and the links moved by a joint; a fixed link becomes part of the
     nearest such node (its transform pre-composed), and everything rigidly on S becomes one body at
     node 0, whose wrench is its weight alone.
     """
     n_l = len(arm.link_names)
-    code = {
-        "revolute": _ne_kernel.REVOLUTE,
-        "continuous": _ne_kernel.REVOLUTE,
-        "prismatic": _ne_kernel.PRISMATIC,
-    }
     node_of = [0] * n_l
     T_node_link = [np.eye(4)] * n_l
     nodes = [0]
@@ -62,20 +57,9 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
             node_of[i] = node_of[arm.parent[i]]
             T_node_link[i] = T_node_link[arm.parent[i]] @ arm.T_parent_link[i]
     n_n = len(nodes)
-    parent = np.zeros(n_n, dtype=np.int64)
-    jidx = -np.ones(n_n, dtype=np.int64)
-    jtype = np.zeros(n_n, dtype=np.int64)
-    Ro = np.zeros((n_n, 3, 3))
-    to = np.zeros((n_n, 3))
-    axis = np.zeros((n_n, 3))
-    K1 = np.zeros((n_n, 3, 3))
-    for k, i in enumerate(nodes[1:], start=1):
-        par = arm.parent[i]
-        T = T_node_link[par] @ arm.T_parent_link[i]
-        parent[k] = node_of[par]
-        jidx[k] = arm.joint_index[i]
-        jtype[k] = code[arm.joint_type[i]]
-        Ro[k], to[k], axis[k], K1[k] = T[:3, :3], T[:3, 3], arm.axis[i], skew(arm.axis[i])
+    parents = [0] + [node_of[arm.parent[i]] for i in nodes[1:]]
+    T_parent = [np.eye(4)] + [T_node_link[arm.parent[i]] @ arm.T_parent_link[i] for i in nodes[1:]]
+    frames = pack_frames(arm, nodes, parents, T_parent)
     # Bodies: one per moving node (as in Arm), plus the ground body merged into node 0.
     body = -np.ones(n_n, dtype=np.int64)
     mass: list[float] = []
@@ -99,20 +83,12 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
         mass.append(m0)
         com.append(first0 / m0)
         inertia.append(np.zeros((3, 3)))
-    RoK1 = np.einsum("lij,ljk->lik", Ro, K1)
-    return (
-        parent,
-        jidx,
-        jtype,
-        Ro,
-        to,
-        axis,
-        RoK1,
-        np.einsum("lij,ljk->lik", RoK1, K1),
-        body,
-        np.array(mass, dtype=float),
-        np.array(com, dtype=float).reshape(-1, 3),
-        np.array(inertia, dtype=float).reshape(-1, 3, 3),
+    return _ne_kernel.ArmConsts(
+        *frames,
+        body=body,
+        mass=np.array(mass, dtype=float),
+        com=np.array(com, dtype=float).reshape(-1, 3),
+        inertia=np.array(inertia, dtype=float).reshape(-1, 3, 3),
     )
 
 
@@ -261,7 +237,7 @@ def joint_torques(
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.zeros((q.shape[0], arm.n_joints))
     if USE_KERNEL and _ne_kernel.torque_kernel is not None:
-        _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
+        _ne_kernel.torque_kernel(kernel_nodes(arm), g_s, q, qd, qdd, out)
         return out
     carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
@@ -292,7 +268,7 @@ def _run(
     if USE_KERNEL and _ne_kernel.kernel is not None:
         dyn = qd is not None and qdd is not None
         _ne_kernel.kernel(
-            *_packed(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
+            kernel_nodes(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
         )
         return out
     for s in range(0, q.shape[0], chunk):

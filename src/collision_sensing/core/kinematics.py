@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
@@ -72,33 +71,50 @@ def joint_frame_rotations(arm: Arm, i: int, A: Array, qi: Array) -> Array:
     return A
 
 
+#: parent, jidx, jtype, Ro, to, axis, K1, K2 of `_ne_kernel.ArmConsts`.
+FrameConsts = tuple[np.ndarray, np.ndarray, np.ndarray, Array, Array, Array, np.ndarray, np.ndarray]
+
+
+def pack_frames(
+    arm: Arm, links: list[int], parents: list[int], T_parent: list[Array]
+) -> FrameConsts:
+    """The frame constants of `_ne_kernel.ArmConsts` for kernel nodes: node 0 is S, node k >= 1 is
+    link ``links[k]`` of the arm, child of node ``parents[k]`` < k through ``T_parent[k]`` (4, 4).
+
+    Returns parent, jidx, jtype (codes of `_ne_kernel.JOINT_CODE`), Ro, to, axis, K1 = Ro K and
+    K2 = Ro K² (K = skew(axis)), arrays over the nodes.
+    """
+    n_n = len(links)
+    parent = np.zeros(n_n, dtype=np.int64)
+    jidx = -np.ones(n_n, dtype=np.int64)
+    jtype = np.zeros(n_n, dtype=np.int64)
+    Ro = np.zeros((n_n, 3, 3))
+    to = np.zeros((n_n, 3))
+    axis = np.zeros((n_n, 3))
+    K = np.zeros((n_n, 3, 3))
+    for k in range(1, n_n):
+        i = links[k]
+        parent[k] = parents[k]
+        jidx[k] = arm.joint_index[i]
+        jtype[k] = _ne_kernel.JOINT_CODE[arm.joint_type[i]] if jidx[k] >= 0 else _ne_kernel.FIXED
+        Ro[k], to[k], axis[k] = T_parent[k][:3, :3], T_parent[k][:3, 3], arm.axis[i]
+        K[k] = skew(arm.axis[i])
+    K1 = np.einsum("lij,ljk->lik", Ro, K)
+    return parent, jidx, jtype, Ro, to, axis, K1, np.einsum("lij,ljk->lik", K1, K)
+
+
 @lru_cache(maxsize=32)
-def _packed_links(arm: Arm) -> tuple[Any, ...]:
-    """Per link the constants of `_ne_kernel.fk_kernel`: parent, joint index and type, the fixed
-    rotation Ro and offset to to the parent, the joint axis, Ro K and Ro K^2 (K = skew(axis))."""
+def kernel_links(arm: Arm) -> _ne_kernel.ArmConsts:
+    """Every link's constants for `_ne_kernel.fk_kernel` (nodes = links, no bodies)."""
     n_l = len(arm.link_names)
-    code = {
-        "revolute": _ne_kernel.REVOLUTE,
-        "continuous": _ne_kernel.REVOLUTE,
-        "prismatic": _ne_kernel.PRISMATIC,
-    }
-    parent = np.zeros(n_l, dtype=np.int64)
-    jidx = -np.ones(n_l, dtype=np.int64)
-    jtype = np.zeros(n_l, dtype=np.int64)
-    Ro = np.zeros((n_l, 3, 3))
-    to = np.zeros((n_l, 3))
-    axis = np.zeros((n_l, 3))
-    K1 = np.zeros((n_l, 3, 3))
-    K2 = np.zeros((n_l, 3, 3))
-    for i in range(1, n_l):
-        T = arm.T_parent_link[i]
-        parent[i] = arm.parent[i]
-        jidx[i] = arm.joint_index[i]
-        jtype[i] = code.get(arm.joint_type[i], _ne_kernel.FIXED) if jidx[i] >= 0 else 0
-        Ro[i], to[i], axis[i] = T[:3, :3], T[:3, 3], arm.axis[i]
-        K = skew(arm.axis[i])
-        K1[i], K2[i] = Ro[i] @ K, Ro[i] @ K @ K
-    return parent, jidx, jtype, Ro, to, axis, K1, K2
+    frames = pack_frames(arm, list(range(n_l)), list(arm.parent), list(arm.T_parent_link))
+    return _ne_kernel.ArmConsts(
+        *frames,
+        body=-np.ones(n_l, dtype=np.int64),
+        mass=np.zeros(0),
+        com=np.zeros((0, 3)),
+        inertia=np.zeros((0, 3, 3)),
+    )
 
 
 def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
@@ -108,7 +124,7 @@ def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     R = np.empty((n_t, n_l, 3, 3))
     p = np.empty((n_t, n_l, 3))
     if USE_KERNEL and _ne_kernel.fk_kernel is not None:
-        _ne_kernel.fk_kernel(*_packed_links(arm), q, R, p)
+        _ne_kernel.fk_kernel(kernel_links(arm), q, R, p)
         return LinkPoses(R, p)
     R[:, 0] = np.eye(3)
     p[:, 0] = 0.0

@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import LogReadError, brief
 from .channels import ChannelInfo
 from .decode import Decoder
+from .scan import DecoderFactory, Scan, Scanner
 
 BATCH = 8192
 
@@ -161,12 +162,24 @@ def bag2_files(bag: Path) -> tuple[list[Path], str, str]:
     return files, str(info.get("storage_identifier", "")), comp
 
 
-# --------------------------------------------------------------------------- format sniffing
-
-
-def is_ros1(head: bytes) -> bool:
-    return head.startswith(b"#ROSBAG V2.0")
-
-
-def is_sqlite(head: bytes) -> bool:
-    return head.startswith(b"SQLite format 3\x00")
+def scan_sqlite(
+    db: Path,
+    make_decoder: DecoderFactory | None = None,
+    *,
+    compression: str = "",
+    channels: list[ChannelInfo] | None = None,
+) -> Scan:
+    """List a rosbag2 sqlite3 file (or take its `channels` listed before) and feed the messages of
+    every channel make_decoder gives a decoder to it; compression: the bag's per-message
+    compression ("" or "zstd")."""
+    sc = Scanner(db, make_decoder)
+    mine: dict[str, Decoder] = {}
+    for info in sqlite_channels(db) if channels is None else channels:
+        dec = sc.add_channel(min(info.ids), info)
+        if dec is not None:
+            dec.expected += info.count
+            mine[info.topic] = dec
+    if make_decoder is not None:
+        sc.out.notes.extend(sqlite_decode(db, mine, compression))
+    sc.out.complete = True
+    return sc.out

@@ -13,9 +13,8 @@ import os
 import struct
 import zlib
 from collections import deque
-from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -23,8 +22,8 @@ import numpy as np
 from ..errors import LogReadError, brief
 from . import mcap_raw as raw
 from .channels import ChannelInfo
-from .decode import Decoder
 from .rosmsg import gather, rows_view
+from .scan import DecoderFactory, Scan, Scanner, index_gaps
 
 #: Check each chunk's CRC (when the writer stored one): catches damage the layout checks miss.
 VERIFY_CRC = True
@@ -33,24 +32,8 @@ PREFETCH = 2
 #: Unchunked messages are decoded in batches of this many.
 TOP_LEVEL_BATCH = 4096
 
-DecoderFactory = Callable[[ChannelInfo], "Decoder | None"]
 #: What unpacking a chunk gives: (records or None, note, fatal).
 Unpacked = tuple["bytes | memoryview | None", str, bool]
-
-
-@dataclass
-class McapScan:
-    """What a scan found: channels by id (with counts and log-time spans), notes on damage."""
-
-    path: str
-    channels: dict[int, ChannelInfo] = field(default_factory=dict)
-    decoders: dict[int, Decoder] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-    n_chunks: int = 0
-    n_messages: int = 0
-    bytes_used: int = 0
-    size: int = 0
-    complete: bool = False
 
 
 @dataclass
@@ -58,10 +41,6 @@ class McapSummary:
     schemas: dict[int, raw.SchemaRec]
     channels: dict[int, raw.ChannelRec]
     counts: dict[int, int]
-
-
-def is_mcap(head: bytes) -> bool:
-    return head[:8] == raw.MAGIC
 
 
 def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
@@ -114,13 +93,11 @@ def channel_info(ch: raw.ChannelRec, schema: raw.SchemaRec | None) -> ChannelInf
     )
 
 
-class _Scanner:
+class _Scanner(Scanner):
     def __init__(self, path: str, make_decoder: DecoderFactory | None, decode: bool) -> None:
-        self.path = path
-        self.make_decoder = make_decoder
+        super().__init__(path, make_decoder)
         self.decode = decode
         self.schemas: dict[int, raw.SchemaRec] = {}
-        self.out = McapScan(path)
         self.top: dict[int, list[tuple[int, bytes]]] = {}
         self._zstd: Any = None
 
@@ -133,12 +110,7 @@ class _Scanner:
         c = raw.parse_channel(body)
         if c.id in self.out.channels:
             return
-        info = channel_info(c, self.schemas.get(c.schema_id))
-        self.out.channels[c.id] = info
-        if self.make_decoder is not None:
-            dec = self.make_decoder(info)
-            if dec is not None:
-                self.out.decoders[c.id] = dec
+        self.add_channel(c.id, channel_info(c, self.schemas.get(c.schema_id)))
 
     def on_definition(self, op: int, body: bytes | memoryview) -> None:
         try:
@@ -163,7 +135,7 @@ class _Scanner:
         if compression == "lz4":
             import lz4.frame
 
-            return lz4.frame.decompress(data)  # type: ignore[no-any-return]
+            return lz4.frame.decompress(data)
         raise ValueError(f"unsupported chunk compression {compression!r}")
 
     def counted_from_index(self, indexes: list[tuple[int, np.ndarray]]) -> bool:
@@ -171,11 +143,7 @@ class _Scanner:
         if self.decode or not indexes or not all(cid in self.out.channels for cid, _ in indexes):
             return False
         for cid, pairs in indexes:
-            if len(pairs):
-                self.out.channels[cid].note_times(
-                    len(pairs), int(pairs[:, 0].min()), int(pairs[:, 0].max())
-                )
-            self.out.n_messages += len(pairs)
+            self.count(cid, pairs[:, 0])
         return True
 
     def unpack(self, body: bytes, at: int) -> Unpacked:
@@ -241,8 +209,9 @@ class _Scanner:
                 )
                 return False
             groups = _by_channel(buf, *found)
+        hsize = raw.MESSAGE_HEADER.itemsize
         for cid, offs, lens, log in groups:
-            self._deliver(buf, cid, offs, lens, log)
+            self.deliver(buf, cid, offs + hsize, lens - 22, log)
         return True
 
     def _from_indexes(
@@ -269,17 +238,16 @@ class _Scanner:
             groups.append((cid, offs, lens, pairs[:, 0].astype(np.int64)))
         if not groups:
             return None
-        starts = np.concatenate([g[1] for g in groups])
-        ends = np.concatenate([g[1] + 9 + g[2] for g in groups])
-        order = np.argsort(starts, kind="stable")
-        starts, ends = starts[order], ends[order]
-        if ends[-1] > n or np.any(ends[:-1] > starts[1:]):
+        gaps = index_gaps(
+            np.concatenate([g[1] for g in groups]),
+            np.concatenate([g[1] + 9 + g[2] for g in groups]),
+            n,
+        )
+        if gaps is None:
             return None
         # Walk what lies between indexed messages: Schema/Channel records, unindexed messages.
-        gap_starts = np.concatenate([[0], ends])
-        gap_ends = np.concatenate([starts, [n]])
-        for g in np.nonzero(gap_ends > gap_starts)[0].tolist():
-            found = self._walk(buf, int(gap_starts[g]), int(gap_ends[g]))
+        for start, end in gaps:
+            found = self._walk(buf, start, end)
             if found is None:
                 return None
             if len(found[0]):
@@ -311,18 +279,6 @@ class _Scanner:
         if pos != end:
             return None
         return np.asarray(offs, np.int64), np.asarray(chans, np.int64), np.asarray(lens, np.int64)
-
-    def _deliver(
-        self, buf: np.ndarray, cid: int, offs: np.ndarray, lens: np.ndarray, log: np.ndarray
-    ) -> None:
-        self.out.n_messages += len(offs)
-        info = self.out.channels.get(cid)
-        if info is None:
-            return  # a message on an undefined channel: nothing can decode it
-        info.note_times(len(log), int(log.min()), int(log.max()))
-        dec = self.out.decoders.get(cid)
-        if dec is not None:
-            dec.add(buf, offs + raw.MESSAGE_HEADER.itemsize, lens - 22)
 
     # -- unchunked messages
     def message(self, body: bytes) -> None:
@@ -382,7 +338,7 @@ def scan_mcap(
     *,
     decode: bool = True,
     preload: McapSummary | None = None,
-) -> McapScan:
+) -> Scan:
     """Stream an MCAP file once.
 
     make_decoder(info) gives the decoder for a channel (None: count only). decode=False skips
@@ -404,15 +360,11 @@ def scan_mcap(
                 sc.schemas.setdefault(s.id, s)
             for c in preload.channels.values():
                 if c.id not in sc.out.channels:
-                    info = channel_info(c, sc.schemas.get(c.schema_id))
-                    sc.out.channels[c.id] = info
-                    if make_decoder is not None:
-                        dec = make_decoder(info)
-                        if dec is not None:
-                            dec.expected = max(dec.expected, int(preload.counts.get(c.id, 0)))
-                            sc.out.decoders[c.id] = dec
+                    dec = sc.add_channel(c.id, channel_info(c, sc.schemas.get(c.schema_id)))
+                    if dec is not None:
+                        dec.expected = max(dec.expected, int(preload.counts.get(c.id, 0)))
         f.seek(0)
-        if not is_mcap(f.read(8)):
+        if f.read(8) != raw.MAGIC:
             raise LogReadError(f"{p} is not an MCAP file (no MCAP magic at its start).")
         pos = 8
         pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-unpack") if PREFETCH else None

@@ -17,7 +17,7 @@ from collections import defaultdict, deque
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import BinaryIO
+from typing import BinaryIO, cast
 
 import numpy as np
 
@@ -520,11 +520,11 @@ class McapWriter:
             rec = recs[int(src[s_])]
             r0 = int(row[s_])
             if isinstance(g.payload, np.ndarray) or g.records is not None:
-                pieces.append(memoryview(rec[r0 : r0 + e_ - s_]).cast("B"))
+                pieces.append(rec[r0 : r0 + e_ - s_].data.cast("B"))
             else:
                 for r in range(r0, r0 + e_ - s_):
-                    pieces.append(memoryview(rec[r]))
-                    pieces.append(g.payload[r])
+                    pieces.append(rec[r].data)
+                    pieces.append(cast("bytes", g.payload[r]))  # a sequence of bytes here
             if e_ in cut_set:
                 a, b = first, e_
                 ch = chan[src[a:b]]
@@ -610,7 +610,7 @@ class McapWriter:
         self._note_times(log, channel_ids)
         lu = log.view(np.uint64)
         # buf is this chunk's own array: a view of it may go to the helper threads uncopied.
-        self._emit_chunk(memoryview(buf), int(lu.min()), int(lu.max()), indexes)
+        self._emit_chunk(buf.data, int(lu.min()), int(lu.max()), indexes)
 
     def _emit_chunk(
         self, data: bytes | memoryview, t_start: int, t_end: int, indexes: Mapping[int, bytes]

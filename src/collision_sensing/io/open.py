@@ -17,6 +17,7 @@ from ..errors import CollisionSensingError, LogReadError, MissingChannelError, b
 from . import bags, mcap_bulk, ros1_bulk, rosmsg
 from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
+from .scan import DecoderFactory, Scan, Storage
 
 
 class LogWarning(UserWarning):
@@ -47,32 +48,13 @@ class LogInfo:
     notes: list[str] = field(default_factory=list)
 
 
-def _head(path: Path, n: int = 16) -> bytes:
-    try:
-        with open(path, "rb") as f:
-            return f.read(n)
-    except OSError as err:
-        raise LogReadError(f"Could not open {path}: {err.strerror or err}.") from err
+#: A log's storage files, each with its format.
+Sources = list[tuple[Storage, Path]]
 
 
-def _kind(path: Path) -> str:
-    head = _head(path)
-    if mcap_bulk.is_mcap(head):
-        return "mcap"
-    if bags.is_ros1(head):
-        return "ros1"
-    if bags.is_sqlite(head):
-        return "sqlite"
-    if not head:
-        raise LogReadError(f"{path} is empty.")
-    raise LogReadError(
-        f"{path} is not a log cs can read: not MCAP, a ROS 1 bag, a ROS 2 bag directory or a "
-        f"sqlite3 bag file (it starts with {head[:8]!r})."
-    )
-
-
-def detect(path: str | os.PathLike[str]) -> tuple[str, list[tuple[str, Path]], str]:
-    """(format, [(kind, storage file)], per-message compression) of a log, from its content."""
+def detect(path: str | os.PathLike[str]) -> tuple[str, Sources, str]:
+    """(format, [(storage format, file)], per-message compression) of a log, from its content;
+    format is a `FORMAT_NAMES` key ("ros2" for a bag directory, else the file's storage)."""
     p = Path(path)
     if not p.exists():
         raise LogReadError(f"{p} does not exist.")
@@ -84,21 +66,31 @@ def detect(path: str | os.PathLike[str]) -> tuple[str, list[tuple[str, Path]], s
                 f"{p} is a directory without metadata.yaml, so not a ROS 2 bag; pass the log file."
             )
         files, _storage, comp = bags.bag2_files(p)
-        return "ros2", [(_kind(f), f) for f in files], comp
-    kind = _kind(p)
-    return kind, [(kind, p)], ""
+        return "ros2", [(Storage.of(f), f) for f in files], comp
+    storage = Storage.of(p)
+    return storage.value, [(storage, p)], ""
 
 
-def _scan_infos(kind: str, f: Path, notes: list[str]) -> list[ChannelInfo]:
-    if kind == "mcap":
-        sc = mcap_bulk.scan_mcap(f, None, decode=False)
-        notes.extend(sc.notes)
-        return list(sc.channels.values())
-    if kind == "sqlite":
-        return bags.sqlite_channels(f)
-    sc1, _conns = ros1_bulk.scan_ros1(f)
-    notes.extend(sc1.notes)
-    return list(sc1.channels.values())
+def scan(
+    storage: Storage,
+    path: Path,
+    make_decoder: DecoderFactory | None = None,
+    *,
+    decode: bool = True,
+    preload: mcap_bulk.McapSummary | None = None,
+    compression: str = "",
+    channels: list[ChannelInfo] | None = None,
+) -> Scan:
+    """One storage file read by its format's scanner (make_decoder None: list the channels only).
+
+    decode=False and preload (a summary read before): MCAP only; compression (per message) and
+    channels (listed before): sqlite3 only.
+    """
+    if storage is Storage.MCAP:
+        return mcap_bulk.scan_mcap(path, make_decoder, decode=decode, preload=preload)
+    if storage is Storage.ROS1:
+        return ros1_bulk.scan_ros1(path, make_decoder)
+    return bags.scan_sqlite(path, make_decoder, compression=compression, channels=channels)
 
 
 def _wrap(path: Path, err: Exception) -> LogReadError:
@@ -112,9 +104,11 @@ def inspect_log(
     fmt, sources, _comp = detect(path)
     notes: list[str] = []
     infos: list[ChannelInfo] = []
-    for kind, f in sources:
+    for storage, f in sources:
         try:
-            infos.extend(_scan_infos(kind, f, notes))
+            sc = scan(storage, f, decode=False)
+            notes.extend(sc.notes)
+            infos.extend(sc.channels.values())
         except CollisionSensingError:
             raise
         except Exception as err:  # any dependency's error on a damaged file: one line
@@ -189,47 +183,101 @@ def open_log(
     """
     src = str(path)
     _fmt, sources, comp = detect(path)
-    if comp and any(kind == "mcap" for kind, _ in sources):
+    if comp and any(storage is Storage.MCAP for storage, _ in sources):
         raise LogReadError(
             f"{src} stores {comp}-compressed messages in MCAP files; decompress it first "
             "(ros2 bag convert)."
         )
     overrides = {"ft": ft_topic, "joints": joint_topic, "currents": current_topic}
+    listed = _listed(sources)
+    wanted = (
+        None
+        if listed.channels is None
+        else {t for t in resolve_roles(merge_channels(listed.channels), overrides).values() if t}
+    )
+    decoders: dict[str, Decoder] = {}
+    infos: list[ChannelInfo] = []
     notes: list[str] = []
-
-    # Roles first when the channel list is cheap (bag indexes, MCAP summaries); otherwise decode
-    # every candidate channel in one pass and choose afterwards.
-    pre: list[ChannelInfo] = []
-    summaries: dict[Path, mcap_bulk.McapSummary | None] = {}
-    sqlite_infos: dict[Path, list[ChannelInfo]] = {}
-    known = True
-    for kind, f in sources:
+    make = _decoder_factory(wanted, decoders)
+    for storage, f in sources:
         try:
-            if kind == "mcap":
+            sc = scan(
+                storage,
+                f,
+                make,
+                preload=listed.summaries.get(f),
+                compression=comp,
+                channels=listed.sqlite.get(f),
+            )
+        except CollisionSensingError:
+            raise
+        except Exception as err:  # any dependency's error on a damaged file: one line
+            raise _wrap(f, err) from err
+        notes.extend(sc.notes)
+        infos.extend(sc.channels.values())
+
+    # Damage notes first, so that they are seen even when a role error follows.
+    for note in notes:
+        warnings.warn(note, LogWarning, stacklevel=2)
+    n_early = len(notes)
+    channels = merge_channels(infos)
+    roles = resolve_roles(channels, overrides)
+    for role in ("ft", "joints"):
+        topic = roles[role]
+        if topic is None or not any(c.topic == topic for c in channels):
+            raise role_error(role, src, channels, overrides.get(role))
+        _check_type(role, topic, src, channels)
+    if roles["currents"] and current_topic:
+        _check_type("currents", roles["currents"], src, channels)
+    rec = _recording(src, decoders, roles, notes, float(wrench_sign))
+    for note in notes[n_early:]:
+        warnings.warn(note, LogWarning, stacklevel=2)
+    return rec
+
+
+@dataclass
+class _Listed:
+    """Channels known before decoding (bag indexes, MCAP summaries; None when a file has no such
+    list), the MCAP summaries by file and the sqlite3 listings by file."""
+
+    channels: list[ChannelInfo] | None
+    summaries: dict[Path, mcap_bulk.McapSummary | None]
+    sqlite: dict[Path, list[ChannelInfo]]
+
+
+def _listed(sources: Sources) -> _Listed:
+    """Roles first when the channel list is cheap (bag indexes, MCAP summaries); otherwise every
+    candidate channel is decoded in the one pass and the roles chosen afterwards."""
+    pre: list[ChannelInfo] = []
+    out = _Listed(pre, {}, {})
+    for storage, f in sources:
+        try:
+            if storage is Storage.MCAP:
                 with open(f, "rb") as fh:
                     summ = mcap_bulk.read_summary(fh, os.fstat(fh.fileno()).st_size)
-                summaries[f] = summ
+                out.summaries[f] = summ
                 if summ is None or not summ.channels:
-                    known = False
+                    out.channels = None
                 else:
                     pre.extend(
                         mcap_bulk.channel_info(c, summ.schemas.get(c.schema_id))
                         for c in summ.channels.values()
                     )
-            elif kind == "sqlite":
-                sqlite_infos[f] = bags.sqlite_channels(f)
-                pre.extend(sqlite_infos[f])
+            elif storage is Storage.SQLITE:
+                out.sqlite[f] = bags.sqlite_channels(f)
+                pre.extend(out.sqlite[f])
             else:
-                known = False  # one streaming pass decodes every candidate channel
+                out.channels = None  # one streaming pass decodes every candidate channel
         except CollisionSensingError:
             raise
         except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
-    wanted = (
-        {t for t in resolve_roles(merge_channels(pre), overrides).values() if t} if known else None
-    )
+    return out
 
-    decoders: dict[str, Decoder] = {}
+
+def _decoder_factory(wanted: set[str] | None, decoders: dict[str, Decoder]) -> DecoderFactory:
+    """The decoders of the wanted topics (None: of every channel a role may take, and the robot
+    description), one per topic, kept in `decoders` by topic."""
 
     def make(info: ChannelInfo) -> Decoder | None:
         if wanted is not None and info.topic not in wanted:
@@ -245,46 +293,17 @@ def open_log(
             decoders[info.topic] = dec
         return dec
 
-    infos: list[ChannelInfo] = []
-    for kind, f in sources:
-        try:
-            if kind == "mcap":
-                sc = mcap_bulk.scan_mcap(f, make, preload=summaries.get(f))
-                notes.extend(sc.notes)
-                infos.extend(sc.channels.values())
-            elif kind == "ros1":
-                sc1, _conns = ros1_bulk.scan_ros1(f, make)
-                notes.extend(sc1.notes)
-                infos.extend(sc1.channels.values())
-            else:
-                chans = sqlite_infos[f]
-                infos.extend(chans)
-                mine: dict[str, Decoder] = {}
-                for c in chans:
-                    dec = make(c)
-                    if dec is not None:
-                        dec.expected += c.count
-                        mine[c.topic] = dec
-                notes.extend(bags.sqlite_decode(f, mine, comp))
-        except CollisionSensingError:
-            raise
-        except Exception as err:  # any dependency's error on a damaged file: one line
-            raise _wrap(f, err) from err
+    return make
 
-    # Damage notes first, so that they are seen even when a role error follows.
-    for note in notes:
-        warnings.warn(note, LogWarning, stacklevel=2)
-    n_early = len(notes)
-    channels = merge_channels(infos)
-    roles = resolve_roles(channels, overrides)
-    for role in ("ft", "joints"):
-        topic = roles[role]
-        if topic is None or not any(c.topic == topic for c in channels):
-            raise role_error(role, src, channels, overrides.get(role))
-        _check_type(role, topic, src, channels)
-    if roles["currents"] and current_topic:
-        _check_type("currents", roles["currents"], src, channels)
 
+def _recording(
+    src: str,
+    decoders: dict[str, Decoder],
+    roles: Mapping[str, str | None],
+    notes: list[str],
+    sign: float,
+) -> Recording:
+    """The `Recording` from the decoders of the resolved roles; notes on what was odd appended."""
     ft = decoders.get(roles["ft"] or "")
     jd = decoders.get(roles["joints"] or "")
     if not isinstance(ft, WrenchDecoder) or not isinstance(jd, JointDecoder):
@@ -323,14 +342,11 @@ def open_log(
     if isinstance(rd, StringDecoder):
         urdf = rd.text
 
-    for note in notes[n_early:]:
-        warnings.warn(note, LogWarning, stacklevel=2)
     topics = {
         k: v for k, v in roles.items() if v and (k != "robot_description" or urdf is not None)
     }
     if current is None:
         topics.pop("currents", None)
-    sign = float(wrench_sign)
     return Recording(
         ft_t_ns=ft_t,
         wrench=wrench if sign == 1.0 else wrench * sign,

@@ -11,17 +11,16 @@ import bz2
 import os
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..errors import LogReadError, brief
 from .channels import ChannelInfo
-from .decode import Decoder
+from .ros1_write import MAGIC
 from .rosmsg import gather
+from .scan import DecoderFactory, Scan, Scanner, index_gaps
 
-MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG_DATA = 0x02
 OP_BAG_HEADER = 0x03
 OP_INDEX_DATA = 0x04
@@ -29,7 +28,6 @@ OP_CHUNK = 0x05
 OP_CHUNK_INFO = 0x06
 OP_CONNECTION = 0x07
 
-DecoderFactory = Callable[[ChannelInfo], "Decoder | None"]
 #: on_messages(connection fields, conn id, buf, payload starts, lengths, t_ns) for each batch.
 OnMessages = Callable[[dict[str, bytes], int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 
@@ -57,52 +55,31 @@ def _u32(v: bytes) -> int:
     return int(struct.unpack("<I", v[:4])[0])
 
 
-@dataclass
-class Ros1Scan:
-    path: str
-    channels: dict[int, ChannelInfo] = field(default_factory=dict)
-    decoders: dict[int, Decoder] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-    n_chunks: int = 0
-    n_messages: int = 0
-    complete: bool = False
-    on_messages: OnMessages | None = None
-
-
-class _Scanner:
-    def __init__(self, path: str, make: DecoderFactory | None) -> None:
-        self.out = Ros1Scan(path)
-        self.make = make
-        self.raw_connections: dict[int, dict[str, bytes]] = {}
+class _Scanner(Scanner):
+    def __init__(
+        self, path: str, make: DecoderFactory | None, on_messages: OnMessages | None
+    ) -> None:
+        super().__init__(path, make)
+        self.on_messages = on_messages
 
     def connection(self, header: dict[str, bytes], data: bytes | memoryview) -> None:
         cid = _u32(header["conn"])
         if cid in self.out.channels:
             return
         fields = parse_fields(data)
-        self.raw_connections[cid] = fields
+        self.out.connections[cid] = fields
         topic = header.get("topic", fields.get("topic", b"")).decode()
         typ = fields.get("type", b"").decode()
-        info = ChannelInfo(topic, typ, "ros1", "ros1msg", ids={cid})
-        self.out.channels[cid] = info
-        if self.make is not None:
-            dec = self.make(info)
-            if dec is not None:
-                self.out.decoders[cid] = dec
+        self.add_channel(cid, ChannelInfo(topic, typ, "ros1", "ros1msg", ids={cid}))
 
     def deliver(
-        self, buf: np.ndarray, cid: int, starts: np.ndarray, lens: np.ndarray, t: np.ndarray
-    ) -> None:
-        self.out.n_messages += len(starts)
-        info = self.out.channels.get(cid)
-        if info is None or not len(starts):
-            return
-        info.note_times(len(t), int(t.min()), int(t.max()))
-        if self.out.on_messages is not None:
-            self.out.on_messages(self.raw_connections.get(cid, {}), cid, buf, starts, lens, t)
-        dec = self.out.decoders.get(cid)
-        if dec is not None:
-            dec.add(buf, starts, lens)
+        self, buf: np.ndarray, cid: int, starts: np.ndarray, lens: np.ndarray, t_ns: np.ndarray
+    ) -> bool:
+        if not super().deliver(buf, cid, starts, lens, t_ns):
+            return False
+        if self.on_messages is not None:
+            self.on_messages(self.out.connections.get(cid, {}), cid, buf, starts, lens, t_ns)
+        return True
 
     def walk(self, buf: np.ndarray, start: int, end: int) -> list[tuple[int, int, int, int]] | None:
         """Records in buf[start:end]: connections registered; messages as (conn, data start,
@@ -136,16 +113,13 @@ class _Scanner:
         self, header: dict[str, bytes], data: bytes, index: list[tuple[int, np.ndarray]], at: int
     ) -> bool:
         if (
-            self.make is None
-            and self.out.on_messages is None
+            self.make_decoder is None
+            and self.on_messages is None
             and index
             and all(cid in self.out.channels for cid, _ in index)
         ):
             for cid, rows in index:  # listing only: the index says all we need
-                if len(rows):
-                    t = rows[:, 0].astype(np.int64) * 1_000_000_000 + rows[:, 1]
-                    self.out.channels[cid].note_times(len(t), int(t.min()), int(t.max()))
-                self.out.n_messages += len(rows)
+                self.count(cid, rows[:, 0].astype(np.int64) * 1_000_000_000 + rows[:, 1])
             return True
         comp = header.get("compression", b"none").decode(errors="replace")
         try:
@@ -181,8 +155,8 @@ class _Scanner:
                 )
                 return False
             by_conn: dict[int, list[tuple[int, int, int]]] = {}
-            for cid, s, ln, t in msgs:
-                by_conn.setdefault(cid, []).append((s, ln, t))
+            for cid, s, ln, tt in msgs:
+                by_conn.setdefault(cid, []).append((s, ln, tt))
             for cid, items in by_conn.items():
                 arr = np.asarray(items, np.int64)
                 self.deliver(buf, cid, arr[:, 0], arr[:, 1], arr[:, 2])
@@ -212,17 +186,14 @@ class _Scanner:
             groups.append((cid, offs, offs + 8 + hl, dl, t))
         if not groups:
             return None
-        starts = np.concatenate([g[1] for g in groups])
-        ends = np.concatenate([g[2] + g[3] for g in groups])
-        order = np.argsort(starts, kind="stable")
-        starts, ends = starts[order], ends[order]
-        if np.any(ends[:-1] > starts[1:]):
+        gaps = index_gaps(
+            np.concatenate([g[1] for g in groups]), np.concatenate([g[2] + g[3] for g in groups]), n
+        )
+        if gaps is None:
             return None
-        gap_s = np.concatenate([[0], ends])
-        gap_e = np.concatenate([starts, [n]])
         out = [(g[0], g[2], g[3], g[4]) for g in groups]
-        for gi in np.nonzero(gap_e > gap_s)[0].tolist():
-            msgs = self.walk(buf, int(gap_s[gi]), int(gap_e[gi]))
+        for start, end in gaps:
+            msgs = self.walk(buf, start, end)
             if msgs is None:
                 return None
             for cid, s, ln, tt in msgs:  # messages the index left out (rare)
@@ -261,15 +232,14 @@ def scan_ros1(
     path: str | os.PathLike[str],
     make_decoder: DecoderFactory | None = None,
     on_messages: OnMessages | None = None,
-) -> tuple[Ros1Scan, dict[int, dict[str, bytes]]]:
-    """Stream a ROS 1 bag once; returns the scan and each connection's header fields.
+) -> Scan:
+    """Stream a ROS 1 bag once; the scan holds each connection's header fields too.
 
     make_decoder(info) gives the decoder of a connection (None: count only); on_messages(conn,
     buf, starts, lengths, t_ns) sees every located batch of payloads (the annotated writer).
     """
     p = os.fspath(path)
-    sc = _Scanner(p, make_decoder)
-    sc.out.on_messages = on_messages
+    sc = _Scanner(p, make_decoder, on_messages)
     try:
         f = open(p, "rb")  # noqa: SIM115 - closed below
     except OSError as err:
@@ -373,4 +343,4 @@ def scan_ros1(
             )
         if not sc.out.complete and index_pos == 0:
             sc.out.complete = not (damaged or cut)
-    return sc.out, sc.raw_connections
+    return sc.out

@@ -355,7 +355,7 @@ def _checks(layout: Layout) -> list[tuple[int, int, str, Any]]:
     pieces so that checking a block touches few, wide elements."""
     checks = layout.extra.get("_checks")
     if checks is not None:
-        return checks  # type: ignore[no-any-return]
+        return checks
     runs: list[list[int]] = []
     for i in layout.fixed.tolist():
         if runs and runs[-1][1] == i:

@@ -38,6 +38,7 @@ from .eventmsg import (
 )
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
+from .scan import Storage
 from .tables import publish
 
 TOPIC_WRENCH = "/collision/external_wrench"
@@ -273,7 +274,7 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
         if encoding == "ros1":
             meta = {"md5sum": md5, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
-    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]  # type: ignore[index]  # a structured dtype
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
     groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
     if new.events:
@@ -622,7 +623,7 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
         if count >= COPY_BATCH:
             flush()
 
-    scan, _conns = ros1_bulk.scan_ros1(path, None, on_messages)
+    scan = ros1_bulk.scan_ros1(path, None, on_messages)
     flush()
     notes.extend(scan.notes)
 
@@ -672,7 +673,7 @@ def write_annotated(
         with os.fdopen(fd, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
             profile = "ros1" if fmt == "ros1" else "ros2"
-            if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
+            if fmt in ("mcap", "ros2") and sources and sources[0][0] is Storage.MCAP:
                 with open(sources[0][1], "rb") as fh:
                     fh.read(8)
                     try:
@@ -704,10 +705,10 @@ def write_annotated(
                     if helper is not None
                     else None
                 )
-                for kind, p in sources:
-                    if kind == "mcap":
+                for storage, p in sources:
+                    if storage is Storage.MCAP:
                         _copy_mcap(p, w, notes)
-                    elif kind == "sqlite":
+                    elif storage is Storage.SQLITE:
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
