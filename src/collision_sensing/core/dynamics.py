@@ -16,9 +16,9 @@ import numpy as np
 
 from . import _ne_kernel
 from .kinematics import (
-    _apply_const,
-    _compose_const,
+    apply_const,
     check_q,
+    compose_const,
     joint_frame_rotations,
     joint_wrench_map,
     pack_frames,
@@ -130,12 +130,12 @@ def link_motion(arm: Arm, q: Array, qd: Array | None, qdd: Array | None) -> Link
         par = arm.parent[i]
         To = arm.T_parent_link[i]
         Rp = np.ascontiguousarray(R[par])
-        A = _compose_const(Rp, To[:3, :3])
-        r = _apply_const(Rp, To[:3, 3])
+        A = compose_const(Rp, To[:3, :3])
+        r = apply_const(Rp, To[:3, 3])
         j = arm.joint_index[i]
         jt = arm.joint_type[i]
         R[i] = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
-        s = _apply_const(A, arm.axis[i])  # the joint axis in S (a rotation about it keeps it)
+        s = apply_const(A, arm.axis[i])  # the joint axis in S (a rotation about it keeps it)
         if jt == "prismatic":
             r = r + s * q[:, j : j + 1]
         p[i] = p[par] + r
@@ -178,7 +178,7 @@ def _body_wrenches(
             continue
         m = arm.body_mass[b]
         Ri = mo.R[i]
-        rc = _apply_const(np.ascontiguousarray(Ri), arm.body_com[b])
+        rc = apply_const(np.ascontiguousarray(Ri), arm.body_com[b])
         c = mo.p[i] + rc
         if dyn:
             wi, ali = mo.w[i], mo.al[i]

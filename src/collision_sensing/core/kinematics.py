@@ -51,12 +51,12 @@ def check_q(arm: Arm, q: Array, name: str = "q") -> Array:
     return q
 
 
-def _compose_const(A: Array, B: Array) -> Array:
+def compose_const(A: Array, B: Array) -> Array:
     """Stacked rotations (T, 3, 3) times one constant matrix (3, 3) as a single GEMM."""
     return (A.reshape(-1, 3) @ B).reshape(A.shape)
 
 
-def _apply_const(A: Array, v: Array) -> Array:
+def apply_const(A: Array, v: Array) -> Array:
     """Stacked rotations (T, 3, 3) applied to one constant vector (3,), shape (T, 3)."""
     return (A.reshape(-1, 3) @ v).reshape(A.shape[:-1])
 
@@ -67,7 +67,7 @@ def joint_frame_rotations(arm: Arm, i: int, A: Array, qi: Array) -> Array:
         K = skew(arm.axis[i])
         s = np.sin(qi)[:, None, None]
         c = (1.0 - np.cos(qi))[:, None, None]
-        return A + s * _compose_const(A, K) + c * _compose_const(A, K @ K)
+        return A + s * compose_const(A, K) + c * compose_const(A, K @ K)
     return A
 
 
@@ -131,13 +131,13 @@ def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     for i in range(1, n_l):
         par = arm.parent[i]
         To = arm.T_parent_link[i]
-        A = _compose_const(R[:, par], To[:3, :3])
-        pi = p[:, par] + _apply_const(R[:, par], To[:3, 3])
+        A = compose_const(R[:, par], To[:3, :3])
+        pi = p[:, par] + apply_const(R[:, par], To[:3, 3])
         j = arm.joint_index[i]
         if j >= 0:
             R[:, i] = joint_frame_rotations(arm, i, A, q[:, j])
             if arm.joint_type[i] == "prismatic":
-                pi = pi + _apply_const(A, arm.axis[i]) * q[:, j : j + 1]
+                pi = pi + apply_const(A, arm.axis[i]) * q[:, j : j + 1]
         else:
             R[:, i] = A
         p[:, i] = pi
@@ -150,7 +150,7 @@ def joint_axes(arm: Arm, poses: LinkPoses) -> tuple[Array, Array]:
     z = np.empty((n_t, arm.n_joints, 3))
     o = np.empty((n_t, arm.n_joints, 3))
     for k, i in enumerate(arm.joint_link):
-        z[:, k] = _apply_const(poses.R[:, i], arm.axis[i])
+        z[:, k] = apply_const(poses.R[:, i], arm.axis[i])
         o[:, k] = poses.p[:, i]
     return z, o
 
@@ -192,5 +192,5 @@ def com_positions(arm: Arm, poses: LinkPoses) -> Array:
     n_t = poses.R.shape[0]
     out = np.empty((n_t, len(arm.body_link), 3))
     for b, i in enumerate(arm.body_link):
-        out[:, b] = poses.p[:, i] + _apply_const(poses.R[:, i], arm.body_com[b])
+        out[:, b] = poses.p[:, i] + apply_const(poses.R[:, i], arm.body_com[b])
     return out

@@ -386,6 +386,160 @@ def arm_with_pi(arm: Arm, pi: Array) -> Arm:
     )
 
 
+class _Blocks:
+    """The used samples of every segment in chunks of CHUNK rows: regressor Y (n, 6, P), measured
+    wrench (n, 6), rows. Y is kept when all of it fits in 256 MB (60 B doubles per sample), else
+    recomputed per chunk and pass: an hour of 1 kHz data would need ~1 GB per body."""
+
+    def __init__(self, arm: Arm, segments: list[Segment], g: Array | None, n_p: int) -> None:
+        self.arm, self.segments, self.g = arm, segments, g
+        self.idx = [np.flatnonzero(sg.use) for sg in segments]
+        self.n_used = int(sum(i.size for i in self.idx))
+        self.cache = self.n_used * 6 * n_p * 8 < 256e6
+        self.Ys: list[list[Array]] = [[] for _ in segments]
+        if self.n_used >= 10 and self.cache:
+            for k in range(len(segments)):
+                self.Ys[k] = [self._regressor(k, rows) for rows in self._chunks(k)]
+
+    def _chunks(self, k: int) -> list[np.ndarray]:
+        ii = self.idx[k]
+        return [ii[a : min(a + CHUNK, ii.size)] for a in range(0, ii.size, CHUNK)]
+
+    def _regressor(self, k: int, rows: np.ndarray) -> Array:
+        sg = self.segments[k]
+        return regressor(self.arm, sg.q[rows], sg.qd[rows], sg.qdd[rows], self.g)
+
+    def of(self, k: int) -> list[tuple[Array, Array, np.ndarray]]:
+        """Segment k's chunks: (Y, wrench, rows)."""
+        sg = self.segments[k]
+        return [
+            (self.Ys[k][c] if self.cache else self._regressor(k, rows), sg.wrench[rows], rows)
+            for c, rows in enumerate(self._chunks(k))
+        ]
+
+    def residuals(self, pi: Array, offset: Array) -> list[Array]:
+        """Per segment w - Y π - b_k (n_k, 6) on its used samples."""
+        res = []
+        for k in range(len(self.segments)):
+            parts = [wm - Y @ pi - offset[k] for Y, wm, _ in self.of(k)]
+            res.append(np.concatenate(parts) if parts else np.zeros((0, 6)))
+        return res
+
+
+def _normal_equations(
+    blocks: _Blocks, weights: list[Array], Lc: Array, pi0: Array, scale: Array
+) -> tuple[Array, Array]:
+    """H, rhs of the weighted least squares in scaled parameters θ = (δπ / scale, b), rows
+    whitened by the residual covariance: cov = Lc Lcᵀ, whitened A_t = Lc⁻¹ A_t."""
+    n_p, n_s = pi0.size, len(blocks.segments)
+    n_th = n_p + 6 * n_s
+    H = np.zeros((n_th, n_th))
+    rhs = np.zeros(n_th)
+    Li = np.linalg.inv(Lc)
+    for k in range(n_s):
+        ob = n_p + 6 * k
+        pos = 0
+        for Y, wm, _ in blocks.of(k):
+            sw = np.sqrt(weights[k][pos : pos + Y.shape[0]])
+            pos += Y.shape[0]
+            A = np.einsum("ij,tjp->tip", Li, Y * scale) * sw[:, None, None]
+            r = ((wm - Y @ pi0) @ Li.T) * sw[:, None]  # whitened residual at the prior
+            A2 = A.reshape(-1, n_p)
+            H[:n_p, :n_p] += A2.T @ A2
+            # The offset's whitened design is Li for every sample.
+            H[:n_p, ob : ob + 6] += np.einsum("tip,t->pi", A, sw) @ Li
+            H[ob : ob + 6, ob : ob + 6] += Li.T @ Li * float((sw**2).sum())
+            rhs[:n_p] += A2.T @ r.reshape(-1)
+            rhs[ob : ob + 6] += Li.T @ (r * sw[:, None]).sum(axis=0)
+    H[n_p:, :n_p] = H[:n_p, n_p:].T
+    return H, rhs
+
+
+@dataclass(frozen=True, eq=False)
+class _Step:
+    """One solve of the normal equations: information J on π with the offsets marginalised (its
+    eigenvalues lam and directions V, descending; ident: the identified ones), the offsets' part
+    (Hpb, Hbb_inv), and the new scaled move dz of π and offsets b (n_s, 6)."""
+
+    J: Array
+    lam: Array
+    V: Array
+    ident: np.ndarray
+    Hpb: Array
+    Hbb_inv: Array
+    rhs_b: Array
+    dz: Array
+    offset: Array
+
+    def offset_for(self, dz: Array) -> Array:
+        """The offsets that go with another move dz of π."""
+        return (self.Hbb_inv @ (self.rhs_b - self.Hpb.T @ dz)).reshape(self.offset.shape)
+
+
+def _solve(H: Array, rhs: Array, n_p: int) -> _Step:
+    # Information on π with the offsets marginalised (Schur complement).
+    Hbb = H[n_p:, n_p:]
+    Hpb = H[:n_p, n_p:]
+    Hbb_inv: Array = np.asarray(np.linalg.pinv(Hbb), dtype=float)  # none when all are rejected
+    J = H[:n_p, :n_p] - Hpb @ Hbb_inv @ Hpb.T
+    gp = rhs[:n_p] - Hpb @ Hbb_inv @ rhs[n_p:]
+    J = 0.5 * (J + J.T)
+    lam, V = np.linalg.eigh(J)
+    lam, V = lam[::-1], V[:, ::-1]
+    ident = lam >= IDENTIFIED_INFO
+    Vi = V[:, ident]
+    # The prior adds 1 to every direction's information; unidentified directions do not move.
+    dz = Vi @ ((Vi.T @ gp) / (lam[ident] + 1.0))
+    db = Hbb_inv @ (rhs[n_p:] - Hpb.T @ dz)
+    return _Step(J, lam, V, ident, Hpb, Hbb_inv, rhs[n_p:], dz, db.reshape(-1, 6))
+
+
+def _score_covariance(
+    blocks: _Blocks,
+    weights: list[Array],
+    Lc: Array,
+    pi: Array,
+    offset: Array,
+    scale: Array,
+    G: Array,
+    corr_samples: int,
+) -> Array:
+    """Ω (P, P): the covariance of the scaled scores (offsets profiled out by G), summed over
+    blocks of `corr_samples` consecutive samples: errors of the smoothed q̈ in the regressor are
+    correlated over the derivative window, and the plain inverse information would understate
+    the uncertainty many times."""
+    n_p = pi.size
+    Om = np.zeros((n_p, n_p))
+    Li = np.linalg.inv(Lc)
+    for k in range(len(blocks.segments)):
+        ob = 6 * k
+        pos = 0
+        carry = np.zeros(n_p)
+        filled = 0
+        for Y, wm, _ in blocks.of(k):
+            n_c = Y.shape[0]
+            wt = weights[k][pos : pos + n_c]
+            pos += n_c
+            A = np.einsum("ij,tjp->tip", Li, Y * scale)
+            r = (wm - Y @ pi - offset[k]) @ Li.T
+            sc = np.einsum("tip,ti->tp", A, r) * wt[:, None]
+            sc -= (r @ Li * wt[:, None]) @ G[:, ob : ob + 6].T
+            # Sum the scores per block, carrying a partial block across chunks.
+            start = 0
+            while start < n_c:
+                take = min(corr_samples - filled, n_c - start)
+                carry += sc[start : start + take].sum(axis=0)
+                filled += take
+                start += take
+                if filled == corr_samples:
+                    Om += np.outer(carry, carry)
+                    carry[:] = 0.0
+                    filled = 0
+        if filled:
+            Om += np.outer(carry, carry)
+    return Om
+
+
 def identify(
     arm: Arm,
     segments: list[Segment],
@@ -419,88 +573,24 @@ def identify(
     n_s = len(segments)
     scale = prior_scales(arm, prior_relative)
     g = None if gravity_root is None else np.asarray(gravity_root, float)
-
-    # The regressor (60 B doubles per sample) is kept when it fits in 256 MB, else recomputed per
-    # chunk and iteration: an hour of 1 kHz data would need ~1 GB per body.
-    idx = [np.flatnonzero(sg.use) for sg in segments]
-    n_used = int(sum(i.size for i in idx))
-    if n_used < 10:
+    blocks = _Blocks(arm, segments, g, n_p)
+    if blocks.n_used < 10:
         raise ValueError("identify needs at least 10 usable samples")
-    Ys: list[list[Array]] = [[] for _ in segments]
-    cache = n_used * 6 * n_p * 8 < 256e6
-    if cache:
-        for k, sg in enumerate(segments):
-            ii = idx[k]
-            Ys[k] = [
-                regressor(arm, sg.q[ii[a:b]], sg.qd[ii[a:b]], sg.qdd[ii[a:b]], g)
-                for a, b in [(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]
-            ]
 
-    def seg_blocks(k: int) -> list[tuple[Array, Array, np.ndarray]]:
-        sg, ii = segments[k], idx[k]
-        out = []
-        for c, (a, b) in enumerate(
-            [(a, min(a + CHUNK, ii.size)) for a in range(0, ii.size, CHUNK)]
-        ):
-            rows = ii[a:b]
-            Y = Ys[k][c] if cache else regressor(arm, sg.q[rows], sg.qd[rows], sg.qdd[rows], g)
-            out.append((Y, sg.wrench[rows], rows))
-        return out
-
-    weights = [np.ones(i.size) for i in idx]
+    weights = [np.ones(i.size) for i in blocks.idx]
     Lc: Array = np.eye(6)
     pi = pi0.copy()
     offset = np.zeros((n_s, 6))
     cov: Array = np.eye(6)
-    n_th = n_p + 6 * n_s
-    H = np.zeros((n_th, n_th))
     it = 0
     huber = True
     for it in range(1, max_iterations + 1):
-        # Normal equations in scaled parameters θ = (δπ / scale, b), rows whitened by the
-        # residual covariance: cov = Lc Lcᵀ, whitened A_t = Lc⁻¹ A_t.
-        H = np.zeros((n_th, n_th))
-        rhs = np.zeros(n_th)
-        Li = np.linalg.inv(Lc)
-        for k in range(n_s):
-            ob = n_p + 6 * k
-            pos = 0
-            for Y, wm, _ in seg_blocks(k):
-                sw = np.sqrt(weights[k][pos : pos + Y.shape[0]])
-                pos += Y.shape[0]
-                A = np.einsum("ij,tjp->tip", Li, Y * scale) * sw[:, None, None]
-                r = ((wm - Y @ pi0) @ Li.T) * sw[:, None]  # whitened residual at the prior
-                A2 = A.reshape(-1, n_p)
-                H[:n_p, :n_p] += A2.T @ A2
-                # The offset's whitened design is Li for every sample.
-                H[:n_p, ob : ob + 6] += np.einsum("tip,t->pi", A, sw) @ Li
-                H[ob : ob + 6, ob : ob + 6] += Li.T @ Li * float((sw**2).sum())
-                rhs[:n_p] += A2.T @ r.reshape(-1)
-                rhs[ob : ob + 6] += Li.T @ (r * sw[:, None]).sum(axis=0)
-        H[n_p:, :n_p] = H[:n_p, n_p:].T
-        # Information on π with the offsets marginalised (Schur complement).
-        Hbb = H[n_p:, n_p:]
-        Hpb = H[:n_p, n_p:]
-        Hbb_inv = np.linalg.pinv(Hbb)  # a log whose every sample is rejected has no offset
-        J = H[:n_p, :n_p] - Hpb @ Hbb_inv @ Hpb.T
-        gp = rhs[:n_p] - Hpb @ Hbb_inv @ rhs[n_p:]
-        J = 0.5 * (J + J.T)
-        lam, V = np.linalg.eigh(J)
-        lam, V = lam[::-1], V[:, ::-1]
-        ident = lam >= IDENTIFIED_INFO
-        Vi = V[:, ident]
-        # The prior adds 1 to every direction's information; unidentified directions do not move.
-        dz = Vi @ ((Vi.T @ gp) / (lam[ident] + 1.0))
-        db = Hbb_inv @ (rhs[n_p:] - Hpb.T @ dz)
-        pi_new = pi0 + scale * dz
-        offset_new = db.reshape(n_s, 6)
+        step = _solve(*_normal_equations(blocks, weights, Lc, pi0, scale), n_p)
+        pi_new = pi0 + scale * step.dz
         change = float(np.max(np.abs(pi_new - pi) / scale)) if it > 1 else np.inf
-        pi, offset = pi_new, offset_new
+        pi, offset = pi_new, step.offset
         # Residuals, their robust covariance, new weights.
-        res = []
-        for k in range(n_s):
-            parts = [wm - Y @ pi - offset[k] for Y, wm, _ in seg_blocks(k)]
-            res.append(np.concatenate(parts) if parts else np.zeros((0, 6)))
+        res = blocks.residuals(pi, offset)
         allr = np.concatenate(res)
         if not robust:
             cov = np.atleast_2d(np.cov(allr, rowvar=False))
@@ -521,39 +611,12 @@ def identify(
         if not huber and change < tol:
             break
 
-    # Covariance of π (scaled): identified directions from the data, the rest the prior's.
-    # The data part is a sandwich over blocks of `corr_samples`: errors of the smoothed q̈ in the
-    # regressor are correlated over the derivative window, and the plain inverse information
-    # would understate the uncertainty many times.
-    Om = np.zeros((n_p, n_p))
-    Li = np.linalg.inv(Lc)
-    G = Hpb @ Hbb_inv  # profiles the offsets out of each score
-    for k in range(n_s):
-        ob = 6 * k
-        pos = 0
-        carry = np.zeros(n_p)
-        filled = 0
-        for Y, wm, _ in seg_blocks(k):
-            n_c = Y.shape[0]
-            wt = weights[k][pos : pos + n_c]
-            pos += n_c
-            A = np.einsum("ij,tjp->tip", Li, Y * scale)
-            r = (wm - Y @ pi - offset[k]) @ Li.T
-            sc = np.einsum("tip,ti->tp", A, r) * wt[:, None]
-            sc -= (r @ Li * wt[:, None]) @ G[:, ob : ob + 6].T
-            # Sum the scores per block, carrying a partial block across chunks.
-            start = 0
-            while start < n_c:
-                take = min(corr_samples - filled, n_c - start)
-                carry += sc[start : start + take].sum(axis=0)
-                filled += take
-                start += take
-                if filled == corr_samples:
-                    Om += np.outer(carry, carry)
-                    carry[:] = 0.0
-                    filled = 0
-        if filled:
-            Om += np.outer(carry, carry)
+    # Covariance of π (scaled): identified directions from the data (a sandwich), the rest the
+    # prior's.
+    lam, V, ident = step.lam, step.V, step.ident
+    Om = _score_covariance(
+        blocks, weights, Lc, pi, offset, scale, step.Hpb @ step.Hbb_inv, corr_samples
+    )
     Vi = V[:, ident]
     Pi = Vi / (lam[ident] + 1.0)
     cov_z = Pi @ (Vi.T @ Om @ Vi) @ Pi.T + V[:, ~ident] @ V[:, ~ident].T
@@ -564,7 +627,7 @@ def identify(
     if structure:
         B = structural_basis(arm, scale, g)
         if B.shape[1]:
-            ev = np.linalg.eigvalsh(B.T @ J @ B)
+            ev = np.linalg.eigvalsh(B.T @ step.J @ B)
             cond = float(np.sqrt(ev.max() / ev.min())) if ev.min() > 0 else float("inf")
     consistent = physical_consistency(pi)
     if not consistent.all():
@@ -575,16 +638,12 @@ def identify(
             pi = fixed
             consistent = physical_consistency(pi)
             # Constant parts of the move (weights on the sensor, on vertical axes) are the offset's.
-            db = Hbb_inv @ (rhs[n_p:] - Hpb.T @ ((pi - pi0) / scale))
-            offset = db.reshape(n_s, 6)
-            res = []
-            for k in range(n_s):
-                parts = [wm - Y @ pi - offset[k] for Y, wm, _ in seg_blocks(k)]
-                res.append(np.concatenate(parts) if parts else np.zeros((0, 6)))
+            offset = step.offset_for((pi - pi0) / scale)
+            res = blocks.residuals(pi, offset)
     full_w = []
     for k, sg in enumerate(segments):
         wf = np.zeros(sg.q.shape[0])
-        wf[idx[k]] = weights[k]
+        wf[blocks.idx[k]] = weights[k]
         full_w.append(wf)
     wall = np.concatenate(weights)
     allr = np.concatenate(res)
@@ -606,7 +665,7 @@ def identify(
         residual_rms=rms,
         consistent=consistent,
         iterations=it,
-        n_samples=n_used,
+        n_samples=blocks.n_used,
         held_joints=held,
     )
 

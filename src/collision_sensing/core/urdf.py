@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Container
 from typing import cast
 
 import defusedxml.ElementTree as SafeET
@@ -241,6 +242,16 @@ def _parse_collision(el: ET.Element, link: str, k: int, where: str) -> list[Prim
     return []
 
 
+def _unique_name(el: ET.Element, taken: Container[str], origin: str) -> str:
+    """The name of a <link> or <joint>; ModelError when it has none or it is taken already."""
+    name = el.get("name")
+    if not name:
+        raise ModelError(f"{origin}: a <{el.tag}> has no name.")
+    if name in taken:
+        raise ModelError(f"{origin}: <{el.tag} '{name}'> is defined twice.")
+    return name
+
+
 def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     if root.tag != "robot":
         raise ModelError(f"{origin}: the root element is <{root.tag}>, not <robot>.")
@@ -248,11 +259,7 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     notes: list[str] = []
     links: dict[str, Link] = {}
     for el in root.findall("link"):
-        lname = el.get("name")
-        if not lname:
-            raise ModelError(f"{origin}: a <link> has no name.")
-        if lname in links:
-            raise ModelError(f"{origin}: <link '{lname}'> is defined twice.")
+        lname = _unique_name(el, links, origin)
         where = f"{origin}: <link '{lname}'>"
         inertial_el = el.find("inertial")
         inertial = None if inertial_el is None else _parse_inertial(inertial_el, where)
@@ -267,11 +274,7 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     seen: set[str] = set()
     child_of: dict[str, str] = {}
     for el in root.findall("joint"):
-        jname = el.get("name")
-        if not jname:
-            raise ModelError(f"{origin}: a <joint> has no name.")
-        if jname in seen:
-            raise ModelError(f"{origin}: <joint '{jname}'> is defined twice.")
+        jname = _unique_name(el, seen, origin)
         seen.add(jname)
         where = f"{origin}: <joint '{jname}'>"
         jtype = el.get("type")

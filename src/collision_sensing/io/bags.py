@@ -37,7 +37,8 @@ def _text(raw: bytes) -> str:
     return raw.decode("utf-8", "replace")
 
 
-def _connect(db: Path) -> sqlite3.Connection:
+def connect_sqlite(db: Path) -> sqlite3.Connection:
+    """A read-only connection to a rosbag2 sqlite3 file; LogReadError when it is not one."""
     try:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         con.text_factory = _text
@@ -49,7 +50,7 @@ def _connect(db: Path) -> sqlite3.Connection:
 
 def sqlite_channels(db: Path) -> list[ChannelInfo]:
     """Topics of a rosbag2 sqlite3 file, with counts and time spans (received times)."""
-    con = _connect(db)
+    con = connect_sqlite(db)
     try:
         topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         stats = {
@@ -80,7 +81,7 @@ def sqlite_decode(
 ) -> list[str]:
     """Feed every message of the decoders' topics to them; returns notes on damage."""
     notes: list[str] = []
-    con = _connect(db)
+    con = connect_sqlite(db)
     decompress = None
     if compression == "zstd":
         import zstandard

@@ -240,7 +240,7 @@ def _fixed_rows(
     return None
 
 
-def _scatter_rows(buf: np.ndarray, starts: np.ndarray, rows: np.ndarray) -> None:
+def scatter_rows(buf: np.ndarray, starts: np.ndarray, rows: np.ndarray) -> None:
     """buf[starts[i] : starts[i] + width] = rows[i]; a strided view when evenly spaced."""
     n, width = rows.shape
     if n == 0:
@@ -583,9 +583,9 @@ class McapWriter:
                 rec = np.empty((len(sel), hsize + fixed.shape[1]), np.uint8)
                 rec[:, :hsize] = hbytes
                 rec[:, hsize:] = fixed
-                _scatter_rows(buf, off[sel], rec)
+                scatter_rows(buf, off[sel], rec)
                 continue
-            _scatter_rows(buf, off[sel], hbytes)
+            scatter_rows(buf, off[sel], hbytes)
             start = off[sel] + hsize
             if isinstance(g.payload, tuple):
                 src_buf, src_starts, src_lens = g.payload

@@ -13,7 +13,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from .mcap_raw import _scatter_rows
+from .mcap_raw import scatter_rows
 
 MAGIC = b"#ROSBAG V2.0\n"
 BAG_HEADER_SIZE = 4096
@@ -160,9 +160,9 @@ def write_bag(
                 rec = np.empty((len(mask), hb.shape[1] + payload.shape[1]), np.uint8)
                 rec[:, : hb.shape[1]] = hb
                 rec[:, hb.shape[1] :] = payload[r]
-                _scatter_rows(buf, off[mask], rec)
+                scatter_rows(buf, off[mask], rec)
             else:
-                _scatter_rows(buf, off[mask], hb)
+                scatter_rows(buf, off[mask], hb)
                 for s, k in zip((off[mask] + hb.shape[1]).tolist(), r.tolist(), strict=True):
                     buf[s : s + len(payload[k])] = np.frombuffer(payload[k], np.uint8)
             idx = np.empty((len(mask), 3), "<u4")

@@ -523,9 +523,9 @@ def _copy_sqlite(db: Path, w: McapWriter, compression: str, notes: list[str]) ->
     import sqlite3
 
     store = rosmsg.typestore("cdr")
-    from .bags import _connect
+    from .bags import connect_sqlite
 
-    con = _connect(db)
+    con = connect_sqlite(db)
     try:
         cols = {r[1] for r in con.execute("PRAGMA table_info(topics)")}
         qos_col = "offered_qos_profiles" if "offered_qos_profiles" in cols else "''"
