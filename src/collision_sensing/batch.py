@@ -273,7 +273,7 @@ def process_log(
             fmt = detect(path)[0]
             _rec, res = analyse(path, opts, lambda phase: _say(name, phase))
             _say(name, "write")
-            written += write_outputs(path, res, out=outs.mcap)
+            written += write_outputs(path, res, out=outs.mcap, opts=opts)
             if plots:
                 from .plots import write_plots
 

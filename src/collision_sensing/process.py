@@ -10,6 +10,7 @@ from pathlib import Path
 from .config import load_arm, settings_from_toml
 from .core.pipeline import Progress, Result, run
 from .core.settings import Settings
+from .core.tftree import annotation_tf
 from .core.types import Recording
 from .errors import OutputError
 from .io.open import open_log
@@ -110,8 +111,10 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
         if any(t.resolve() == u.resolve() for u in targets[:k]):
             raise OutputError(f"{t} is given for two outputs; choose a path for each.")
     written: list[Path] = []
+    tf_rate = settings_for(opts).tf_rate_hz if opts is not None else Settings().tf_rate_hz
     try:
-        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv)
+        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv,
+                   tf_rate)
     except BaseException:
         for p in written:
             p.unlink(missing_ok=True)
@@ -120,11 +123,13 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
 
 
 def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], out: Path | None,
-               events_csv: Path | None, samples_csv: Path | None) -> None:
+               events_csv: Path | None, samples_csv: Path | None,
+               tf_rate_hz: float = 100.0) -> None:
     if out is not None:
+        tf, geometry = annotation_tf(res.arm, res.aligned, res.events, tf_rate_hz)
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events))
+                                       events=res.events, tf=tf, marker_geometry=geometry))
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:

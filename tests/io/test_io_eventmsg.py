@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from collision_sensing.core.types import Event
-from collision_sensing.io import eventmsg, msgdefs, rosmsg
+from collision_sensing.io import eventmsg, markers, msgdefs, rosmsg
+from collision_sensing.io.tfmsg import TF_MESSAGE
 from collision_sensing.io.writer import (
     EVENT_TYPE,
     MARKER_ARRAY,
@@ -26,7 +27,7 @@ from collision_sensing.io.writer import (
     marker_message,
 )
 
-TYPES = (rosmsg.WRENCH, EVENT_TYPE, MARKER_ARRAY)
+TYPES = (rosmsg.WRENCH, EVENT_TYPE, MARKER_ARRAY, TF_MESSAGE)
 
 
 def _random_events(n: int, seed: int) -> list[Event]:
@@ -51,7 +52,7 @@ def _random_events(n: int, seed: int) -> list[Event]:
         cands = tuple(names[j] for j in rng.integers(0, len(names), int(rng.integers(0, 4))))
         out.append(
             Event(
-                event=int(rng.integers(0, 2**30 - 1)),  # marker ids 2·event + 1 are int32
+                event=int(rng.integers(0, 2**30 - 1)),  # marker ids are int32
                 log=names[i % len(names)],
                 t_onset_ns=t0,
                 t_end_ns=t0 + dur,
@@ -79,8 +80,12 @@ def test_hand_written_bytes_equal_rosbags(encoding: str) -> None:
         for frame in ("ft_sensor", "s"):
             ref = _serialize(store, event_message(store, ev, frame), EVENT_TYPE, encoding)
             assert eventmsg.event_bytes(ev, frame, encoding) == ref
-            ref = _serialize(store, marker_message(store, ev, frame), MARKER_ARRAY, encoding)
-            assert eventmsg.marker_bytes(ev, frame, encoding) == ref
+            for delete in (False, True):
+                specs = markers.marker_specs(
+                    ev, frame, np.array(ev.point), np.array(ev.force), delete=delete
+                )
+                ref = _serialize(store, marker_message(store, specs), MARKER_ARRAY, encoding)
+                assert markers.marker_array_bytes(specs, encoding) == ref
 
 
 @pytest.mark.parametrize("encoding", ["cdr", "ros1"])
@@ -95,15 +100,28 @@ def test_bytes_decode_to_the_event(encoding: str) -> None:
         np.testing.assert_array_equal([msg.force.x, msg.force.y, msg.force.z], ev.force)
         assert tuple(msg.candidates) == ev.candidates
         assert msg.link == ev.link and msg.log == ev.log
-        ma = de(eventmsg.marker_bytes(ev, "ft_sensor", encoding), MARKER_ARRAY)
-        sphere, arrow = ma.markers
-        assert (sphere.id, arrow.id) == (2 * ev.event, 2 * ev.event + 1)
-        assert (sphere.type, arrow.type) == (2, 0)
-        assert sphere.color.g == pytest.approx(0.55 if ev.ambiguous else 0.1, rel=1e-7)
+        (t_add, add), (t_rm, rm) = markers.event_markers(
+            ev, "link_x", np.array(ev.link_point), np.array(ev.force), encoding
+        )
+        sphere, arrow, text = de(add, MARKER_ARRAY).markers
+        assert {m.id for m in (sphere, arrow, text)} == {ev.event}
+        assert [m.ns for m in (sphere, arrow, text)] == [
+            "collision/contact", "collision/force", "collision/label"
+        ]  # fmt: skip
+        assert (sphere.type, arrow.type, text.type) == (2, 0, 9)
+        assert all(m.frame_locked and m.header.frame_id == "link_x" for m in (sphere, arrow, text))
+        assert all(m.action == 0 for m in (sphere, arrow, text))
+        assert t_add == ev.t_onset_ns
         life = arrow.lifetime.sec * 10**9 + arrow.lifetime.nanosec
-        assert life == max(ev.t_end_ns - ev.t_peak_ns, 0) + 10**9
+        assert life == max(ev.t_end_ns - ev.t_onset_ns, 0) + markers.HOLD_NS == t_rm - t_add
+        assert sphere.color.r == pytest.approx(markers.color(ev.event)[0], rel=1e-7)
         head = arrow.points[1]
-        np.testing.assert_array_equal([head.x, head.y, head.z], ev.point)
+        np.testing.assert_array_equal([head.x, head.y, head.z], ev.link_point)
+        assert ev.link in text.text and f"{ev.force_norm:.1f} N" in text.text
+        gone = de(rm, MARKER_ARRAY).markers
+        assert [(m.ns, m.id, m.action) for m in gone] == [
+            (m.ns, m.id, 2) for m in (sphere, arrow, text)
+        ]
 
 
 def test_cdr_bytes_decode_with_mcap_ros2_support() -> None:
@@ -113,7 +131,12 @@ def test_cdr_bytes_decode_with_mcap_ros2_support() -> None:
 
     for typename, make in (
         (EVENT_TYPE, eventmsg.event_bytes),
-        (MARKER_ARRAY, eventmsg.marker_bytes),
+        (
+            MARKER_ARRAY,
+            lambda ev, fr, enc: markers.marker_array_bytes(
+                markers.marker_specs(ev, fr, np.array(ev.point), np.array(ev.force)), enc
+            ),
+        ),
     ):
         text, _md5 = msgdefs.msgdef(typename, "cdr")
         schema = Schema(id=1, name=typename, encoding="ros2msg", data=text.encode())
@@ -126,12 +149,12 @@ def test_cdr_bytes_decode_with_mcap_ros2_support() -> None:
                 assert msg.point_std_mm == ev.point_std_mm
                 assert msg.t_end.sec * 10**9 + msg.t_end.nanosec == ev.t_end_ns
             else:
-                sphere, arrow = msg.markers
+                sphere, arrow, text = msg.markers
                 p = sphere.pose.position
                 np.testing.assert_array_equal([p.x, p.y, p.z], ev.point)
                 assert sphere.pose.orientation.w == 1.0
                 assert len(arrow.points) == 2 and len(sphere.points) == 0
-                assert arrow.ns == "collision"
+                assert arrow.ns == "collision/force" and text.text == markers.label(ev)
 
 
 def _generated() -> dict[tuple[str, str], tuple[str, str]]:

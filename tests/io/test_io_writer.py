@@ -131,11 +131,13 @@ def _check_new_channels(
         assert tuple(msg.candidates) == ev.candidates
         assert msg.point_std_mm == ev.point_std_mm
     marks = [de(m[3], "visualization_msgs/msg/MarkerArray") for m in msgs[TOPIC_MARKERS]]
-    for ma, ev in zip(marks, events, strict=True):
-        sphere, arrow = ma.markers
-        assert sphere.type == 2
-        assert arrow.type == 0
-        assert sphere.header.frame_id == "ft_sensor"
+    adds = [ma for ma in marks if ma.markers[0].action == 0]
+    assert len(adds) == len(events) and len(marks) == 2 * len(events)  # an ADD and a DELETE
+    for ma, ev in zip(adds, events, strict=True):
+        sphere, arrow, text = ma.markers
+        assert (sphere.type, arrow.type, text.type) == (2, 0, 9)
+        assert sphere.header.frame_id == "ft_sensor"  # no tree given: the sensor frame
+        assert sphere.header.stamp.sec * 10**9 + sphere.header.stamp.nanosec == ev.t_onset_ns
         p = sphere.pose.position
         assert (p.x, p.y, p.z) == ev.point
         head = arrow.points[1]
@@ -144,6 +146,7 @@ def _check_new_channels(
         d = np.array([head.x - tail.x, head.y - tail.y, head.z - tail.z])
         f = np.array(ev.force)
         np.testing.assert_allclose(d / np.linalg.norm(d), f / np.linalg.norm(f), atol=1e-12)
+        assert ev.link in text.text
 
 
 def _annotate(
@@ -223,7 +226,7 @@ def test_annotated_mcap_copies_every_record(tmp_path: Path) -> None:
         ]
         assert atts == [("calib.yaml", "text/yaml", b"a: 1\n", 2, 1)]
         assert [(m.name, m.metadata) for m in b.iter_metadata()] == [("robot", {"serial": "A-17"})]
-        assert sb.statistics.message_count == sa.statistics.message_count + len(t) + 2 * len(events)
+        assert sb.statistics.message_count == sa.statistics.message_count + len(t) + 3 * len(events)
     # rosbags cannot open an MCAP with a jsonschema channel at all (KeyError on the encoding), so
     # its read-back uses the annotated copy of the plain ROS 2 input.
     out_plain = write_annotated(
@@ -271,9 +274,9 @@ def test_annotated_from_our_chunked_log(tmp_path: Path) -> None:
         for conn, _t, raw in r.messages(conns):
             got[conn.topic].append(r.deserialize(raw, conn.msgtype))
     assert [m.link for m in got[TOPIC_EVENTS]] == [e.link for e in events]
-    assert [m.markers[0].pose.position.z for m in got[TOPIC_MARKERS]] == [
-        e.point[2] for e in events
-    ]
+    assert [
+        m.markers[0].pose.position.z for m in got[TOPIC_MARKERS] if m.markers[0].action == 0
+    ] == [e.point[2] for e in events]
     np.testing.assert_array_equal([m.wrench.torque.y for m in got[TOPIC_WRENCH]], ext[:, 4])
 
 
@@ -450,7 +453,6 @@ def test_samples_csv_round_trip(tmp_path: Path) -> None:
     assert list(back["link"][98:102]) == ["", "", "link_4", "link_4"]
 
 
-
 def test_samples_csv_in_pieces_equals_one_piece(tmp_path: Path, monkeypatch) -> None:
     """Rows are formatted a piece at a time; the slow path (NaN values, negative stamps) lands on
     the right rows across piece boundaries."""
@@ -466,14 +468,22 @@ def test_samples_csv_in_pieces_equals_one_piece(tmp_path: Path, monkeypatch) -> 
     pt = np.where(contact[:, None], rng.normal(size=(n, 3)), np.nan)
     pt[20, 1] = np.nan  # in contact, one coordinate missing
     fo = np.where(contact[:, None], rng.normal(size=(n, 3)), np.nan)
-    kw = {"t_ns": t, "wrench": wr, "ext_wrench": ex, "contact": contact,
-              "link": np.where(contact, "link_2", ""), "point": pt, "force": fo}
+    kw = {
+        "t_ns": t,
+        "wrench": wr,
+        "ext_wrench": ex,
+        "contact": contact,
+        "link": np.where(contact, "link_2", ""),
+        "point": pt,
+        "force": fo,
+    }
     whole = write_samples_csv(tmp_path / "whole.csv", **kw).read_bytes()
     monkeypatch.setattr(tables, "SAMPLE_ROWS_PER_PIECE", 7)
     assert write_samples_csv(tmp_path / "pieces.csv", **kw).read_bytes() == whole
     lines = whole.decode().splitlines()
     assert len(lines) == n + 1 and lines[14 + 1].split(",")[3] == ""  # NaN as an empty field
     assert lines[1].startswith("-0.005")
+
 
 def test_annotated_copy_of_every_conformance_file(third_party: Path, tmp_path: Path) -> None:
     """Every MCAP variant (chunked or not, with or without indexes, summary, repeated records):

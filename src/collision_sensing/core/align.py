@@ -43,6 +43,8 @@ class Aligned:
     valid: np.ndarray
     current: Array | None
     notes: tuple[str, ...]
+    #: the joint data's own (median) rate, Hz (NaN when not known)
+    joint_rate_hz: float = float("nan")
 
 
 def clean_stamps(
@@ -348,4 +350,4 @@ def align(
             cur = _interp_linear(tc, cv, t)
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
-    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes))
+    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes), 1.0 / h)

@@ -43,6 +43,8 @@ class Settings:
     contact_lowpass_hz: float = 50.0
     central_fraction: float = 0.8
     min_force_n: float = 2.0
+    # annotated MCAP: /tf at the joint rate, at most this often, Hz
+    tf_rate_hz: float = 100.0
 
     def with_values(self, values: dict[str, Any], *, origin: str = "settings") -> Settings:
         """A copy with `values` applied; ConfigError naming an unknown key or a bad value."""

@@ -159,6 +159,38 @@ MSGDEFS: dict[tuple[str, str], tuple[str, str]] = {
         "uint8[] data\n",
         "a5f21be3bc47b9dc10a485a0f8f72200",
     ),
+    ("tf2_msgs/msg/TFMessage", "cdr"): (
+        "geometry_msgs/TransformStamped[] transforms\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/TransformStamped\n"
+        "std_msgs/Header header\n"
+        "string child_frame_id\n"
+        "geometry_msgs/Transform transform\n"
+        "================================================================================\n"
+        "MSG: std_msgs/Header\n"
+        "builtin_interfaces/Time stamp\n"
+        "string frame_id\n"
+        "================================================================================\n"
+        "MSG: builtin_interfaces/Time\n"
+        "int32 sec\n"
+        "uint32 nanosec\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Transform\n"
+        "geometry_msgs/Vector3 translation\n"
+        "geometry_msgs/Quaternion rotation\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Vector3\n"
+        "float64 x\n"
+        "float64 y\n"
+        "float64 z\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Quaternion\n"
+        "float64 x\n"
+        "float64 y\n"
+        "float64 z\n"
+        "float64 w\n",
+        "70ffc0bc3c839d1cfd586f7c7916d88b",
+    ),
     ("geometry_msgs/msg/WrenchStamped", "ros1"): (
         "std_msgs/Header header\n"
         "geometry_msgs/Wrench wrench\n"
@@ -280,6 +312,35 @@ MSGDEFS: dict[tuple[str, str], tuple[str, str]] = {
         "float32 b\n"
         "float32 a\n",
         "d155b9ce5188fbaf89745847fd5882d7",
+    ),
+    ("tf2_msgs/msg/TFMessage", "ros1"): (
+        "geometry_msgs/TransformStamped[] transforms\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/TransformStamped\n"
+        "std_msgs/Header header\n"
+        "string child_frame_id\n"
+        "geometry_msgs/Transform transform\n"
+        "================================================================================\n"
+        "MSG: std_msgs/Header\n"
+        "uint32 seq\n"
+        "time stamp\n"
+        "string frame_id\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Transform\n"
+        "geometry_msgs/Vector3 translation\n"
+        "geometry_msgs/Quaternion rotation\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Vector3\n"
+        "float64 x\n"
+        "float64 y\n"
+        "float64 z\n"
+        "================================================================================\n"
+        "MSG: geometry_msgs/Quaternion\n"
+        "float64 x\n"
+        "float64 y\n"
+        "float64 z\n"
+        "float64 w\n",
+        "94810edda583a504dfda3829e70d7eec",
     ),
 }
 

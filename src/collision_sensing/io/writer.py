@@ -25,17 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from ..core.tftree import RobotTf
 from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
-from . import mcap_bulk, rosmsg
+from . import mcap_bulk, rosmsg, tfmsg
 from . import mcap_raw as raw
-from .eventmsg import (
-    ARROW_SCALE_M,
-    SPHERE_DIAMETER_M,
-    arrow_geometry,
-    event_bytes,
-    marker_bytes,
-)
+from .eventmsg import event_bytes
+from .markers import event_markers
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
 from .tables import publish
@@ -94,6 +90,10 @@ def _store(encoding: str) -> Any:
 
     store = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
     store.register(get_types_from_msg(COLLISION_EVENT_MSG, EVENT_TYPE))
+    if tfmsg.TF_MESSAGE not in store.types:  # rosbags' Noetic store lacks tf2_msgs
+        store.register(
+            get_types_from_msg("geometry_msgs/TransformStamped[] transforms", tfmsg.TF_MESSAGE)
+        )
     return store
 
 
@@ -176,47 +176,16 @@ def _event_values(ev: Event, frame: str) -> dict[str, Any]:
     }
 
 
-def _marker_values(ev: Event, frame: str) -> dict[str, Any]:
-    fr = ev.frame or frame
-    p, tail, life = arrow_geometry(ev)
-    header = {"stamp": _time(ev.t_peak_ns), "frame_id": fr}
-    color = {"r": 1.0, "g": 0.55 if ev.ambiguous else 0.1, "b": 0.1, "a": 0.9}
-    common = {
-        "header": header,
-        "ns": "collision",
-        "action": 0,
-        "lifetime": _time(life),
-        "color": color,
-        "pose": {"orientation": {"w": 1.0}},
-    }
-    sphere = {
-        **common,
-        "id": 2 * int(ev.event),
-        "type": 2,
-        "pose": {"position": _xyz(p), "orientation": {"w": 1.0}},
-        "scale": _xyz((SPHERE_DIAMETER_M,) * 3),
-    }
-    arrow = {
-        **common,
-        "id": 2 * int(ev.event) + 1,
-        "type": 0,
-        "points": [_xyz(tail), _xyz(p)],
-        "scale": _xyz(ARROW_SCALE_M),
-    }
-    return {"markers": [sphere, arrow]}
-
-
 def event_message(store: Any, ev: Event, frame: str) -> Any:
     """The CollisionEvent message of one Event, built with rosbags (the reference for
     `eventmsg.event_bytes`, which the writer uses)."""
     return build(store, EVENT_TYPE, _event_values(ev, frame))
 
 
-def marker_message(store: Any, ev: Event, frame: str) -> Any:
-    """MarkerArray of one Event: a sphere at the contact point and an arrow for the force,
-    ending at the point (the force acts on the robot there), in the sensor frame. Built with
-    rosbags: the reference for `eventmsg.marker_bytes`, which the writer uses."""
-    return build(store, MARKER_ARRAY, _marker_values(ev, frame))
+def marker_message(store: Any, specs: Sequence[dict[str, Any]]) -> Any:
+    """A MarkerArray of `markers.marker_specs` built with rosbags: the reference for
+    `markers.marker_array_bytes`, which the writer uses."""
+    return build(store, MARKER_ARRAY, {"markers": list(specs)})
 
 
 def _schema_name(typename: str, encoding: str) -> str:
@@ -226,34 +195,69 @@ def _schema_name(typename: str, encoding: str) -> str:
 @dataclass
 class _NewMessages:
     """The new channels' payloads, serialised before their channel ids are known (so that this
-    can run while the input is copied): wrench records (channel id 0 until `_add_new_channels`
-    sets it) and the per-event bytes."""
+    can run while the input is copied): wrench and /tf records (channel id 0 until
+    `_add_new_channels` sets it) and the per-event bytes."""
 
     t_ns: np.ndarray
     records: np.ndarray
     wrench: np.ndarray
     t_ev: np.ndarray
     events: list[bytes]
+    t_mk: np.ndarray
     markers: list[bytes]
+    tf: RobotTf | None = None
+    tf_records: np.ndarray | None = None
+    tf_body: np.ndarray | None = None
+
+
+def _records(t: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Message records with room for fixed-size payloads, and the payload view to serialise
+    into (straight into whole records: no separate payload block to copy)."""
+    recs = raw.message_records(0, t, size)
+    return recs, recs[:, raw.MESSAGE_HEADER.itemsize :]
+
+
+def _event_markers(
+    events: Sequence[Event], frame: str, encoding: str, geometry: Sequence[Any] | None
+) -> tuple[np.ndarray, list[bytes]]:
+    """Each event's MarkerArray ADD (at onset) and DELETE (after the hold), time-sorted.
+    geometry: per event (frame, point (3,), force (3,)) in that frame (the contact link's);
+    None: the event's own sensor-frame point and force."""
+    items = []
+    for k, ev in enumerate(events):
+        fr, p, f = geometry[k] if geometry is not None else (ev.frame or frame, ev.point, ev.force)
+        items += event_markers(ev, fr, np.asarray(p, float), np.asarray(f, float), encoding)
+    items.sort(key=lambda x: x[0])
+    return np.array([x[0] for x in items], np.int64), [x[1] for x in items]
 
 
 def _prepare(
-    encoding: str, t: np.ndarray, wr: np.ndarray, frame: str, events: Sequence[Event]
+    encoding: str,
+    t: np.ndarray,
+    wr: np.ndarray,
+    frame: str,
+    events: Sequence[Event],
+    tf: RobotTf | None = None,
+    geometry: Sequence[Any] | None = None,
 ) -> _NewMessages:
-    # Serialised straight into whole Message records: no separate payload block to copy.
-    size = rosmsg.wrench_layout(frame, encoding).size
-    recs = raw.message_records(0, t, size)
-    body = rosmsg.serialize_wrench(
-        t, wr, frame, encoding, out=recs[:, raw.MESSAGE_HEADER.itemsize :]
-    )
-    return _NewMessages(
+    recs, body = _records(t, rosmsg.wrench_layout(frame, encoding).size)
+    rosmsg.serialize_wrench(t, wr, frame, encoding, out=body)
+    t_mk, mk = _event_markers(events, frame, encoding, geometry)
+    new = _NewMessages(
         t,
         recs,
         body,
         np.array([int(ev.t_peak_ns) for ev in events], np.int64),
         [event_bytes(ev, frame, encoding) for ev in events],
-        [marker_bytes(ev, frame, encoding) for ev in events],
+        t_mk,
+        mk,
+        tf,
     )
+    if tf is not None and tf.child and tf.t_ns.size:
+        edges = tfmsg.tf_edges(tf)
+        new.tf_records, new.tf_body = _records(tf.t_ns, tfmsg.tf_layout(edges, encoding).size)
+        tfmsg.serialize_tf(tf.t_ns, edges, tf.translation, tf.rotation, encoding, out=new.tf_body)
+    return new
 
 
 def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
@@ -265,20 +269,49 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
         (TOPIC_EVENTS, EVENT_TYPE),
         (TOPIC_MARKERS, MARKER_ARRAY),
     ]
-    ids = {}
+    tf = new.tf
+    if tf is not None and tf.static:
+        specs.append((tfmsg.TOPIC_TF_STATIC, tfmsg.TF_MESSAGE))
+    if new.tf_records is not None:
+        specs.append((tfmsg.TOPIC_TF, tfmsg.TF_MESSAGE))
+    ids: dict[str, int] = {}
+    sids: dict[str, int] = {}
     for k, (topic, typename) in enumerate(specs):
         text, md5 = msgdef(typename, encoding)
-        sid = w.add_schema(_schema_name(typename, encoding), schema_enc, text.encode(), sid0 + k)
+        if typename not in sids:
+            sids[typename] = w.add_schema(
+                _schema_name(typename, encoding), schema_enc, text.encode(), sid0 + len(sids)
+            )
         meta = {}
         if encoding == "ros1":
             meta = {"md5sum": md5, "callerid": "/cs"}
-        ids[topic] = w.add_channel(topic, encoding, sid, meta, cid0 + k)
+            if topic == tfmsg.TOPIC_TF_STATIC:
+                meta["latching"] = "1"
+        elif topic == tfmsg.TOPIC_TF_STATIC:
+            meta = {"offered_qos_profiles": tfmsg.TF_STATIC_QOS}
+        elif topic == tfmsg.TOPIC_TF:
+            meta = {"offered_qos_profiles": tfmsg.TF_QOS}
+        ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
     ch = raw.MESSAGE_HEADER.fields["ch"][1]
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
     groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
     if new.events:
         groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
-        groups.append(Messages(ids[TOPIC_MARKERS], new.t_ev, new.markers))
+        groups.append(Messages(ids[TOPIC_MARKERS], new.t_mk, new.markers))
+    if tf is not None and tfmsg.TOPIC_TF_STATIC in ids:
+        # Latched, so first: at the earliest time of the file.
+        firsts = [int(x[0]) for x in (new.t_ns, tf.t_ns) if x.size]
+        if w.t_min is not None:
+            firsts.append(int(w.t_min))
+        t0 = min(firsts, default=0)
+        groups.append(
+            Messages(
+                ids[tfmsg.TOPIC_TF_STATIC], np.array([t0]), [tfmsg.static_bytes(tf, t0, encoding)]
+            )
+        )
+    if new.tf_records is not None and new.tf_body is not None and tf is not None:
+        new.tf_records[:, ch : ch + 2] = np.array([ids[tfmsg.TOPIC_TF]], "<u2").view(np.uint8)
+        groups.append(Messages(ids[tfmsg.TOPIC_TF], tf.t_ns, new.tf_body, records=new.tf_records))
     w.write_messages(groups)
 
 
@@ -627,6 +660,46 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
     notes.extend(scan.notes)
 
 
+# --------------------------------------------------------------------------- the input's own
+
+
+def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
+    """LogReadError when the input already has the tool's channels (they would be duplicated)."""
+    for kind, p in sources:
+        if kind != "mcap":
+            continue
+        with open(p, "rb") as f:
+            try:
+                summ = mcap_bulk.read_summary(f, os.fstat(f.fileno()).st_size)
+            except Exception:
+                summ = None
+        topics = {c.topic for c in summ.channels.values()} if summ is not None else set()
+        ours = sorted(topics & {TOPIC_WRENCH, TOPIC_EVENTS, TOPIC_MARKERS})
+        if ours:
+            raise LogReadError(
+                f"{input_path} is already an annotated MCAP (it has {', '.join(ours)}); "
+                "run cs on the original log instead (its channels would be written twice)."
+            )
+
+
+def _missing_frames(
+    tf: RobotTf, fmt: str, sources: list[tuple[str, Path]], notes: list[str]
+) -> RobotTf | None:
+    """The robot's tree, or only the frames the input's own /tf and /tf_static lack."""
+    has, frames = tfmsg.input_tf_frames(fmt, sources)
+    if not has:
+        return tf
+    robot = {c for _p, c, _t, _r in tf.static} | set(tf.child)
+    lacking = robot - frames
+    if not lacking:
+        return None
+    notes.append(
+        f"{sources[0][1]} has its own /tf without the robot's frame(s) "
+        f"{', '.join(sorted(lacking))}; added those on new /tf and /tf_static channels."
+    )
+    return tf.only(lacking)
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -640,17 +713,26 @@ def write_annotated(
     events: Iterable[Event],
     chunk_size: int = 1 << 20,
     compression: str = "zstd",
+    tf: RobotTf | None = None,
+    marker_geometry: Sequence[Any] | None = None,
 ) -> Path:
     """Write the annotated MCAP: every record of `input_path` plus the collision channels.
 
     ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
     wrench, one message per F/T sample on /collision/external_wrench); events: one
-    CollisionEvent and one MarkerArray (sphere + arrow, in the sensor frame) each, at t_peak.
-    Raises LogReadError for an unreadable input, OutputError when the output cannot be written.
+    CollisionEvent each at t_peak, and MarkerArrays (sphere, force arrow, label) added at onset
+    and deleted after the end plus `markers.HOLD_NS`. marker_geometry: per event (frame, point
+    (3,), force (3,)), the contact link's frame and the vectors in it; None: the sensor frame.
+    tf: the robot's transform tree (`core.tftree`), written as /tf_static and /tf unless the
+    input has its own /tf (then only the robot frames its tree lacks are added, with a note).
+    An input that is itself an annotated MCAP (it has /collision/events) is refused: run on the
+    original log. Raises LogReadError for an unreadable input, OutputError when the output
+    cannot be written.
     """
     from .open import detect
 
     fmt, sources, comp = detect(input_path)
+    _refuse_annotated(input_path, sources)
     target = Path(output_path)
     src_paths = {Path(p).resolve() for _, p in sources} | {Path(input_path).resolve()}
     if target.resolve() in src_paths:
@@ -668,6 +750,9 @@ def write_annotated(
     except OSError as err:
         raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
     notes: list[str] = []
+    if tf is not None:
+        notes.extend(tf.notes)
+        tf = _missing_frames(tf, fmt, sources, notes)
     try:
         with os.fdopen(fd, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
@@ -700,7 +785,7 @@ def write_annotated(
             )
             try:
                 prep = (
-                    helper.submit(_prepare, encoding, t, wr, frame, evs)
+                    helper.submit(_prepare, encoding, t, wr, frame, evs, tf, marker_geometry)
                     if helper is not None
                     else None
                 )
@@ -711,7 +796,11 @@ def write_annotated(
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
-                new = prep.result() if prep is not None else _prepare(encoding, t, wr, frame, evs)
+                new = (
+                    prep.result()
+                    if prep is not None
+                    else _prepare(encoding, t, wr, frame, evs, tf, marker_geometry)
+                )
                 _add_new_channels(w, encoding, new)
                 w.finish()
             finally:
