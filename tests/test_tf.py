@@ -317,3 +317,28 @@ def test_tf_static_is_latched_for_ros2_and_ros1(tmp_path: Path) -> None:
             assert ch.metadata[key] == value
             static = next(r.iter_messages(topics=["/tf_static"]))[2]
             assert static.log_time == summ.statistics.message_start_time  # none before it
+
+
+def test_cs_info_recognises_an_annotated_mcap(tmp_path: Path) -> None:
+    from .cli_run import cs
+
+    log = SAMPLES / "paper_static.mcap"
+    out, rows = _localize(log, SAMPLES / "paper_static.toml", tmp_path)
+    code, text, err = cs("info", str(out))
+    assert code == 0, err
+    lines = text.splitlines()
+    for topic in ("/collision/external_wrench", "/collision/events", "/collision/markers",
+                  "/tf_static", "/tf"):  # fmt: skip
+        row = next(s for s in lines if s.startswith(topic + " "))
+        assert "written by cs" in row
+    assert f"{len(rows)} collisions" in text
+    for r in rows:  # every event's row: number, link, |F|
+        assert any(
+            s.split("│")[1].strip() == r["event"]
+            and r["link"] in s
+            and f"{float(r['force_norm']):.1f}" in s
+            for s in lines
+            if s.count("│") > 3
+        ), r
+    code, text, _ = cs("info", str(log))  # the input: nothing of the kind
+    assert code == 0 and "written by cs" not in text and "annotated by cs" not in text

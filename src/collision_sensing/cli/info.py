@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -87,6 +87,10 @@ def info(
                          ("messages", "right"), ("rate [Hz]", "right"), ("span s", "right"),
                          ("role", "left")):  # fmt: skip
         table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    ann, ann_error = _annotation(log)
+    if ann is not None:
+        for t in ann.channels:
+            role_of.setdefault(t, []).append("written by cs")
     for c in li.channels:
         table.add_row(
             c.topic, c.ros_type or c.msgtype or "?", c.encoding, str(c.count), _fmt_rate(c.rate_hz),
@@ -117,9 +121,36 @@ def info(
             )
         else:
             console.print(f"{label}: none (optional; no {kind} channel; pass {flag})", markup=False)
+    _print_annotation(console, ann, ann_error)
     for note in li.notes:
         console.print(f"warning: {note}", markup=False)
     if check and missing:
         from ..io.open import role_error
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
+
+
+def _annotation(log: Path) -> tuple[Any, str]:
+    """The annotation of an MCAP written by cs (None if it is not one), and a read error."""
+    from ..io.annotated import read_annotation
+
+    try:
+        return read_annotation(log), ""
+    except Exception as err:  # the events could not be decoded: say so, the rest stands
+        return None, brief(err)
+
+
+def _print_annotation(console: Console, ann: Any, error: str) -> None:
+    """For an annotated MCAP written by cs: its own channels, and the events it holds."""
+    from .localize import MAX_ROWS, events_table
+
+    if error:
+        console.print(f"warning: cs's /collision/events could not be read: {error}", markup=False)
+    if ann is None:
+        return
+    chans = ", ".join(f"{t} ({n})" for t, n in ann.channels.items())
+    console.print(f"annotated by cs: {chans}", markup=False)
+    n = len(ann.events)
+    shown = f" (the first {MAX_ROWS})" if n > MAX_ROWS else ""
+    console.print(events_table(ann.events, f"{n} collision{'s' if n != 1 else ''}{shown}",
+                               MAX_ROWS))  # fmt: skip

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
@@ -15,6 +15,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from ..core.pipeline import Result
+from ..core.types import Event
 from ..errors import ConfigError
 from ..robots import BUILTIN
 from .app import app
@@ -86,15 +87,16 @@ def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore
 MAX_ROWS = 50
 
 
-def events_table(res: Result, title: str, max_rows: int = 0) -> Table:
-    """The events as a Rich table (the first max_rows of them; 0: all)."""
+def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0) -> Table:
+    """The events (of a Result, or as they are) as a Rich table (the first max_rows; 0: all)."""
+    events = res.events if isinstance(res, Result) else list(res)
     t = Table(title=title, title_justify="left")
     for col, just in (("#", "right"), ("onset [s]", "right"), ("dur [ms]", "right"),
                       ("link", "left"), ("point in sensor frame [mm]", "right"),
                       ("force [N]", "right"), ("|F| [N]", "right"), ("±mm", "right"),
                       ("ambiguous", "left")):
         t.add_column(col, justify=just)  # type: ignore[arg-type]
-    for e in res.events[: max_rows or None]:
+    for e in events[: max_rows or None]:
         t.add_row(str(e.event), f"{e.t_onset_ns * 1e-9:.3f}",
                   f"{(e.t_end_ns - e.t_onset_ns) * 1e-6:.0f}", e.link,
                   " ".join(f"{v * 1e3:7.1f}" for v in e.point),

@@ -287,10 +287,10 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
             meta = {"md5sum": md5, "callerid": "/cs"}
             if topic == tfmsg.TOPIC_TF_STATIC:
                 meta["latching"] = "1"
-        elif topic == tfmsg.TOPIC_TF_STATIC:
-            meta = {"offered_qos_profiles": tfmsg.TF_STATIC_QOS}
+        elif topic == tfmsg.TOPIC_TF_STATIC:  # callerid: tells cs's /tf from an input's
+            meta = {"offered_qos_profiles": tfmsg.TF_STATIC_QOS, "callerid": "/cs"}
         elif topic == tfmsg.TOPIC_TF:
-            meta = {"offered_qos_profiles": tfmsg.TF_QOS}
+            meta = {"offered_qos_profiles": tfmsg.TF_QOS, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
     ch = raw.MESSAGE_HEADER.fields["ch"][1]
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
