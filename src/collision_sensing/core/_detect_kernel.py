@@ -125,6 +125,7 @@ def _scan(
     n_ev = 0
     i_next = 0
     zone_end = 0
+    last_end = 0
     pos = 0
     while pos < cand.size:
         c0 = cand[pos]
@@ -183,7 +184,7 @@ def _scan(
                     break
             else:
                 run = 0
-        onset = _onset(e, B, Linv_e, t_hit, end, search, gap, onset_sigmas)
+        onset = _onset(e, B, Linv_e, t_hit, end, search, gap, onset_sigmas, last_end)
         if end - onset >= min_len:
             events[n_ev, 0] = onset
             events[n_ev, 1] = end
@@ -194,6 +195,7 @@ def _scan(
             n_ev += 1
             in_event[onset:end] = True
             zone_end = end + gap + W
+            last_end = end
         i_next = end + 1
         while pos < cand.size and cand[pos] < i_next:
             pos += 1
@@ -212,11 +214,20 @@ def _q(d: Any, Linv: Any) -> float:  # pragma: no cover
 
 
 def _onset(
-    e: Any, B: Any, Linv: Any, trig: int, end: int, search: int, gap: int, onset_sigmas: float
+    e: Any,
+    B: Any,
+    Linv: Any,
+    trig: int,
+    end: int,
+    search: int,
+    gap: int,
+    onset_sigmas: float,
+    not_before: int,
 ) -> int:  # pragma: no cover
     """Walk back from the trigger to where the raw residual, projected on the contact's whitened
     direction, leaves the noise: the last sample within onset_sigmas of that projection's own
-    spread over the stretch before the trigger (at least one white-noise unit)."""
+    spread over the stretch before the trigger (at least one white-noise unit). Neither the walk
+    nor that stretch reaches before `not_before`, the end of the previous contact."""
     c = e.shape[1]
     seg_end = min(end, trig + 20)
     m = np.zeros(c)
@@ -236,24 +247,36 @@ def _onset(
     for j in range(c):
         for i in range(j, c):
             v[j] += Linv[i, j] * u[i] / norm
-    lo = max(0, trig - search)
-    s = np.empty(trig + 1 - lo)
-    for t in range(lo, trig + 1):
+    lo = max(0, trig - search, min(not_before, trig))
+    # The projection from a further `search` samples back: the reference stretch must reach
+    # before a slow contact's start, which is where the walk back is heading.
+    lo_ref = max(0, lo - search, min(not_before, trig))
+    s = np.empty(trig + 1 - lo_ref)
+    for t in range(lo_ref, trig + 1):
         acc = 0.0
         for j in range(c):
             acc += (e[t, j] - B[j]) * v[j]
-        s[t - lo] = acc
-    n_ref = max(0, trig - gap - lo)
-    level = 1.0
-    if n_ref >= 10:
-        ref = s[:n_ref]
-        med = np.median(ref)
-        mad = 1.4826 * np.median(np.abs(ref - med))
-        level = med + onset_sigmas * max(1.0, mad)
-    for i in range(s.size - 1, -1, -1):
-        if s[i] <= level:
-            return lo + i + 1
-    return lo
+        s[t - lo_ref] = acc
+    # The level from the stretch ending `gap` before the onset found so far (first the trigger):
+    # a slow ramp's rising part would otherwise raise it; twice more as the onset moves back.
+    onset = trig
+    for _ in range(3):
+        n_ref = max(0, onset - gap - lo_ref)
+        level = 1.0
+        if n_ref >= 10:
+            ref = s[:n_ref]
+            med = np.median(ref)
+            mad = 1.4826 * np.median(np.abs(ref - med))
+            level = med + onset_sigmas * max(1.0, mad)
+        found = lo
+        for i in range(s.size - 1, lo - lo_ref - 1, -1):
+            if s[i] <= level:
+                found = lo_ref + i + 1
+                break
+        if found == onset:
+            break
+        onset = found
+    return onset
 
 
 # _q and _onset first: _stat and _scan call them compiled.
