@@ -163,7 +163,7 @@ def test_tilted_offset_mount_end_to_end():
     from collision_sensing.core.pipeline import run
     from collision_sensing.core.settings import Settings
     from collision_sensing.core.urdf import load_urdf
-    from collision_sensing.evaluate import evaluate
+    from collision_sensing.app.evaluate import evaluate
     from collision_sensing.sim.simulate import simulate
 
     urdf = _mounted("0.5 -0.4 0.9", "0.3 -0.1 0.2")
