@@ -57,11 +57,15 @@ class PinocchioSensor:
     """Sensor-frame wrench of the arm above `sensor_link`, one sample at a time, via Pinocchio."""
 
     def __init__(self, urdf: str, sensor_link: str, joint_names: tuple[str, ...]):
+        # URDF <mimic> as Pinocchio models it (a mimic joint has no coordinate of its own).
         self.model = pin.buildModelFromXML(
-            subtree_urdf(urdf, sensor_link), pin.JointModelFreeFlyer()
+            subtree_urdf(urdf, sensor_link), pin.JointModelFreeFlyer(), True
         )
         self.data = self.model.createData()
         ids = [self.model.getJointId(n) for n in joint_names]
+        #: columns of our q that are Pinocchio coordinates (all but the mimic joints)
+        self.cols = [k for k, i in enumerate(ids) if self.model.nqs[i] > 0]
+        ids = [ids[k] for k in self.cols]
         self.iq = [self.model.idx_qs[i] for i in ids]
         self.nq = [self.model.nqs[i] for i in ids]  # 2 for continuous joints: (cos, sin)
         self.iv = [self.model.idx_vs[i] for i in ids]
@@ -73,13 +77,13 @@ class PinocchioSensor:
         qf = pin.neutral(m)
         v = np.zeros(m.nv)
         a = np.zeros(m.nv)
-        for k, (iq, nq) in enumerate(zip(self.iq, self.nq, strict=True)):
+        for k, iq, nq in zip(self.cols, self.iq, self.nq, strict=True):
             if nq == 2:
                 qf[iq], qf[iq + 1] = np.cos(q[k]), np.sin(q[k])
             else:
                 qf[iq] = q[k]
-        v[self.iv] = qd
-        a[self.iv] = qdd
+        v[self.iv] = qd[self.cols]
+        a[self.iv] = qdd[self.cols]
         return -pin.rnea(m, self.data, qf, v, a)[:6].copy()
 
 

@@ -163,11 +163,12 @@ def test_joint_torques_match_pinocchio_rnea(name, urdf, sensor, path):
     ours = joint_torques(arm, q, qd, qdd, chunk=25)
     m, d = ref.model, ref.data
     m.gravity.linear = arm.gravity_in_sensor(G)
-    theirs = np.empty_like(ours)
+    theirs = np.zeros_like(ours)  # a mimic joint's column: 0, its leader drives the pair
+    c = ref.cols
     for t in range(len(q)):
         qf, v, a = pin.neutral(m), np.zeros(m.nv), np.zeros(m.nv)
-        qf[ref.iq], v[ref.iv], a[ref.iv] = q[t], qd[t], qdd[t]
-        theirs[t] = pin.rnea(m, d, qf, v, a)[ref.iv]
+        qf[ref.iq], v[ref.iv], a[ref.iv] = q[t, c], qd[t, c], qdd[t, c]
+        theirs[t, c] = pin.rnea(m, d, qf, v, a)[ref.iv]
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
 
 

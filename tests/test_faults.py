@@ -238,19 +238,46 @@ def test_joint_gap_is_noted_and_not_analysed(tmp_path: Path, rec: Recording) -> 
 
 
 def test_joint_names_missing_from_the_model_or_the_log(tmp_path: Path, rec: Recording) -> None:
-    # An extra joint the URDF lacks is ignored; a model joint absent from the log is noted.
+    # An extra joint the URDF lacks is ignored; a moving model joint absent from the log is an
+    # error naming it (CONTRACT.md "Stamps"), unless the settings fix it ([joints.fixed]).
     extra = np.column_stack([rec.joint_position, np.zeros(rec.joint_t_ns.size)])
     code, out, err = _localize(
         _write(tmp_path / "x.mcap", rec, joint_names=(*rec.joint_names, "gripper"),
                joint_position=extra), tmp_path)  # fmt: skip
     _clean(code, out, err)
     assert code == 0 and "1 collision" in out
-    code, out, err = _localize(
-        _write(tmp_path / "y.mcap", rec, joint_names=rec.joint_names[:2],
-               joint_position=rec.joint_position[:, :2]), tmp_path)  # fmt: skip
+    short = _write(tmp_path / "y.mcap", rec, joint_names=rec.joint_names[:2],
+                   joint_position=rec.joint_position[:, :2])  # fmt: skip
+    code, out, err = _localize(short, tmp_path)
+    _clean(code, out, err, "y.mcap")
+    assert code == 1
+    assert err.strip().splitlines()[0] == (
+        f"error: {short}: joint channel has no data for moving joint(s) joint3 of the model; "
+        "record them, or give each a constant position in the settings ([joints.fixed] "
+        "joint3 = POSITION).")
+    # The static arm's joint3 fixed at its recorded value: the same events as the full log.
+    q3 = float(rec.joint_position[0, 2])
+    assert np.ptp(rec.joint_position[:, 2]) < 1e-3
+    toml = tmp_path / "fixed.toml"
+    toml.write_text(Path(TOML).read_text() + f"\n[joints.fixed]\njoint3 = {q3!r}\n")
+    out_dir = tmp_path / "out"
+    out_dir.mkdir(exist_ok=True)
+    code, out, err = cs("localize", str(short), "--no-mcap", "--config", str(toml),
+                        "--csv", str(out_dir / "fixed.csv"))
     _clean(code, out, err)
+    assert code == 0 and "1 collision" in out
+    _note(out, "^note: joints: joint3 held at the settings' .joints.fixed. position")
+    full = _write(tmp_path / "z.mcap", rec)
+    code, out, err = cs("localize", str(full), "--no-mcap", "--config", TOML,
+                        "--csv", str(out_dir / "full.csv"))
     assert code == 0
-    _note(out, "^note: joints: no data for joint.s. joint3 of the model")
+    import csv
+
+    with open(out_dir / "fixed.csv") as fa, open(out_dir / "full.csv") as fb:
+        a, b = list(csv.DictReader(fa)), list(csv.DictReader(fb))
+    assert len(a) == len(b) == 1
+    for key in ("point_x", "point_y", "point_z", "force_x", "force_y", "force_z"):
+        assert abs(float(a[0][key]) - float(b[0][key])) < 2e-3, key
 
 
 def _rosbags_log(path: Path, rec: Recording, n_pos: int = 3,

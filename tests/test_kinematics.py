@@ -42,7 +42,7 @@ def test_link_poses_match_pinocchio(name, urdf, sensor, path):
     np.testing.assert_allclose(np.linalg.norm(z, axis=2), 1.0, atol=1e-12)
     for t in range(len(q)):
         qf = pin.neutral(m)
-        for k, iq in enumerate(ref.iq):
+        for k, iq in zip(ref.cols, ref.iq, strict=True):
             qf[iq] = q[t, k]
         pin.framesForwardKinematics(m, d, qf)
         for i, lname in enumerate(arm.link_names[1:], start=1):
@@ -56,7 +56,7 @@ def test_link_poses_match_pinocchio(name, urdf, sensor, path):
     c = com_positions(arm, poses)
     com = (arm.body_mass[None, :, None] * c).sum(axis=1) / arm.total_mass
     qf = pin.neutral(m)
-    for k, iq in enumerate(ref.iq):
+    for k, iq in zip(ref.cols, ref.iq, strict=True):
         qf[iq] = q[-1, k]
     np.testing.assert_allclose(com[-1], pin.centerOfMass(m, d, qf), atol=1e-12)
 

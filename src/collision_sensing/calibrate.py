@@ -22,7 +22,7 @@ from .core.align import Aligned, align
 from .core.detect import detect
 from .core.dynamics import sensor_wrench
 from .core.model import Arm, RobotModel
-from .core.pipeline import joint_columns, noise_cov, take_columns
+from .core.pipeline import joint_positions, noise_cov
 from .core.regressor import (
     N_PARAM,
     PARAM_NAMES,
@@ -103,10 +103,7 @@ def prepare(
 ) -> Prepared:
     """Align a recording's joints onto its F/T stamps as the pipeline does, differentiating over
     `derivative_window_s` (at least the settings' window)."""
-    jcols, _ = joint_columns(arm, rec.joint_names, "joints")
-    qj = take_columns(rec.joint_position, jcols)
-    assert qj is not None
-    qdj = take_columns(rec.joint_velocity, jcols)
+    qj, qdj, _ = joint_positions(rec, arm, settings)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None
     s = settings

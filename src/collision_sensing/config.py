@@ -11,6 +11,8 @@ TOML layout (every key optional; see the README for the documented example):
     current_a = 0.01
     [torque_constants] # joint name -> N m per A
     joint1 = 0.5
+    [joints.fixed]     # model joints the log lacks that hold still: name = position (rad, m)
+    gripper_joint = 0.0
     [detection]        # any Settings field, e.g.
     false_alarm_per_sample = 1e-10
 """
@@ -39,6 +41,7 @@ SECTION_KEYS = {
               "current_a": "noise_current_a",
               # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
               "joint_position_rad": "", "joint_velocity_rad_s": ""},
+    "joints": {"fixed": "joints_fixed"},  # [joints.fixed] name = position
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
 INFORMATION_ONLY = ("simulation",)

@@ -27,6 +27,10 @@ class DataError(CollisionSensingError):
     """The data in a log are unusable (shapes, names, stamps)."""
 
 
+class MissingJointError(DataError):
+    """A moving joint of the model has no data in the log (and the settings do not fix it)."""
+
+
 class LocalizationError(CollisionSensingError):
     """A localisation request cannot be answered (bad input to the solver)."""
 

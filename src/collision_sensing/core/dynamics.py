@@ -17,7 +17,7 @@ import numpy as np
 
 from . import _ne_kernel
 from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
-from .model import Arm
+from .model import Arm, fold_mimic, follow_mimic
 from .transforms import Array, cross, skew
 
 #: Default gravity in the URDF root frame, m/s².
@@ -240,20 +240,23 @@ def joint_torques(
 ) -> Array:
     """Inverse dynamics: the torque (force for a prismatic joint) every movable joint must supply,
     (T, n) N m or N, for the contact-free arm in state (q, qd, qdd) (T, n) with its base fixed.
+    Mimic joints follow their leaders (their columns of q are ignored) and the leader supplies
+    the pair's torque (`model.fold_mimic`); a mimic joint's own column is 0.
 
     tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
     link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
     `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
     wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
-    q = check_q(arm, q)
-    qd = check_q(arm, qd, "qd")
-    qdd = check_q(arm, qdd, "qdd")
+    q, qd_, qdd_ = follow_mimic(arm, check_q(arm, q), check_q(arm, qd, "qd"),
+                                check_q(arm, qdd, "qdd"))
+    assert qd_ is not None and qdd_ is not None
+    qd, qdd = qd_, qdd_
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.zeros((q.shape[0], arm.n_joints))
     if USE_KERNEL and _ne_kernel.torque_kernel is not None:
         _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
-        return out
+        return fold_mimic(arm, out)
     carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
@@ -267,7 +270,7 @@ def joint_torques(
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Fk)
             else:
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Nk - cross(o[:, k], Fk))
-    return out
+    return fold_mimic(arm, out)
 
 
 def _run(
@@ -278,6 +281,7 @@ def _run(
         qd = check_q(arm, qd, "qd")
     if qdd is not None:
         qdd = check_q(arm, qdd, "qdd")
+    q, qd, qdd = follow_mimic(arm, q, qd, qdd)
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.empty((q.shape[0], 6))
     if USE_KERNEL and _ne_kernel.kernel is not None:
@@ -354,4 +358,5 @@ def contact_joint_torques(
     for k, li in enumerate(arm.joint_link):
         if arm.joint_type[li] == "prismatic":
             tau[:, k] = np.einsum("ti,ti->t", z[:, k], force)
-    return np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau, 0.0)
+    return fold_mimic(arm, np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau,
+                                    0.0))

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import DataError
 from . import _ne_kernel
-from .model import Arm
+from .model import Arm, follow_mimic
 from .transforms import Array, skew
 
 #: Use the compiled kernel when numba is installed (False forces the numpy path, e.g. in tests).
@@ -102,7 +102,7 @@ def _packed_links(arm: Arm) -> tuple[Any, ...]:
 
 def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     """Pose of every link above the sensor, in S, for joint positions q (T, n) rad or m."""
-    q = check_q(arm, q)
+    q = follow_mimic(arm, check_q(arm, q))[0]  # mimic joints follow their leaders
     n_t, n_l = q.shape[0], len(arm.link_names)
     R = np.empty((n_t, n_l, 3, 3))
     p = np.empty((n_t, n_l, 3))

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import LocalizationError
 from .kinematics import LinkPoses, joint_axes
-from .model import Arm
+from .model import Arm, fold_mimic
 from .stats import erf
 from .surfaces import (
     ArmSurfaces,
@@ -677,7 +677,7 @@ def predicted_joint_torques(arm: Arm, poses: LinkPoses, wrench: Array) -> tuple[
     f, tau = wrench[:, None, :3], wrench[:, None, 3:]
     m = (z * (tau - cross(o, f))).sum(axis=2)
     G = np.concatenate([-cross(z, o), z], axis=2)
-    return m, G
+    return fold_mimic(arm, m, axis=1), fold_mimic(arm, G, axis=1)
 
 
 def support_mask(arm: Arm) -> BoolArray:
@@ -685,7 +685,7 @@ def support_mask(arm: Arm) -> BoolArray:
     mask = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
     for i in range(len(arm.link_names)):
         mask[i, arm.joints_supporting(i)] = True
-    return mask
+    return fold_mimic(arm, mask, axis=1)
 
 
 def _check(arm: Arm, poses: LinkPoses, wrench: Array, name: str, cols: int) -> Array:

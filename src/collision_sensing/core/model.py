@@ -74,6 +74,11 @@ class Joint:
     axis: Array
     lower: float = -np.inf
     upper: float = np.inf
+    #: URDF ``<mimic joint multiplier offset>``: this joint follows `mimic` (None: independent),
+    #: q = multiplier * q_mimic + offset.
+    mimic: str | None = None
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +144,16 @@ class Arm:
     body_com: Array
     body_inertia: Array
     joint_link: tuple[int, ...]
+    #: Per column of q: the column of the joint it mimics (-1: independent), its multiplier and
+    #: offset (q_k = multiplier_k q_leader + offset_k; a chain of mimics is resolved to its root).
+    mimic_leader: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    mimic_multiplier: Array = field(default_factory=lambda: np.zeros(0))
+    mimic_offset: Array = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def has_mimic(self) -> bool:
+        """Whether some joint above the sensor follows another (URDF <mimic>)."""
+        return bool((self.mimic_leader >= 0).any())
 
     @property
     def n_joints(self) -> int:
@@ -290,7 +305,74 @@ def build_arm(model: RobotModel, sensor_link: str) -> Arm:
         body_com=com,
         body_inertia=inertia,
         joint_link=tuple(joint_link),
+        **_mimic_columns(model, tuple(jnames)),
     )
+
+
+def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, Array]:
+    """Arm's mimic fields for the columns jnames: each mimic joint's leader column (followed to
+    the root of a chain), multiplier and offset; ModelError naming a leader that is not there."""
+    by_name = {j.name: j for j in model.joints}
+    col = {n: k for k, n in enumerate(jnames)}
+    leader = -np.ones(len(jnames), dtype=np.int64)
+    mult, off = np.ones(len(jnames)), np.zeros(len(jnames))
+    for k, n in enumerate(jnames):
+        j, a, b, seen = by_name[n], 1.0, 0.0, {n}
+        while j.mimic is not None:
+            if j.mimic in seen:
+                raise ModelError(f"URDF joint '{n}': its <mimic> chain loops back to '{j.mimic}'.")
+            lead = by_name.get(j.mimic)
+            if lead is None or lead.type not in MOVABLE or lead.name not in col:
+                raise ModelError(
+                    f"URDF joint '{j.name}' <mimic joint='{j.mimic}'>: no such moving joint "
+                    f"above the sensor link."
+                )
+            a, b = a * j.multiplier, a * j.offset + b
+            seen.add(lead.name)
+            j = lead
+        if j.name != n:
+            leader[k], mult[k], off[k] = col[j.name], a, b
+    return {"mimic_leader": leader, "mimic_multiplier": mult, "mimic_offset": off}
+
+
+def follow_mimic(arm: Arm, q: Array, qd: Array | None = None, qdd: Array | None = None
+                 ) -> tuple[Array, Array | None, Array | None]:
+    """q, qd, qdd (T, n) with every mimic joint's column set from its leader's (copies; the
+    inputs unchanged): q = multiplier q_leader + offset, its rates the multiplier times the
+    leader's."""
+    m = np.flatnonzero(arm.mimic_leader >= 0)
+    if m.size == 0:
+        return q, qd, qdd
+    lead, a = arm.mimic_leader[m], arm.mimic_multiplier[m]
+    out: list[Array | None] = []
+    for x, b in ((q, arm.mimic_offset[m]), (qd, 0.0), (qdd, 0.0)):
+        if x is None:
+            out.append(None)
+            continue
+        y = np.array(x, dtype=float, copy=True)
+        y[..., m] = y[..., lead] * a + b
+        out.append(y)
+    return out[0], out[1], out[2]  # type: ignore[return-value]
+
+
+def fold_mimic(arm: Arm, x: Array, axis: int = -1) -> Array:
+    """Per-joint quantities x (..., n, ...) along `axis` (torques, Jacobian rows, a support mask)
+    for the joints as they are driven: a mimic joint's entry goes to its leader, times the
+    multiplier (virtual work: dq_mimic = multiplier dq_leader), and its own entry becomes 0 (it
+    has no actuator of its own). Boolean x: the leader's entry is the OR of both. A copy."""
+    m = np.flatnonzero(arm.mimic_leader >= 0)
+    if m.size == 0:
+        return x
+    y = np.moveaxis(np.array(x, copy=True), axis, 0)
+    for k in m:  # a handful of joints, each a whole array operation
+        lead = int(arm.mimic_leader[k])
+        if y.dtype == bool:
+            y[lead] |= y[k]
+            y[k] = False
+        else:
+            y[lead] += arm.mimic_multiplier[k] * y[k]
+            y[k] = 0.0
+    return np.moveaxis(y, 0, axis)
 
 
 __all__ = [
@@ -302,6 +384,8 @@ __all__ = [
     "Primitive",
     "RobotModel",
     "build_arm",
+    "fold_mimic",
+    "follow_mimic",
     "invert_transform",
     "transform",
 ]

@@ -13,7 +13,7 @@ from typing import cast
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, MissingJointError
 from ._detect_kernel import prefix as prefix_sums
 from .align import Aligned, align
 from .detect import Detection, detect
@@ -21,7 +21,7 @@ from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
-from .model import Arm
+from .model import Arm, follow_mimic
 from .settings import Settings
 from .stats import chi2_isf
 from .surfaces import arm_surfaces, nearest_on_link
@@ -94,6 +94,36 @@ def take_columns(x: Array | None, cols: np.ndarray) -> Array | None:
     return out
 
 
+def joint_positions(rec: Recording, arm: Arm, s: Settings) -> tuple[Array, Array | None, list[str]]:
+    """The arm's joint positions (T_j, n) and logged velocities (or None) from the log's joint
+    channel: mimic joints follow their leaders (URDF <mimic>), a joint the settings fix
+    ([joints.fixed]) holds its value; MissingJointError naming any other joint the log lacks."""
+    index = {n: i for i, n in enumerate(rec.joint_names)}
+    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
+    mimic = arm.mimic_leader >= 0
+    fixed = np.array([n in s.joints_fixed for n in arm.joint_names], dtype=bool)
+    lacking = [n for k, n in enumerate(arm.joint_names)
+               if cols[k] < 0 and not mimic[k] and not fixed[k]]
+    if lacking:
+        raise MissingJointError(
+            f"{rec.source}: joint channel has no data for moving joint(s) {', '.join(lacking)} of "
+            f"the model; record them, or give each a constant position in the settings "
+            f"([joints.fixed] {lacking[0]} = POSITION).")
+    cols = np.where(mimic, -1, cols)  # a mimic joint follows its leader, whatever the log says
+    q = take_columns(rec.joint_position, cols)
+    assert q is not None
+    qd = take_columns(rec.joint_velocity, cols)
+    held = np.flatnonzero(fixed & (cols < 0))
+    for k in held:
+        q[:, k] = s.joints_fixed[arm.joint_names[k]]
+    notes = []
+    if held.size:
+        notes.append(f"joints: {', '.join(arm.joint_names[k] for k in held)} held at the settings' "
+                     "[joints.fixed] position(s)")
+    q, qd, _ = follow_mimic(arm, q, qd)
+    return q, qd, notes
+
+
 def noise_cov(settings: Settings) -> Array | None:
     """The configured per-sample F/T noise covariance (6, 6), or None to estimate it."""
     if settings.noise_force_n is None or settings.noise_torque_nm is None:
@@ -124,11 +154,8 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     notes: list[str] = list(rec.notes)
 
     say("align")
-    jcols, n1 = joint_columns(arm, rec.joint_names, "joints")
+    qj, qdj, n1 = joint_positions(rec, arm, s)
     notes += n1
-    qj = take_columns(rec.joint_position, jcols)
-    assert qj is not None
-    qdj = take_columns(rec.joint_velocity, jcols)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None  # some messages lacked velocities: differentiate q instead
     cur = None
@@ -138,7 +165,8 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
         ccols, _ = joint_columns(arm, rec.current_names, "currents")
         cur = take_columns(rec.current, ccols)
         for k, name in enumerate(arm.joint_names):
-            kt[k] = s.torque_constants.get(name, np.nan)
+            # a mimic joint has no motor of its own: its leader's current drives the pair
+            kt[k] = np.nan if arm.mimic_leader[k] >= 0 else s.torque_constants.get(name, np.nan)
     al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,
                current_t_ns=rec.current_t_ns, current=cur, wrench_sign=s.wrench_sign,
                derivative_window_s=s.derivative_window_s,

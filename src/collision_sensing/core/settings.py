@@ -19,6 +19,8 @@ class Settings:
     wrench_sign: float = 1.0
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     torque_constants: dict[str, float] = field(default_factory=dict)  # joint -> N m per A
+    # joints the log lacks that hold still: joint -> position, rad or m ([joints.fixed])
+    joints_fixed: dict[str, float] = field(default_factory=dict)
     # noise: 1-sigma per F/T sample (N, N m) and per current sample (A); None = estimate
     noise_force_n: float | None = None
     noise_torque_nm: float | None = None

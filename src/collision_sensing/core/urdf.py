@@ -316,7 +316,16 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
         if jtype in ("revolute", "prismatic") and lim is not None:
             lower = _float(lim, "lower", f"{where} <limit>", default=-np.inf)
             upper = _float(lim, "upper", f"{where} <limit>", default=np.inf)
-        joints.append(Joint(jname, cast(JointType, jtype), parent, child, T, axis, lower, upper))
+        mimic, mult, off = None, 1.0, 0.0
+        mim = el.find("mimic")
+        if mim is not None and jtype != "fixed":
+            mimic = mim.get("joint")
+            if not mimic:
+                raise ModelError(f"{where} <mimic> has no joint attribute.")
+            mult = _float(mim, "multiplier", f"{where} <mimic>", default=1.0)
+            off = _float(mim, "offset", f"{where} <mimic>", default=0.0)
+        joints.append(Joint(jname, cast(JointType, jtype), parent, child, T, axis, lower, upper,
+                            mimic, mult, off))
 
     roots = [ln for ln in links if ln not in child_of]
     if not roots:
