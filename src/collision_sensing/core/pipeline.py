@@ -22,6 +22,7 @@ from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
 from .model import Arm, follow_mimic
+from .offsets import StreamOffset, estimate_offsets
 from .settings import Settings
 from .stats import chi2_isf
 from .surfaces import arm_surfaces, nearest_on_link
@@ -58,7 +59,8 @@ class Result:
 
     aligned: the arrays on the F/T stamps; model_wrench (T, 6) w_gravity + w_dynamics; external
     (T, 6) the compensated external wrench (offset removed); detection; events; track (per sample);
-    timings: seconds per phase; notes: warnings for the user.
+    timings: seconds per phase; notes: warnings for the user; offsets: the joint (and current)
+    stream's time offset against the F/T stamps, as applied.
     """
 
     arm: Arm
@@ -70,6 +72,7 @@ class Result:
     track: SampleTrack
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    offsets: tuple[StreamOffset, ...] = ()
 
 
 def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarray, list[str]]:
@@ -167,12 +170,23 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
         for k, name in enumerate(arm.joint_names):
             # a mimic joint has no motor of its own: its leader's current drives the pair
             kt[k] = np.nan if arm.mimic_leader[k] >= 0 else s.torque_constants.get(name, np.nan)
-    al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,
-               current_t_ns=rec.current_t_ns, current=cur, wrench_sign=s.wrench_sign,
+    timings["align"] = time.perf_counter() - t0
+    say("offsets")
+    t1 = time.perf_counter()
+    offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    notes += [o.text() for o in offsets]
+    joint_t_ns = rec.joint_t_ns - np.int64(round(offsets[0].offset_s * 1e9))
+    current_t_ns = rec.current_t_ns
+    if current_t_ns is not None and len(offsets) > 1:
+        current_t_ns = current_t_ns - np.int64(round(offsets[1].offset_s * 1e9))
+    timings["offsets"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    al = align(rec.ft_t_ns, rec.wrench, joint_t_ns, qj, qd=qdj,
+               current_t_ns=current_t_ns, current=cur, wrench_sign=s.wrench_sign,
                derivative_window_s=s.derivative_window_s,
                derivative_polyorder=s.derivative_polyorder, max_joint_gap_s=s.max_joint_gap_s)
     notes += al.notes
-    timings["align"] = time.perf_counter() - t0
+    timings["align"] += time.perf_counter() - t1
 
     say("compensate")
     t1 = time.perf_counter()
@@ -239,7 +253,22 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
         events = _finish(arm, al, sums, log_name)
     timings["localise"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
-    return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
+    return Result(arm, al, model, external, det, events, track, timings, tuple(notes), offsets)
+
+
+def stream_offsets(rec: Recording, arm: Arm, s: Settings, q: Array, qd: Array | None,
+                   current: Array | None) -> tuple[StreamOffset, ...]:
+    """The joint stream's offset against the F/T stamps, and the current stream's when the log
+    has currents (core/offsets.py; settings [alignment] *_time_offset_s)."""
+    j, c = estimate_offsets(
+        arm, rec.ft_t_ns, s.wrench_sign * rec.wrench, rec.joint_t_ns, q, qd,
+        rec.current_t_ns if current is not None else None, current,
+        gravity=np.asarray(s.gravity, dtype=float), joint_setting=s.joint_time_offset_s,
+        current_setting=s.current_time_offset_s,
+        align_kw={"derivative_window_s": s.derivative_window_s,
+                  "derivative_polyorder": s.derivative_polyorder,
+                  "max_joint_gap_s": s.max_joint_gap_s})
+    return (j,) if c is None else (j, c)
 
 
 def _noise_inflation(ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from ..errors import ConfigError
 
 
@@ -29,6 +31,10 @@ class Settings:
     derivative_window_s: float = 0.161
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
+    # stream time offsets against the F/T stamps (how late, s): "auto" estimates them, a number
+    # fixes them ([alignment])
+    joint_time_offset_s: float | str = "auto"
+    current_time_offset_s: float | str = "auto"
     # offset: robust per-block medians of contact-free residual, interpolated
     offset_window_s: float = 5.0
     # detection: causal, against a local baseline
@@ -63,6 +69,15 @@ class Settings:
                     clean[key] = tuple(float(v) for v in val)
                     if len(clean[key]) != len(default):
                         raise ValueError(f"needs {len(default)} numbers")
+                elif key in ("joint_time_offset_s", "current_time_offset_s"):
+                    if isinstance(val, str):
+                        if val != "auto":
+                            raise ValueError('must be "auto" or a number of seconds')
+                        clean[key] = val
+                    elif isinstance(val, bool) or not np.isfinite(float(val)):
+                        raise ValueError('must be "auto" or a number of seconds')
+                    else:
+                        clean[key] = float(val)
                 elif key == "solver":
                     if val not in ("wls", "paper"):
                         raise ValueError("must be 'wls' or 'paper'")
