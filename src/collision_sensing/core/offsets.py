@@ -36,6 +36,7 @@ from .align import align, clean_stamps
 from .dynamics import joint_torques, sensor_wrench
 from .model import Arm
 from .transforms import Array
+from .types import StreamOffset
 
 #: Shifts searched, s (either sign).
 SEARCH_S = 0.05
@@ -59,31 +60,6 @@ MAX_STD_S = 0.002
 MIN_BINS = 250
 #: At most this many bins enter the estimate (evenly spread stretches of a longer log).
 MAX_BINS = 10_000
-
-
-@dataclass(frozen=True)
-class StreamOffset:
-    """How late a stream's stamps are against the F/T stamps, s (positive: stamped late).
-
-    stream: "joints" or "currents"; std_s: 1-sigma uncertainty (0 when given by the settings);
-    how: "estimated", "settings", "too little motion", "not estimated" (with the reason in `note`).
-    """
-
-    stream: str
-    offset_s: float
-    std_s: float
-    how: str
-    note: str = ""
-
-    def text(self) -> str:
-        """One line for the notes: 'joints: stamps +8.013 ± 0.041 ms late against F/T (...)'."""
-        if self.how == "estimated":
-            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ± {self.std_s * 1e3:.3f} ms "
-                    "late against the F/T stamps (estimated from the log; corrected)")
-        if self.how == "settings":
-            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ms late against the F/T "
-                    "stamps (from the settings; corrected)")
-        return f"{self.stream}: time offset not estimated ({self.note}); taken as 0"
 
 
 @dataclass(frozen=True, eq=False)
