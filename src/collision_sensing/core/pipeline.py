@@ -13,7 +13,7 @@ from typing import cast
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, MissingJointError
 from ._detect_kernel import prefix as prefix_sums
 from .align import Aligned, align
 from .detect import Detection, detect
@@ -21,11 +21,12 @@ from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
-from .model import Arm
+from .model import Arm, follow_mimic
+from .offsets import estimate_offsets
 from .settings import Settings
 from .stats import chi2_isf
 from .surfaces import arm_surfaces, nearest_on_link
-from .types import Array, ContactEstimate, Event, Recording, Result, SampleTrack
+from .types import Array, ContactEstimate, Event, Recording, Result, SampleTrack, StreamOffset
 
 #: A current jump counts when it exceeds this many noise sigmas (the scale-free rule).
 JUMP_SIGMAS = 6.0
@@ -61,6 +62,36 @@ def take_columns(x: Array | None, cols: np.ndarray) -> Array | None:
     ok = cols >= 0
     out[:, ok] = x[:, cols[ok]]
     return out
+
+
+def joint_positions(rec: Recording, arm: Arm, s: Settings) -> tuple[Array, Array | None, list[str]]:
+    """The arm's joint positions (T_j, n) and logged velocities (or None) from the log's joint
+    channel: mimic joints follow their leaders (URDF <mimic>), a joint the settings fix
+    ([joints.fixed]) holds its value; MissingJointError naming any other joint the log lacks."""
+    index = {n: i for i, n in enumerate(rec.joint_names)}
+    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
+    mimic = arm.mimic_leader >= 0
+    fixed = np.array([n in s.joints_fixed for n in arm.joint_names], dtype=bool)
+    lacking = [n for k, n in enumerate(arm.joint_names)
+               if cols[k] < 0 and not mimic[k] and not fixed[k]]
+    if lacking:
+        raise MissingJointError(
+            f"{rec.source}: joint channel has no data for moving joint(s) {', '.join(lacking)} of "
+            f"the model; record them, or give each a constant position in the settings "
+            f"([joints.fixed] {lacking[0]} = POSITION).")
+    cols = np.where(mimic, -1, cols)  # a mimic joint follows its leader, whatever the log says
+    q = take_columns(rec.joint_position, cols)
+    assert q is not None
+    qd = take_columns(rec.joint_velocity, cols)
+    held = np.flatnonzero(fixed & (cols < 0))
+    for k in held:
+        q[:, k] = s.joints_fixed[arm.joint_names[k]]
+    notes = []
+    if held.size:
+        notes.append(f"joints: {', '.join(arm.joint_names[k] for k in held)} held at the settings' "
+                     "[joints.fixed] position(s)")
+    q, qd, _ = follow_mimic(arm, q, qd)
+    return q, qd, notes
 
 
 def noise_cov(settings: Settings) -> Array | None:
@@ -99,11 +130,8 @@ def run(
     notes: list[str] = list(rec.notes)
 
     say("align")
-    jcols, n1 = joint_columns(arm, rec.joint_names, "joints")
+    qj, qdj, n1 = joint_positions(rec, arm, s)
     notes += n1
-    qj = take_columns(rec.joint_position, jcols)
-    assert qj is not None
-    qdj = take_columns(rec.joint_velocity, jcols)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None  # some messages lacked velocities: differentiate q instead
     cur = None
@@ -113,14 +141,26 @@ def run(
         ccols, _ = joint_columns(arm, rec.current_names, "currents")
         cur = take_columns(rec.current, ccols)
         for k, name in enumerate(arm.joint_names):
-            kt[k] = s.torque_constants.get(name, np.nan)
+            # a mimic joint has no motor of its own: its leader's current drives the pair
+            kt[k] = np.nan if arm.mimic_leader[k] >= 0 else s.torque_constants.get(name, np.nan)
+    timings["align"] = time.perf_counter() - t0
+    say("offsets")
+    t1 = time.perf_counter()
+    offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    notes += [o.text() for o in offsets]
+    joint_t_ns = rec.joint_t_ns - np.int64(round(offsets[0].offset_s * 1e9))
+    current_t_ns = rec.current_t_ns
+    if current_t_ns is not None and len(offsets) > 1:
+        current_t_ns = current_t_ns - np.int64(round(offsets[1].offset_s * 1e9))
+    timings["offsets"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
     al = align(
         rec.ft_t_ns,
         rec.wrench,
-        rec.joint_t_ns,
+        joint_t_ns,
         qj,
         qd=qdj,
-        current_t_ns=rec.current_t_ns,
+        current_t_ns=current_t_ns,
         current=cur,
         wrench_sign=s.wrench_sign,
         derivative_window_s=s.derivative_window_s,
@@ -128,7 +168,7 @@ def run(
         max_joint_gap_s=s.max_joint_gap_s,
     )
     notes += al.notes
-    timings["align"] = time.perf_counter() - t0
+    timings["align"] += time.perf_counter() - t1
 
     say("compensate")
     t1 = time.perf_counter()
@@ -231,7 +271,22 @@ def run(
         events = _finish(arm, al, sums, log_name)
     timings["localise"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
-    return Result(arm, al, model, external, det, events, track, timings, tuple(notes))
+    return Result(arm, al, model, external, det, events, track, timings, tuple(notes), offsets)
+
+
+def stream_offsets(rec: Recording, arm: Arm, s: Settings, q: Array, qd: Array | None,
+                   current: Array | None) -> tuple[StreamOffset, ...]:
+    """The joint stream's offset against the F/T stamps, and the current stream's when the log
+    has currents (core/offsets.py; settings [alignment] *_time_offset_s)."""
+    j, c = estimate_offsets(
+        arm, rec.ft_t_ns, s.wrench_sign * rec.wrench, rec.joint_t_ns, q, qd,
+        rec.current_t_ns if current is not None else None, current,
+        gravity=np.asarray(s.gravity, dtype=float), joint_setting=s.joint_time_offset_s,
+        current_setting=s.current_time_offset_s,
+        align_kw={"derivative_window_s": s.derivative_window_s,
+                  "derivative_polyorder": s.derivative_polyorder,
+                  "max_joint_gap_s": s.max_joint_gap_s})
+    return (j,) if c is None else (j, c)
 
 
 def _noise_inflation(
