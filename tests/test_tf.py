@@ -166,6 +166,9 @@ def test_tf_link_poses_are_pinocchio_forward_kinematics(robot: str, tmp_path: Pa
     lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
     hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)
     q = rng.uniform(lo, hi, size=(n, arm.n_joints))
+    # A mimic joint's state follows its leader (URDF <mimic>, as the robot itself does).
+    for k in np.flatnonzero(arm.mimic_leader >= 0):
+        q[:, k] = arm.mimic_multiplier[k] * q[:, arm.mimic_leader[k]] + arm.mimic_offset[k]
     src = write_log(tmp_path / "in.mcap", "mcap", ft_t_ns=t, wrench=np.zeros((n, 6)),
                     ft_frame=model.root, joint_t_ns=t, joint_names=arm.joint_names,
                     joint_position=q, urdf=urdf)  # fmt: skip
