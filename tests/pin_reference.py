@@ -116,3 +116,28 @@ def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # 
     qd = rng.uniform(-speed, speed, size=(n, arm.n_joints))
     qdd = rng.uniform(-accel, accel, size=(n, arm.n_joints))
     return q, qd, qdd
+
+
+def base_wrench_rank(urdf: str, sensor_link: str, n_states: int = 300, seed: int = 0) -> int:
+    """How many combinations of the inertial parameters of the moving bodies the sensor wrench
+    determines, beside a constant sensor offset: the rank of Pinocchio's joint-torque regressor's
+    base rows (the free flyer's six, i.e. the support wrench) over random states, stacked with an
+    identity per sample for the offset, minus the offset's 6. The bodies rigidly on the sensor are
+    left out (their weight is a constant wrench: part of the offset)."""
+    m = pin.buildModelFromXML(subtree_urdf(urdf, sensor_link), pin.JointModelFreeFlyer())
+    d = m.createData()
+    m.gravity.linear = np.array([0.0, 0.0, -9.81])
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_states):
+        q, v, a = pin.neutral(m), np.zeros(m.nv), np.zeros(m.nv)
+        q[7:] = rng.uniform(-2.0, 2.0, m.nq - 7)
+        v[6:] = rng.uniform(-2.0, 2.0, m.nv - 6)
+        a[6:] = rng.uniform(-10.0, 10.0, m.nv - 6)
+        Y = pin.computeJointTorqueRegressor(m, d, q, v, a)
+        rows.append(np.hstack([Y[:6, 10:], np.eye(6)]))  # columns 0-9: the free flyer's body
+    A = np.vstack(rows)
+    norm = np.linalg.norm(A, axis=0)
+    A = A[:, norm > 0] / norm[norm > 0]
+    s = np.linalg.svd(A, compute_uv=False)
+    return int((s > 1e-9 * s[0]).sum()) - 6

@@ -9,7 +9,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -190,6 +189,7 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
             str(out),
             "--jobs",
             "1",
+            "--verbose",
         ],
         env=_env(),
         stdout=subprocess.PIPE,
@@ -197,14 +197,21 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
         text=True,
         start_new_session=True,
     )
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and proc.poll() is None:
-        if out.is_dir() and len(list(out.glob("*.events.csv"))) >= 4:
-            break
-        time.sleep(0.05)
+    # No clock: wait (blocking reads) for the 4th successful log's line, which is printed after its
+    # outputs are in place; then freeze the whole group at once, so that the Ctrl-C arrives at a
+    # known point however loaded the machine is.
+    finished, head = 0, []
+    while finished < 4:
+        line = proc.stderr.readline()
+        assert line, "the batch ended before 4 logs were finished: " + "".join(head)
+        head.append(line)
+        finished += line.startswith("ok ")
+    os.killpg(proc.pid, signal.SIGSTOP)
     assert proc.poll() is None, "the batch finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C: to the whole process group, workers too
+    os.killpg(proc.pid, signal.SIGCONT)
     so, se = proc.communicate(timeout=60)
+    se = "".join(head) + se
     assert proc.returncode == 130, so + se
     assert "interrupted" in se and "--skip-existing" in se, so + se
 
@@ -213,7 +220,8 @@ def test_interrupt_leaves_no_partial_files_and_skip_existing_resumes(logs_dir, l
     assert "events.csv" not in files, files
     done = {f.removesuffix(".events.csv") for f in files if f.endswith(".events.csv")}
     mcaps = {f.removesuffix(".annotated.mcap") for f in files if f.endswith(".annotated.mcap")}
-    assert done == mcaps and 4 <= len(done) < 20, (files, se)  # outputs in complete pairs
+    n_ok = len(list(ref.glob("*.events.csv")))
+    assert done == mcaps and 4 <= len(done) < n_ok, (files, se)  # outputs in complete pairs
     for name in done:  # and each is complete: the same bytes as the uninterrupted run
         assert (out / f"{name}.events.csv").read_bytes() == (
             ref / f"{name}.events.csv"

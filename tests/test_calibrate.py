@@ -241,7 +241,13 @@ def test_cs_calibrate_cli(world, tmp_path):
     assert res.exit_code == 0, res.output
     assert "Inertial parameters of 'paper_arm'" in res.output
     assert "identified" in res.output and "Contact-free residual RMS" in res.output
-    assert "19 of 19 identifiable combinations" in res.output
+    # The count from an independent derivation: the rank of Pinocchio's base-wrench regressor
+    # beside a sensor offset (3 moving bodies x 10 parameters, 19 combinations seen).
+    from .pin_reference import base_wrench_rank
+
+    n_base = base_wrench_rank(world["true"], SENSOR)
+    assert n_base == 19
+    assert f"{n_base} of {n_base} identifiable combinations" in res.output
     assert f"wrote {out}" in res.output
     cal = read_calibration(out)
     assert np.all(cal.residual_rms_after / NOISE <= 1.5)

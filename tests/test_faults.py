@@ -112,10 +112,12 @@ URDF_CASES = [
 
 @pytest.mark.parametrize(("what", "text", "match"), URDF_CASES, ids=[c[0] for c in URDF_CASES])
 def test_urdf_attacks_are_refused_fast_by_the_library(what: str, text: str, match: str) -> None:
-    t0 = time.perf_counter()
+    # CPU time of this process, not the wall clock: the machine's load does not count. An attack
+    # that got through (entity expansion, a million-deep tree) costs minutes of CPU.
+    t0 = time.process_time()
     with pytest.raises(ModelError, match=match) as ei:
         load_urdf(text, origin="robot.urdf")
-    assert time.perf_counter() - t0 < 1.0, what
+    assert time.process_time() - t0 < 1.0, what
     msg = str(ei.value)
     assert msg.startswith("robot.urdf") and "\n" not in msg and len(msg) < 400, msg
 
@@ -128,9 +130,9 @@ def test_urdf_attacks_are_refused_fast_by_cs_localize(
     urdf = tmp_path / "robot.urdf"
     urdf.write_text(text)
     cs("localize", str(log), "--robot", "paper-arm", "--no-mcap", "-q")  # warm the imports
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time (in-process run): generous for a refusal, not for an attack
     code, out, err = _localize(log, tmp_path, "--urdf", str(urdf))
-    assert time.perf_counter() - t0 < 1.0, what
+    assert time.process_time() - t0 < 3.0, what
     assert code == 1
     _clean(code, out, err, "robot.urdf")
     import re
@@ -142,10 +144,10 @@ def test_urdf_attacks_are_refused_fast_by_cs_localize(
 def test_urdf_file_that_is_huge_or_missing(tmp_path: Path) -> None:
     big = tmp_path / "big.urdf"
     big.write_bytes(b"<robot name='r'>" + b" " * 21_000_000 + b"</robot>")
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with pytest.raises(ModelError, match=r"over the .* limit"):
         load_urdf_file(str(big))
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0  # CPU time: refused by its size, not parsed
     with pytest.raises(ModelError, match="cannot read URDF"):
         load_urdf_file(str(tmp_path / "nope.urdf"))
 

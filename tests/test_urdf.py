@@ -191,10 +191,10 @@ def test_entity_bomb_is_rejected_at_once():
         )
         + ']><robot name="r"><link name="&lol9;"/></robot>'
     )
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the machine's load does not count, an expansion would
     with pytest.raises(ModelError, match=r"declares XML entities"):
         load_urdf(bomb)
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0
 
 
 def test_external_entity_is_rejected():
