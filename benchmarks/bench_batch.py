@@ -3,7 +3,8 @@
 The log is `cs simulate LOG.mcap --scenario moving --duration 60` (the paper arm in smooth motion,
 F/T at 1 kHz, joints and currents at 500 Hz, a collision every ~1.2 s). Each batch is one `cs batch`
 process, timed from start to exit (worker start-up included), writing the annotated MCAP and the
-events CSV of every copy; both batches must give the same combined events CSV.
+events CSV of every copy; both batches must give the same combined events CSV. An untimed
+warm-up batch over one copy runs first (kernel cache, page cache), so both timed runs start warm.
 
 Run: PYTHONPATH=src python benchmarks/bench_batch.py [--copies 20] [--seconds 60] [--jobs 2]
 """
@@ -65,6 +66,15 @@ def main() -> None:
             shutil.copyfile(src, dst)
     config = tmp / "moving60.toml"
 
+    # Warm-up (not timed): one log through `cs batch` compiles or loads the numeric kernels' cache
+    # and reads the logs into the page cache, so the --jobs 1 run is not the one that pays for it.
+    warm = tmp / "warm"
+    warm.mkdir(exist_ok=True)
+    shutil.copyfile(src, warm / "w.mcap")
+    _cs("batch", str(warm), "--out-dir", str(tmp / "out_warm"), "--jobs", "1",
+        "--config", str(config), "--quiet")  # fmt: skip
+    for f in logs.iterdir():
+        f.read_bytes()
     rows = []
     for jobs in (1, args.jobs):
         out = tmp / f"out_j{jobs}"

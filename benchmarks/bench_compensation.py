@@ -1,8 +1,9 @@
 """Compensation throughput: cs's chunked numpy Newton-Euler against a per-sample Pinocchio loop.
 
-Run: PYTHONPATH=src python benchmarks/bench_compensation.py [--samples N] [--loop-samples M]
-Both compute w_gravity + w_dynamics in the sensor frame for the same random states of a 6-joint arm
-(the UR5 of example-robot-data). The Pinocchio loop is timed on M samples and reported per sample.
+Run: PYTHONPATH=src python benchmarks/bench_compensation.py [--samples N]
+All three compute w_gravity + w_dynamics in the sensor frame for the same N random states of a
+6-joint arm (the UR5 of example-robot-data): equal work on both sides of every ratio. Each is warmed
+up first (JIT compile / cache load, Pinocchio's first calls) and timed after.
 """
 
 from __future__ import annotations
@@ -28,8 +29,7 @@ from collision_sensing.core.urdf import load_urdf
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", type=int, default=1_000_000)
-    ap.add_argument("--loop-samples", type=int, default=50_000)
+    ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--chunk", type=int, default=None)
     args = ap.parse_args()
     assert ERD_ROBOTS is not None, "example-robot-data is needed for the UR5 model"
@@ -59,7 +59,7 @@ def main() -> None:
 
     ref = PinocchioSensor(urdf, "world", arm.joint_names)
     g_s = arm.gravity_in_sensor(np.array([0, 0, -9.81]))
-    m = min(args.loop_samples, n)
+    m = n  # the same states as the kernel: equal work
     # The lean loop: states laid out for Pinocchio beforehand, the loop only calls rnea.
     pm, pd = ref.model, ref.data
     pm.gravity.linear = g_s
@@ -70,6 +70,8 @@ def main() -> None:
     vf[:, ref.iv] = qd[:m]
     af[:, ref.iv] = qdd[:m]
     rnea = pin.rnea
+    for t in range(min(m, 1000)):  # warm-up
+        rnea(pm, pd, qf[t], vf[t], af[t])
     t0 = time.perf_counter()
     theirs = np.empty((m, 6))
     for t in range(m):
@@ -79,15 +81,16 @@ def main() -> None:
     err = np.abs(ours[:m] - theirs).max()
 
     dynamics.USE_KERNEL = False
-    k = min(n, 200_000)
+    sensor_wrench(arm, q[:10_000], qd[:10_000], qdd[:10_000], **kw)  # warm-up
     t0 = time.perf_counter()
-    sensor_wrench(arm, q[:k], qd[:k], qdd[:k], **kw)
-    t_np = (time.perf_counter() - t0) / k * 1e6
+    theirs_np = sensor_wrench(arm, q, qd, qdd, **kw)
+    t_np = (time.perf_counter() - t0) / n * 1e6
     dynamics.USE_KERNEL = True
+    err = max(err, np.abs(theirs_np - theirs).max())
 
     us_ours = t_ours / n * 1e6
     us_pin = t_pin / m * 1e6
-    print(f"sensor-frame wrench, 6-joint UR5, {n:,} samples (Pinocchio loop timed on {m:,})")
+    print(f"sensor-frame wrench, 6-joint UR5, {n:,} samples for each method")
     print(f"{'method':<34}{'µs/sample':>12}{'samples/s':>14}{'ratio':>9}")
     print(
         f"{'Pinocchio rnea, per-sample loop':<34}{us_pin:>12.3f}{1e6 / us_pin:>14,.0f}{1.0:>9.2f}"

@@ -20,7 +20,6 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import math  # noqa: E402
 import re  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -37,10 +36,23 @@ from collision_sensing.core.model import Arm, build_arm  # noqa: E402
 from collision_sensing.core.surfaces import arm_surfaces, sample_surface  # noqa: E402
 from collision_sensing.core.urdf import load_urdf  # noqa: E402
 
-UR5 = Path(sys.prefix) / (
-    "lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/"
-    "robots/ur_description/urdf/ur5_robot.urdf"
-)
+
+def _erd_robots() -> Path | None:
+    """example-robot-data's robots folder, found from the installed pinocchio package (the same
+    search as tests/pin_reference.py), never from a versioned path."""
+    try:
+        import pinocchio
+    except ImportError:
+        return None
+    for up in Path(pinocchio.__file__).resolve().parents:
+        cand = up / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if cand.is_dir():
+            return cand
+    return None
+
+
+_ERD = _erd_robots()
+UR5 = None if _ERD is None else _ERD / "ur_description/urdf/ur5_robot.urdf"
 
 PRIMS = {  # three primitives per moving UR5 link (as in tests/test_localize.py)
     "shoulder_link": [
@@ -169,12 +181,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--allow-missing-ur5", action="store_true")
     args = ap.parse_args()
     cases = [("paper arm (3 joints, 4 patches)", paper_arm(), 100_000.0)]
-    if UR5.exists():
+    if UR5 is not None and UR5.exists():
         cases.append(("UR5, 3 primitives/link (36 patches)", six_joint_arm(), 20_000.0))
+    elif not args.allow_missing_ur5:
+        raise SystemExit(
+            "the 6-joint case needs example-robot-data's UR5 (pip install example-robot-data); "
+            "--allow-missing-ur5 runs the paper arm alone"
+        )
     else:
-        print(f"(6-joint case skipped: {UR5} not found)")
+        print("(6-joint case skipped: example-robot-data's UR5 not found)")
     print(
         f"{'arm':38s} {'disambiguation':19s} {'solver':6s} {'samples/s':>10s} {'target':>9s} "
         f"{'/target':>8s} {'wls/paper':>9s}"

@@ -27,10 +27,10 @@ from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surf
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 
-UR5 = Path(
-    "/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"
-    "ur_description/urdf/ur5_robot.urdf"
-)
+from .pin_reference import ERD_ROBOTS
+
+# found from the installed packages, never from a versioned path
+UR5 = None if ERD_ROBOTS is None else ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf"
 
 
 def _find_ur5() -> Path | None:
@@ -46,7 +46,7 @@ def _find_ur5() -> Path | None:
             return p
     except Exception:
         pass
-    return UR5 if UR5.exists() else None
+    return UR5 if UR5 is not None and UR5.exists() else None
 
 
 # Three primitives per moving UR5 link (cylinder with caps, sphere, box), overlapping so that the
