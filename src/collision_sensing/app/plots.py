@@ -17,8 +17,7 @@ import numpy as np
 
 from ..core.kinematics import forward_kinematics
 from ..core.model import Arm, Primitive
-from ..core.pipeline import Result
-from ..core.types import Event
+from ..core.types import Event, Result
 from ..errors import CollisionSensingError, OutputError
 
 #: Timeline figure: inches and dots per inch (1000 x 640 px).

@@ -16,9 +16,18 @@ from typing import Any
 import numpy as np
 
 from . import _ne_kernel
-from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
-from .model import Arm
-from .transforms import Array, cross, skew
+from .kinematics import (
+    _apply_const,
+    _compose_const,
+    check_q,
+    joint_frame_rotations,
+    joint_wrench_map,
+    support_mask,
+    wrench_joint_torques,
+)
+from .model import Arm, fold_mimic, follow_mimic
+from .transforms import cross, skew
+from .types import Array
 
 #: Default gravity in the URDF root frame, m/s².
 GRAVITY_ROOT: Array = np.array([0.0, 0.0, -9.81])
@@ -240,20 +249,23 @@ def joint_torques(
 ) -> Array:
     """Inverse dynamics: the torque (force for a prismatic joint) every movable joint must supply,
     (T, n) N m or N, for the contact-free arm in state (q, qd, qdd) (T, n) with its base fixed.
+    Mimic joints follow their leaders (their columns of q are ignored) and the leader supplies
+    the pair's torque (`model.fold_mimic`); a mimic joint's own column is 0.
 
     tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
     link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
     `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
     wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
-    q = check_q(arm, q)
-    qd = check_q(arm, qd, "qd")
-    qdd = check_q(arm, qdd, "qdd")
+    q, qd_, qdd_ = follow_mimic(arm, check_q(arm, q), check_q(arm, qd, "qd"),
+                                check_q(arm, qdd, "qdd"))
+    assert qd_ is not None and qdd_ is not None
+    qd, qdd = qd_, qdd_
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.zeros((q.shape[0], arm.n_joints))
     if USE_KERNEL and _ne_kernel.torque_kernel is not None:
         _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
-        return out
+        return fold_mimic(arm, out)
     carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
@@ -267,7 +279,7 @@ def joint_torques(
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Fk)
             else:
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Nk - cross(o[:, k], Fk))
-    return out
+    return fold_mimic(arm, out)
 
 
 def _run(
@@ -278,6 +290,7 @@ def _run(
         qd = check_q(arm, qd, "qd")
     if qdd is not None:
         qdd = check_q(arm, qdd, "qdd")
+    q, qd, qdd = follow_mimic(arm, q, qd, qdd)
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.empty((q.shape[0], 6))
     if USE_KERNEL and _ne_kernel.kernel is not None:
@@ -336,22 +349,15 @@ def contact_wrench(point: Array, force: Array) -> Array:
 def contact_joint_torques(
     arm: Arm, z: Array, o: Array, link: Array, point: Array, force: Array
 ) -> Array:
-    """External joint torques of point contacts: tau_k = z_k . ((c - o_k) x p) for every joint k
-    that carries the contact's link, 0 for the others, shape (T, n).
+    """External joint torques of point contacts, J_kᵀ p for every joint k that carries the
+    contact's link (z_k · ((c − o_k) × p) for a revolute joint, z_k · p for a prismatic one), 0 for
+    the others, shape (T, n) N m (N for a prismatic joint).
 
     z, o (T, n, 3) joint axes and origins in S (from `kinematics.joint_axes`); link (T,) indices
-    into `arm.link_names`; point c and force p (T, 3) in S, m and N. The motors answer with the
-    opposite torque: a contact changes the measured joint torques by -tau.
+    into `arm.link_names` (-1: no contact); point c and force p (T, 3) in S, m and N. The motors
+    answer with the opposite torque: a contact changes the measured joint torques by -tau.
     """
     link = np.asarray(link, dtype=np.int64)
-    carries = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
-    for i in range(len(arm.link_names)):
-        carries[i, arm.joints_supporting(i)] = True
-    lever = np.asarray(point)[:, None, :] - o
-    m = cross(lever, np.broadcast_to(np.asarray(force)[:, None, :], lever.shape))
-    tau = np.einsum("tki,tki->tk", z, m)
-    # prismatic joints carry the force along their axis, not a moment
-    for k, li in enumerate(arm.joint_link):
-        if arm.joint_type[li] == "prismatic":
-            tau[:, k] = np.einsum("ti,ti->t", z[:, k], force)
-    return np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau, 0.0)
+    tau = wrench_joint_torques(joint_wrench_map(arm, z, o), contact_wrench(point, force))
+    carries = support_mask(arm)[np.clip(link, 0, None)] & (link >= 0)[:, None]
+    return np.where(carries, tau, 0.0)

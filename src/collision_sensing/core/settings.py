@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from ..errors import ConfigError
 
 
@@ -19,6 +21,8 @@ class Settings:
     wrench_sign: float = 1.0
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     torque_constants: dict[str, float] = field(default_factory=dict)  # joint -> N m per A
+    # joints the log lacks that hold still: joint -> position, rad or m ([joints.fixed])
+    joints_fixed: dict[str, float] = field(default_factory=dict)
     # noise: 1-sigma per F/T sample (N, N m) and per current sample (A); None = estimate
     noise_force_n: float | None = None
     noise_torque_nm: float | None = None
@@ -27,6 +31,10 @@ class Settings:
     derivative_window_s: float = 0.161
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
+    # stream time offsets against the F/T stamps (how late, s): "auto" estimates them, a number
+    # fixes them ([alignment])
+    joint_time_offset_s: float | str = "auto"
+    current_time_offset_s: float | str = "auto"
     # offset: robust per-block medians of contact-free residual, interpolated
     offset_window_s: float = 5.0
     # detection: causal, against a local baseline
@@ -43,6 +51,8 @@ class Settings:
     contact_lowpass_hz: float = 50.0
     central_fraction: float = 0.8
     min_force_n: float = 2.0
+    # annotated MCAP: /tf at the joint rate, at most this often, Hz
+    tf_rate_hz: float = 100.0
 
     def with_values(self, values: dict[str, Any], *, origin: str = "settings") -> Settings:
         """A copy with `values` applied; ConfigError naming an unknown key or a bad value."""
@@ -61,6 +71,15 @@ class Settings:
                     clean[key] = tuple(float(v) for v in val)
                     if len(clean[key]) != len(default):
                         raise ValueError(f"needs {len(default)} numbers")
+                elif key in ("joint_time_offset_s", "current_time_offset_s"):
+                    if isinstance(val, str):
+                        if val != "auto":
+                            raise ValueError('must be "auto" or a number of seconds')
+                        clean[key] = val
+                    elif isinstance(val, bool) or not np.isfinite(float(val)):
+                        raise ValueError('must be "auto" or a number of seconds')
+                    else:
+                        clean[key] = float(val)
                 elif key == "solver":
                     if val not in ("wls", "paper"):
                         raise ValueError("must be 'wls' or 'paper'")
