@@ -42,6 +42,9 @@ OUTPUT_SUFFIX = ".annotated.mcap"
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "log", "format", "duration_s", "samples", "events", "status", "reason", "seconds", "name",
     "warnings",
+    # the stream time offsets against the F/T stamps as applied (ms, positive = stamped late),
+    # with their 1-sigma uncertainty (0 when set by the settings; empty when not estimated)
+    "joint_offset_ms", "joint_offset_std_ms", "current_offset_ms", "current_offset_std_ms",
 )  # fmt: skip
 EVENTS_NAME = "events.csv"
 SUMMARY_NAME = "summary.csv"
@@ -217,6 +220,8 @@ class LogResult:
     seconds: float = 0.0
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    #: per stream ("joints", "currents"): (offset ms, std ms), NaN when not estimated
+    offsets_ms: tuple[tuple[str, float, float], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -311,6 +316,10 @@ def process_log(
         seconds=time.perf_counter() - t0,
         warnings=_unique(one_line(str(w.message)) for w in caught),
         notes=tuple(res.notes),
+        offsets_ms=tuple(
+            (o.stream, o.offset_s * 1e3 if o.how in ("estimated", "settings") else math.nan,
+             o.std_s * 1e3 if o.how in ("estimated", "settings") else math.nan)
+            for o in res.offsets),
     )
 
 
@@ -455,10 +464,15 @@ def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogRes
     with outs.events_csv.open(encoding="utf-8") as f:
         n_events = max(0, sum(1 for _ in csv.reader(f)) - 1)
     dur, samples, fmt = math.nan, -1, ""
+    offs: list[tuple[str, float, float]] = []
     if prev is not None:
         try:
             dur = float(prev.get("duration_s") or "nan")
             samples = int(prev.get("samples") or -1)
+            for stream, key in (("joints", "joint"), ("currents", "current")):
+                if prev.get(f"{key}_offset_ms"):  # an earlier run's estimate, carried over
+                    offs.append((stream, float(prev[f"{key}_offset_ms"]),
+                                 float(prev.get(f"{key}_offset_std_ms") or "nan")))
         except ValueError:
             pass
         fmt = prev.get("format", "")
@@ -471,6 +485,7 @@ def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogRes
         events=n_events,
         status="skipped",
         reason="outputs exist (--skip-existing)",
+        offsets_ms=tuple(offs),
     )
 
 
@@ -750,6 +765,16 @@ def _fmt(x: float, digits: int) -> str:
     return "" if x is None or math.isnan(x) else f"{x:.{digits}f}"
 
 
+def _offset_cells(r: LogResult) -> list[str]:
+    """joint_offset_ms, joint_offset_std_ms, current_offset_ms, current_offset_std_ms."""
+    by = {name: (v, sd) for name, v, sd in r.offsets_ms}
+    out: list[str] = []
+    for stream in ("joints", "currents"):
+        v, sd = by.get(stream, (math.nan, math.nan))
+        out += [_fmt(v, 4), _fmt(sd, 4)]
+    return out
+
+
 def write_summary(path: Path, results: Sequence[LogResult]) -> Path:
     """summary.csv: one row per log (SUMMARY_COLUMNS)."""
     buf = io.StringIO()
@@ -768,6 +793,7 @@ def write_summary(path: Path, results: Sequence[LogResult]) -> Path:
                 _fmt(r.seconds, 3),
                 r.name,
                 "; ".join(r.warnings),
+                *_offset_cells(r),
             ]
         )
     return _atomic_text(path, buf.getvalue())

@@ -7,6 +7,8 @@ import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
 from ..core.pipeline import Progress, run
 from ..core.settings import Settings
 from ..core.types import Recording, Result
@@ -74,6 +76,45 @@ def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | No
     return rec, res
 
 
+#: Name of the annotated MCAP's Metadata record with the stream time offsets.
+OFFSETS_METADATA = "collision_sensing/stream_offsets"
+
+
+def offsets_metadata(res: Result) -> dict[str, dict[str, str]]:
+    """The annotated MCAP's Metadata record of the stream offsets: per stream `<stream>_offset_s`,
+    `<stream>_offset_std_s` (repr floats) and `<stream>_offset_how`; seconds, positive = the
+    stream's stamps late against the F/T stamps."""
+    data: dict[str, str] = {}
+    for o in res.offsets:
+        data[f"{o.stream}_offset_s"] = repr(float(o.offset_s))
+        data[f"{o.stream}_offset_std_s"] = repr(float(o.std_s))
+        data[f"{o.stream}_offset_how"] = o.how if not o.note else f"{o.how}: {o.note}"
+    return {OFFSETS_METADATA: data} if data else {}
+
+
+def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ignore[no-untyped-def]
+    """The joint (and current) stream offsets of a log as `cs localize` would estimate them
+    (for `cs info --check`): (offsets, None) or ((), why) when they cannot be estimated."""
+    from .. import errors
+    from ..core.pipeline import joint_columns, joint_positions, stream_offsets, take_columns
+
+    s = settings_for(opts)
+    rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
+                   current_topic=opts.current_topic)
+    try:
+        arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
+                       sensor_frame=rec.ft_frame, origin=str(path))
+    except errors.ModelError as err:
+        return (), str(err)
+    q, qd, _ = joint_positions(rec, arm, s)
+    if qd is not None and not np.isfinite(qd).all():
+        qd = None
+    cur = None
+    if rec.current is not None and rec.current_t_ns is not None:
+        cur = take_columns(rec.current, joint_columns(arm, rec.current_names, "currents")[0])
+    return stream_offsets(rec, arm, s, q, qd, cur), None
+
+
 def default_output(path: str | os.PathLike[str]) -> Path:
     """LOG_STEM.annotated.mcap beside the input (for a bag directory, beside the directory)."""
     p = Path(path)
@@ -124,7 +165,7 @@ def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], o
     if out is not None:
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events))
+                                       events=res.events, metadata=offsets_metadata(res)))
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:

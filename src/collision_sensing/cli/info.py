@@ -55,9 +55,19 @@ def info(
         bool,
         typer.Option(
             "--check",
-            help="Exit 1 unless the log has the F/T and joint channels cs localize needs.",
+            help="Exit 1 unless the log has the F/T and joint channels cs localize needs; also "
+            "estimate the joint and current streams' time offsets against the F/T stamps.",
         ),
     ] = False,
+    urdf: Annotated[
+        str | None, typer.Option("--urdf", help="Robot model for --check's offsets (URDF file).")
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", help="Built-in robot model for --check's offsets.")
+    ] = None,
+    config: Annotated[
+        str | None, typer.Option("--config", help="Settings file (TOML) for --check's offsets.")
+    ] = None,
 ) -> None:
     """List the channels of LOG (type, encoding, count, rate, span) and the roles found."""
     from ..io.open import FORMAT_NAMES, inspect_log
@@ -123,3 +133,13 @@ def info(
         from ..io.open import role_error
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
+    if check:
+        from ..app.process import Options, stream_offsets_of
+
+        opts = Options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                       joint_topic=joint_topic, current_topic=current_topic)
+        offsets, why = stream_offsets_of(log, opts)
+        if why is not None:
+            console.print(f"time offsets: not estimated ({why})", markup=False)
+        for o in offsets:
+            console.print(f"time offset of {o.text()}", markup=False)

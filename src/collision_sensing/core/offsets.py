@@ -488,9 +488,8 @@ def estimate_offsets(arm: Arm, ft_t_ns: np.ndarray, wrench: Array, joint_t_ns: n
     if cur_fixed is not None:
         return j_off, cur_fixed
     assert current is not None and current_t_ns is not None
-    if j_off.how != "estimated" and j_off.how != "settings":
-        return j_off, StreamOffset("currents", 0.0, 0.0, "not estimated",
-                                   "needs the joint stream's offset first")
+    if j_off.how not in ("estimated", "settings"):  # no contact-free bins from the F/T match
+        free = np.flatnonzero(ok)
     tau = on_grid(joint_torques(arm, al.q, al.qd, al.qdd, gravity))
     qd_g, qdd_g = on_grid(al.qd), on_grid(al.qdd)
     cols = np.flatnonzero(np.nanmax(np.abs(current), axis=0) > 0)

@@ -640,8 +640,10 @@ def write_annotated(
     events: Iterable[Event],
     chunk_size: int = 1 << 20,
     compression: str = "zstd",
+    metadata: dict[str, dict[str, str]] | None = None,
 ) -> Path:
-    """Write the annotated MCAP: every record of `input_path` plus the collision channels.
+    """Write the annotated MCAP: every record of `input_path` plus the collision channels, and a
+    Metadata record per entry of `metadata` (name -> string map), e.g. the stream time offsets.
 
     ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
     wrench, one message per F/T sample on /collision/external_wrench); events: one
@@ -713,6 +715,8 @@ def write_annotated(
                         _copy_ros1(p, w, notes)
                 new = prep.result() if prep is not None else _prepare(encoding, t, wr, frame, evs)
                 _add_new_channels(w, encoding, new)
+                for name, data in (metadata or {}).items():
+                    w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
                 w.finish()
             finally:
                 w.close()
