@@ -330,7 +330,7 @@ def crash_on_boom(path, name, out_dir, opts, plots=False, log=None):
 
 def test_a_crashing_worker_costs_one_log(tmp_path):
     from collision_sensing.app.batch import LogResult, Observer, _Item, _run_local
-    from collision_sensing.app.process import Options
+    from collision_sensing.app.options import Options
 
     src = REPO / "sample_logs"
     logs = [src / "paper_static.mcap", src / "paper_async.bag", src / "paper_moving_ros2"]

@@ -11,17 +11,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from collision_sensing.app.calibrate import (
+from collision_sensing.app.evaluate import evaluate
+from collision_sensing.core.calibration import (
     auto_calibrate,
     auto_calibrate_message,
     calibrate,
-    load_calibration,
     model_sha256,
     prepare,
-    read_calibration,
-    write_calibration,
 )
-from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.dynamics import sensor_wrench
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.pipeline import run
@@ -29,6 +26,7 @@ from collision_sensing.core.regressor import N_PARAM, Segment, identify, pi_from
 from collision_sensing.core.settings import Settings
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import ConfigError
+from collision_sensing.io.calibration import load_calibration, read_calibration, write_calibration
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import simulate
 
@@ -225,7 +223,7 @@ def test_auto_calibrate_says_when_the_log_does_not_excite_enough(world):
 def test_cs_calibrate_cli(world, tmp_path):
     from typer.testing import CliRunner
 
-    from collision_sensing.cli.app import _register, app
+    from collision_sensing.cli.app import app
     from collision_sensing.sim import write_simulation
 
     sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=4, duration_s=20.0)
@@ -233,7 +231,6 @@ def test_cs_calibrate_cli(world, tmp_path):
     sim = replace(sim, recording=replace(sim.recording, urdf=None))
     log, _, _ = write_simulation(sim, tmp_path / "free.mcap")
     out = tmp_path / "calib.toml"
-    _register()
     res = CliRunner().invoke(
         app, ["calibrate", str(log), "-o", str(out), "--robot", "paper-arm"],
         env={"COLUMNS": "160"}, catch_exceptions=False,

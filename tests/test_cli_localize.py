@@ -11,13 +11,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from collision_sensing.cli.app import _register, app
+from collision_sensing.cli.app import app
 from collision_sensing.core.types import EVENT_COLUMNS, SAMPLE_COLUMNS
 
 from .cli_run import cs
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
-_register()
 runner = CliRunner()
 
 

@@ -54,7 +54,6 @@ def _rot(v: np.ndarray, deg: float) -> np.ndarray:
 
 
 def _run(args: list[str]) -> tuple[int, str]:
-    app_module._register()
     res = CliRunner().invoke(app_module.app, args, terminal_width=120)
     return res.exit_code, res.output
 

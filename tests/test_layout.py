@@ -10,13 +10,24 @@ from pathlib import Path
 
 import collision_sensing
 
-CORE = Path(collision_sensing.__file__).parent / "core"
+PKG = Path(collision_sensing.__file__).parent
+CORE = PKG / "core"
 FORBIDDEN = ("collision_sensing.io", "collision_sensing.cli", "typer", "rich", "matplotlib")
 
 
-def test_core_imports_no_io_cli_or_ui():
-    offenders = []
-    for path in CORE.rglob("*.py"):
+def imports_of(package: str) -> list[tuple[str, str]]:
+    """(file, imported module) for every import in collision_sensing.<package>, relative imports
+    resolved against the importing module."""
+    found = []
+    for path in (PKG / package).rglob("*.py"):
+        module = [
+            "collision_sensing",
+            package,
+            *path.relative_to(PKG / package).with_suffix("").parts,
+        ]
+        if module[-1] == "__init__":
+            module = module[:-1]
+            module.append("__init__")  # a package's relative imports resolve against itself
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             names: list[str] = []
@@ -24,13 +35,50 @@ def test_core_imports_no_io_cli_or_ui():
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 mod = node.module or ""
-                if node.level:  # relative: resolve against collision_sensing.core
-                    base = ["collision_sensing", "core"][: 2 - (node.level - 1)]
+                if node.level:  # relative: resolve against the importing module's package
+                    base = module[: len(module) - node.level]
                     mod = ".".join([*base, mod] if mod else base)
-                names = [mod]
-            offenders += [f"{path.name}: {n}" for n in names if n.startswith(FORBIDDEN)]
+                names = [mod] + ([f"{mod}.{a.name}" for a in node.names] if not node.module else [])
+            found += [(path.relative_to(PKG).as_posix(), n) for n in names]
+    return found
+
+
+def test_core_imports_no_io_cli_or_ui():
+    offenders = [f"{f}: {n}" for f, n in imports_of("core") if n.startswith(FORBIDDEN)]
     assert offenders == []
     assert len(list(CORE.glob("*.py"))) >= 6
+
+
+def test_app_imports_no_typer_or_rich():
+    """The application layer is usable without the CLI: the CLI is its skin."""
+    bad = ("typer", "rich", "collision_sensing.cli")
+    offenders = [f"{f}: {n}" for f, n in imports_of("app") if n.startswith(bad)]
+    assert offenders == []
+    assert {"process.py", "batch.py", "calibrate.py", "options.py"} <= {
+        p.name for p in (PKG / "app").glob("*.py")
+    }
+
+
+def test_io_imports_neither_the_application_layer_nor_the_cli():
+    bad = ("collision_sensing.app", "collision_sensing.cli", "typer", "rich")
+    offenders = [f"{f}: {n}" for f, n in imports_of("io") if n.startswith(bad)]
+    assert offenders == []
+
+
+def test_cli_commands_are_registered_without_an_import_circle():
+    """cli/app.py registers the commands; no command module imports cli/app.py back."""
+    back = [
+        f for f, n in imports_of("cli") if n == "collision_sensing.cli.app" and f != "cli/app.py"
+    ]
+    assert back == []
+    code = (
+        "from collision_sensing.cli.app import app; "
+        "print(' '.join(c.name or c.callback.__name__ for c in app.registered_commands))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    names = out.stdout.split()
+    assert names[:2] == ["info", "localize"]
+    assert {"export", "simulate", "evaluate", "paper", "calibrate", "batch"} <= set(names)
 
 
 def test_core_import_pulls_in_no_ui_modules():

@@ -101,7 +101,6 @@ def test_cs_paper_writes_everything(tmp_path: Path) -> None:
 
     from collision_sensing.cli import app as app_mod
 
-    app_mod._register()
     out = tmp_path / "paper"
     res = CliRunner().invoke(
         app_mod.app,

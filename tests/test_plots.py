@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collision_sensing.app.process import Options, analyse
+from collision_sensing.app.options import Options
+from collision_sensing.app.process import analyse
 from collision_sensing.io.tables import read_events_csv
 
 from .cli_run import cs

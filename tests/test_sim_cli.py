@@ -12,7 +12,6 @@ from collision_sensing.robots import builtin_urdf
 
 
 def _run(args: list[str]) -> tuple[int, str]:
-    app_module._register()
     res = CliRunner().invoke(app_module.app, args, terminal_width=120)
     return res.exit_code, res.output
 

@@ -19,7 +19,6 @@ import multiprocessing as mp
 import os
 import re
 import signal
-import tempfile
 import threading
 import time
 import uuid
@@ -33,7 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CollisionSensingError, OutputError
-from .process import Options
+from ..io.atomic import TMP_SUFFIX, write_text
+from .options import Options
 
 #: Files a directory walk picks up when no --glob is given (ROS 2 bag directories always).
 LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".db3")
@@ -700,31 +700,15 @@ def _remove(paths: Iterable[Path], since: float = -math.inf) -> None:
 
 
 def _remove_partial(out_dir: Path, unfinished: list[_Item], since: float) -> None:
-    """After an interrupt: temporary files, and outputs this run wrote for unfinished logs."""
-    _remove(out_dir.glob(".*.tmp"))
+    """After an interrupt: the outputs this run wrote for unfinished logs, and their temporary
+    files left by terminated workers (only those: another run may be writing into out_dir)."""
     for it in unfinished:
         _remove(log_files(out_dir, it.name), since)
+        _remove(out_dir.glob(f".{glob.escape(it.name)}.*{TMP_SUFFIX}"), since)
 
 
 # ---------------------------------------------------------------------------------------------
 # The combined files
-
-
-def _atomic_text(path: Path, text: str) -> Path:
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as err:
-        raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException as err:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(err, OSError):
-            raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-        raise
-    return path
 
 
 def write_combined_events(path: Path, results: Sequence[LogResult], out_dir: Path) -> Path:
@@ -743,7 +727,7 @@ def write_combined_events(path: Path, results: Sequence[LogResult], out_dir: Pat
             raise OutputError(f"Could not read {src} for {path}: {err.strerror or err}.") from err
         body = text.split("\n", 1)[1] if "\n" in text else ""
         parts.append(body)
-    return _atomic_text(path, "".join(parts))
+    return write_text(path, "".join(parts))
 
 
 def _fmt(x: float, digits: int) -> str:
@@ -770,7 +754,7 @@ def write_summary(path: Path, results: Sequence[LogResult]) -> Path:
                 "; ".join(r.warnings),
             ]
         )
-    return _atomic_text(path, buf.getvalue())
+    return write_text(path, buf.getvalue())
 
 
 def read_summary(path: Path) -> dict[str, dict[str, str]]:

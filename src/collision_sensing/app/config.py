@@ -17,7 +17,6 @@ TOML layout (every key optional; see the README for the documented example):
 
 from __future__ import annotations
 
-import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,12 +25,8 @@ from ..core.model import Arm, build_arm
 from ..core.settings import Settings
 from ..core.urdf import load_urdf, load_urdf_file
 from ..errors import ConfigError, ModelError
+from ..io.tomlfile import read_toml
 from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 SECTION_KEYS = {
     "noise": {"force_n": "noise_force_n", "ft_force_n": "noise_force_n",
@@ -46,13 +41,7 @@ INFORMATION_ONLY = ("simulation",)
 
 def settings_from_toml(path: str | Path, base: Settings | None = None) -> Settings:
     """Read a settings file; ConfigError naming the file and key when it is malformed."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read the settings file: {err.strerror}.") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}.") from None
+    data = read_toml(path, "settings file")
     return settings_from_dict(data, base, origin=str(path))
 
 

@@ -22,6 +22,7 @@ from ..core.model import Arm, build_arm
 from ..core.transforms import Array
 from ..core.urdf import load_urdf
 from ..errors import OutputError
+from ..io.atomic import atomic_write, write_text
 from ..robots import builtin_sensor_link, builtin_urdf
 
 #: The pose of both experiments, rad (METHOD.md section 7's reconstruction of the lost signs).
@@ -297,7 +298,7 @@ _CSV_HEAD = [
 
 
 def _write_csv(path: Path, tables: dict[str, list[Trials]]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_write(path, "w") as fh:
         wr = csv.writer(fh)
         wr.writerow(_CSV_HEAD)
         for solver, trials in tables.items():
@@ -352,8 +353,11 @@ def _plot(
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def trend_report(res: PaperResult) -> list[str]:
@@ -486,7 +490,7 @@ def write_report(res: PaperResult, out_dir: Path) -> str:
         "",
     ]
     text = "\n".join(lines)
-    (out_dir / "report.md").write_text(text, encoding="utf-8")
+    write_text(out_dir / "report.md", text)
     return text
 
 

@@ -8,8 +8,6 @@ and threads can draw at once.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +17,8 @@ from ..core.kinematics import forward_kinematics
 from ..core.model import Arm, Primitive
 from ..core.pipeline import Result
 from ..core.types import Event
-from ..errors import CollisionSensingError, OutputError
+from ..errors import CollisionSensingError
+from ..io.atomic import atomic_write
 
 #: Timeline figure: inches and dots per inch (1000 x 640 px).
 TIMELINE_SIZE_IN = (10.0, 6.4)
@@ -236,22 +235,10 @@ def event_figure(res: Result, ev: Event, title: str) -> Any:
 
 
 def save_png(fig: Any, path: Path) -> Path:
-    """Save a figure as PNG atomically (temporary file beside it, then rename)."""
+    """Save a figure as PNG atomically (io.atomic)."""
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as err:
-        raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=DPI, metadata={"Software": None})
-        os.replace(tmp, path)
-    except BaseException as err:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(err, OSError):
-            raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-        raise
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=DPI, metadata={"Software": None})
     return path
 
 

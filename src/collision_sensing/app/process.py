@@ -4,46 +4,17 @@ write the annotated MCAP and the CSVs. The CLI commands and the batch runner cal
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 from ..core.pipeline import Progress, Result, run
-from ..core.settings import Settings
 from ..core.types import Recording
 from ..errors import OutputError
 from ..io.open import open_log
 from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
-from .config import load_arm, settings_from_toml
-
-
-@dataclass(frozen=True)
-class Options:
-    """What the user chose on the command line (None: the default / what the log says)."""
-
-    urdf: str | None = None
-    robot: str | None = None
-    config: str | None = None
-    ft_topic: str | None = None
-    joint_topic: str | None = None
-    current_topic: str | None = None
-    solver: str | None = None
-    wrench_sign: float | None = None
-    gravity: tuple[float, float, float] | None = None
-    calibration: str | None = None
-    auto_calibrate: bool = False
-
-
-def settings_for(opts: Options) -> Settings:
-    """Settings from the file, then the command-line flags on top."""
-    s = settings_from_toml(opts.config) if opts.config else Settings()
-    if opts.solver is not None:
-        s = s.with_values({"solver": opts.solver}, origin="--solver")
-    if opts.wrench_sign is not None:
-        s = replace(s, wrench_sign=float(opts.wrench_sign))
-    if opts.gravity is not None:
-        s = replace(s, gravity=tuple(float(g) for g in opts.gravity))  # type: ignore[arg-type]
-    return s
+from .config import load_arm
+from .options import Options
 
 
 def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | None = None, *,
@@ -52,18 +23,18 @@ def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | No
     the per-sample CSV)."""
     say = progress or (lambda _p: None)
     say("read")
-    s = settings_for(opts)
+    s = opts.settings()
     rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
                    current_topic=opts.current_topic)
     arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
                    sensor_frame=rec.ft_frame, origin=str(path))
     notes: list[str] = []
     if opts.calibration is not None:
-        from .calibrate import load_calibration
+        from ..io.calibration import load_calibration
 
         arm = load_calibration(opts.calibration, arm)
     elif opts.auto_calibrate:
-        from .calibrate import auto_calibrate, auto_calibrate_message
+        from ..core.calibration import auto_calibrate, auto_calibrate_message
 
         say("calibrate")
         arm, cal = auto_calibrate(rec, arm, s)

@@ -1,4 +1,5 @@
-"""The `cs` Typer app: every command hangs off `app`; `main` is the console script and the error edge.
+"""The `cs` Typer app: the commands registered on `app` explicitly, in --help order; `main` is the
+console script and the error edge. The command modules know nothing of `app` (no import circle).
 
 Domain errors (CollisionSensingError) become one clear line on stderr and exit status 1; bad usage is
 exit 2 (Typer/Click); `--debug` shows the traceback instead.
@@ -15,6 +16,7 @@ from rich.console import Console
 
 from .. import __version__
 from ..errors import CollisionSensingError
+from . import batch, calibrate, evaluate, info, localize, paper, simulate
 
 app = typer.Typer(
     name="cs",
@@ -51,14 +53,21 @@ def _show_warning(message: warnings.WarningMessage | Warning | str, category: ty
     err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
 
 
-def _register() -> None:
-    # Command modules register themselves on import; the order here is the order in --help.
-    from . import commands  # noqa: F401
+for _command in (
+    info.info,
+    localize.localize,
+    localize.export,
+    simulate.simulate,
+    evaluate.evaluate,
+    paper.paper,
+    calibrate.calibrate,
+    batch.batch,
+):
+    app.command()(_command)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: run the app, turning domain errors into one line and exit 1."""
-    _register()
     warnings.showwarning = _show_warning
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
     try:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -25,8 +24,7 @@ from rich.progress import (
 from rich.text import Text
 
 from ..app.batch import BatchError, LogResult, Observer
-from .app import app
-from .localize import (
+from .options import (
     AutoCalOpt,
     CalibrationOpt,
     ConfigOpt,
@@ -34,11 +32,12 @@ from .localize import (
     FtOpt,
     GravityOpt,
     JointOpt,
+    QuietOpt,
     RobotOpt,
     SignOpt,
     SolverOpt,
     UrdfOpt,
-    _options,
+    build_options,
 )
 
 
@@ -151,7 +150,6 @@ def _print_result(console: Console, r: LogResult, verbose: bool, show_failed: bo
             console.print(f"note: {r.log}: {n}", markup=False, highlight=False)
 
 
-@app.command()
 def batch(
     logs: Annotated[
         list[Path],
@@ -218,7 +216,7 @@ def batch(
     gravity: GravityOpt = None,
     calibration: CalibrationOpt = None,
     auto_calibrate: AutoCalOpt = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
+    quiet: QuietOpt = False,
     verbose: Annotated[
         bool, typer.Option("--verbose", "-v", help="A line per log, with the pipeline's notes.")
     ] = False,
@@ -230,13 +228,10 @@ def batch(
 
     if quiet and verbose:
         raise typer.BadParameter("give --quiet or --verbose, not both")
-    opts = _options(
-        urdf, robot, config, ft_topic, joint_topic, current_topic, solver, wrench_sign, gravity
-    )
-    if calibration is not None and auto_calibrate:
-        raise typer.BadParameter("give --calibration or --auto-calibrate, not both")
-    opts = replace(opts, calibration=None if calibration is None else str(calibration),
-                   auto_calibrate=auto_calibrate)
+    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                         joint_topic=joint_topic, current_topic=current_topic, solver=solver,
+                         wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
+                         auto_calibrate=auto_calibrate)  # fmt: skip
     if plots:
         from ..app.plots import require_matplotlib
 

@@ -11,7 +11,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .app import app
+from .options import (
+    ConfigOpt,
+    FtOpt,
+    GravityOpt,
+    JointOpt,
+    RobotOpt,
+    SignOpt,
+    UrdfOpt,
+    build_options,
+)
 
 _AXES = ("fx N", "fy N", "fz N", "tx N m", "ty N m", "tz N m")
 
@@ -20,25 +29,15 @@ def _g(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{x:.5g}"
 
 
-@app.command()
 def calibrate(
     logs: Annotated[
         list[Path],
         typer.Argument(help="Logs with contact-free motion of every joint (MCAP, ROS 1, ROS 2)."),
     ],
     out: Annotated[Path, typer.Option("-o", "--out", help="Calibration file to write (TOML).")],
-    urdf: Annotated[
-        Path | None,
-        typer.Option(
-            help="URDF of the robot (default: --robot, else the log's /robot_description)."
-        ),
-    ] = None,
-    robot: Annotated[
-        str | None, typer.Option(help="Built-in robot model, e.g. paper-arm (ignored with --urdf).")
-    ] = None,
-    config: Annotated[
-        Path | None, typer.Option(help="Settings file (TOML): gravity, wrench sign, detection.")
-    ] = None,
+    urdf: UrdfOpt = None,
+    robot: RobotOpt = None,
+    config: ConfigOpt = None,
     derivative_window: Annotated[
         float,
         typer.Option(
@@ -47,16 +46,10 @@ def calibrate(
             min=0.005,
         ),
     ] = 0.5,
-    ft_topic: Annotated[
-        str | None, typer.Option("--ft-topic", help="Topic of the F/T sensor (WrenchStamped).")
-    ] = None,
-    joint_topic: Annotated[
-        str | None, typer.Option("--joint-topic", help="Topic of the joint states (JointState).")
-    ] = None,
-    wrench_sign: Annotated[
-        float | None,
-        typer.Option(help="-1 for a sensor that publishes the opposite sign (overrides --config)."),
-    ] = None,
+    ft_topic: FtOpt = None,
+    joint_topic: JointOpt = None,
+    wrench_sign: SignOpt = None,
+    gravity: GravityOpt = None,
     show: Annotated[
         str,
         typer.Option(
@@ -71,39 +64,19 @@ def calibrate(
     contacts out and weighting down any it misses. The file records the URDF it was made for; use
     it with `cs localize --calibration CALIB.toml`.
     """
-    from ..app.calibrate import calibrate as run
-    from ..app.calibrate import parameter_rows, write_calibration
-    from ..app.config import load_arm, settings_from_toml
-    from ..core.settings import Settings
-    from ..io.open import open_log
+    from ..app.calibrate import calibrate_logs
+    from ..core.calibration import parameter_rows
 
     if show not in ("moved", "all"):
         raise typer.BadParameter("--show must be 'moved' or 'all'.")
-    settings = settings_from_toml(config) if config is not None else Settings()
-    if wrench_sign is not None:
-        if wrench_sign not in (1.0, -1.0):
-            raise typer.BadParameter("--wrench-sign must be 1 or -1.")
-        settings = settings.with_values({"wrench_sign": wrench_sign})
+    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                         joint_topic=joint_topic, wrench_sign=wrench_sign,
+                         gravity=gravity)  # fmt: skip
     con = Console(highlight=False)
-    # The sign is applied once, in alignment (as cs localize does), so the logs are read as logged.
-    with con.status("reading logs"):
-        recs = [open_log(p, ft_topic=ft_topic, joint_topic=joint_topic) for p in logs]
-    arm = load_arm(
-        urdf_path=None if urdf is None else str(urdf),
-        robot=robot,
-        urdf_text=recs[0].urdf,
-        sensor_frame=recs[0].ft_frame,
-        origin=str(logs[0]),
-    )
-    for p, rec in zip(logs, recs, strict=True):
-        if rec.ft_frame and rec.ft_frame != arm.sensor_link and rec.ft_frame in arm.model.links:
-            raise typer.BadParameter(
-                f"{p}: the F/T frame '{rec.ft_frame}' differs from the first log's "
-                f"'{arm.sensor_link}'; calibrate logs of one sensor together."
-            )
-    with con.status("calibrating: detecting contacts and fitting"):
-        cal = run(recs, arm, settings, derivative_window_s=derivative_window)
-    write_calibration(out, cal)
+    with con.status("reading logs") as spinner:
+        cal = calibrate_logs(
+            logs, opts, out, derivative_window_s=derivative_window, progress=spinner.update
+        )
 
     t = Table(title=f"Inertial parameters of '{cal.robot}' above '{cal.sensor_link}'")
     for col in ("body", "parameter", "unit", "URDF", "calibrated", "±1σ", "status"):

@@ -11,14 +11,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .app import app
-
 
 def _f(x: float, fmt: str = ".2f") -> str:
     return "-" if not math.isfinite(x) else format(x, fmt)
 
 
-@app.command()
 def evaluate(
     events: Annotated[Path, typer.Argument(help="Events CSV (from cs localize --csv).")],
     truth: Annotated[Path, typer.Option(help="Truth CSV (from cs simulate).")],

@@ -12,7 +12,6 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
-from .app import app
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -36,7 +35,6 @@ def _fmt_rate(hz: float | None) -> str:
     return "" if hz is None else f"{hz:.1f}" if hz < 1000 else f"{hz:.0f}"
 
 
-@app.command()
 def info(
     log: Annotated[
         Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -15,58 +14,22 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from ..core.pipeline import Result
-from ..errors import ConfigError
-from ..robots import BUILTIN
-from .app import app
-
-LogArg = Annotated[Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")]
-UrdfOpt = Annotated[Path | None, typer.Option("--urdf", help="Robot model (URDF file); default: "
-                                              "the log's /robot_description.")]
-RobotOpt = Annotated[str | None, typer.Option("--robot", help="A built-in robot model: "
-                                              + ", ".join(BUILTIN) + ".")]
-ConfigOpt = Annotated[Path | None, typer.Option(
-    "--config", help="Settings file (TOML): torque constants, noise levels, filters, thresholds, "
-    "gravity, wrench sign. See the README's 'Settings' section for a documented example.")]
-FtOpt = Annotated[str | None, typer.Option("--ft-topic", help="F/T topic (WrenchStamped).")]
-JointOpt = Annotated[str | None, typer.Option("--joint-topic", help="Joint-state topic.")]
-CurrentOpt = Annotated[str | None, typer.Option(
-    "--current-topic", help="Motor-current topic (JointState, current in effort).")]
-SolverOpt = Annotated[str | None, typer.Option(
-    "--solver", help="Localisation solver: wls (weighted least squares, default) or paper (the "
-    "paper's compatibility solution).")]
-SignOpt = Annotated[float | None, typer.Option(
-    "--wrench-sign", help="-1 for sensors that publish the wrench on the robot instead of on the "
-    "sensor.")]
-CalibrationOpt = Annotated[Path | None, typer.Option(
-    "--calibration", help="Inertial calibration from `cs calibrate` (refused for another URDF).")]
-AutoCalOpt = Annotated[bool, typer.Option(
-    "--auto-calibrate", help="Fit the arm's inertial parameters on this log's contact-free "
-    "samples first, when they excite the arm enough (says so when they do not).")]
-GravityOpt = Annotated[str | None, typer.Option(
-    "--gravity", help="Gravity in the URDF root frame, m/s², as 'x,y,z' (default 0,0,-9.81).")]
-
-
-def _options(urdf: Path | None, robot: str | None, config: Path | None, ft_topic: str | None,
-             joint_topic: str | None, current_topic: str | None, solver: str | None,
-             wrench_sign: float | None, gravity: str | None):  # type: ignore[no-untyped-def]
-    from ..app.process import Options
-
-    if urdf is not None and robot is not None:
-        raise typer.BadParameter("give --urdf or --robot, not both")
-    if solver is not None and solver not in ("wls", "paper"):
-        raise typer.BadParameter(f"--solver must be wls or paper, not '{solver}'")
-    g = None
-    if gravity is not None:
-        try:
-            g = tuple(float(v) for v in gravity.split(","))
-        except ValueError:
-            g = ()
-        if len(g) != 3:
-            raise ConfigError(f"--gravity '{gravity}' needs three numbers 'x,y,z' in m/s².")
-    return Options(urdf=None if urdf is None else str(urdf), robot=robot,
-                   config=None if config is None else str(config), ft_topic=ft_topic,
-                   joint_topic=joint_topic, current_topic=current_topic, solver=solver,
-                   wrench_sign=wrench_sign, gravity=g)  # type: ignore[arg-type]
+from .options import (
+    AutoCalOpt,
+    CalibrationOpt,
+    ConfigOpt,
+    CurrentOpt,
+    FtOpt,
+    GravityOpt,
+    JointOpt,
+    LogArg,
+    QuietOpt,
+    RobotOpt,
+    SignOpt,
+    SolverOpt,
+    UrdfOpt,
+    build_options,
+)
 
 
 @contextmanager
@@ -104,7 +67,6 @@ def events_table(res: Result, title: str, max_rows: int = 0) -> Table:
     return t
 
 
-@app.command()
 def localize(
     log: LogArg,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Annotated MCAP to write "
@@ -122,7 +84,7 @@ def localize(
     calibration: CalibrationOpt = None,
     auto_calibrate: AutoCalOpt = False,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")] = False,
+    quiet: QuietOpt = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Also print the time taken "
                                           "by each phase.")] = False,
     plots: Annotated[Path | None, typer.Option(
@@ -140,12 +102,10 @@ def localize(
 
         require_matplotlib()
 
-    opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
-                    wrench_sign, gravity)
-    if calibration is not None and auto_calibrate:
-        raise typer.BadParameter("give --calibration or --auto-calibrate, not both")
-    opts = replace(opts, calibration=None if calibration is None else str(calibration),
-                   auto_calibrate=auto_calibrate)
+    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                         joint_topic=joint_topic, current_topic=current_topic, solver=solver,
+                         wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
+                         auto_calibrate=auto_calibrate)  # fmt: skip
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
         rec, res = analyse(log, opts, say)
@@ -180,7 +140,6 @@ def localize(
         console.print(f"wrote {p}", markup=False)
 
 
-@app.command()
 def export(
     log: LogArg,
     csv: Annotated[Path, typer.Option("--csv", help="Per-sample CSV to write.")],
@@ -198,8 +157,9 @@ def export(
     localisation) as CSV."""
     from ..app.process import analyse, write_outputs
 
-    opts = _options(urdf, robot, config, ft_topic, joint_topic, current_topic, solver,
-                    wrench_sign, gravity)
+    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                         joint_topic=joint_topic, current_topic=current_topic, solver=solver,
+                         wrench_sign=wrench_sign, gravity=gravity)  # fmt: skip
     with phase_progress(f"{log.name}") as say:
         _, res = analyse(log, opts, say, track_samples=True)
         say("write")

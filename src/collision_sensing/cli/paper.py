@@ -7,10 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .app import app
 
-
-@app.command()
 def paper(
     out_dir: Annotated[
         Path,

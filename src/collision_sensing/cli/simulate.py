@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from ..errors import ModelError
-from .app import app
 
 
 class _Scenario(str, Enum):
@@ -27,7 +26,6 @@ class _Format(str, Enum):
     ros2 = "ros2"
 
 
-@app.command()
 def simulate(
     out: Annotated[
         Path,

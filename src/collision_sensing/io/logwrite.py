@@ -9,8 +9,6 @@ written beside its target under a temporary name and renamed into place when com
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
@@ -18,8 +16,8 @@ import numpy as np
 
 from ..errors import OutputError
 from . import rosmsg
+from .atomic import atomic_directory, atomic_write
 from .mcap_raw import McapWriter, Messages
-from .tables import publish
 
 #: Default topic per role (CONTRACT.md).
 DEFAULT_TOPICS: dict[str, str] = {
@@ -146,24 +144,18 @@ def _write_mcap(
     compression: str,
 ) -> None:
     store = rosmsg.typestore("cdr")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            out = McapWriter(f, profile="ros2", chunk_size=chunk_size, compression=compression)
-            schema_ids: dict[str, int] = {}
-            groups = []
-            for topic, msgtype, t, payload in streams:
-                if msgtype not in schema_ids:
-                    text = store.generate_msgdef(msgtype, ros_version=2)[0]
-                    schema_ids[msgtype] = out.add_schema(msgtype, "ros2msg", text.encode())
-                cid = out.add_channel(topic, "cdr", schema_ids[msgtype])
-                groups.append(Messages(cid, t, payload))
-            out.write_messages(groups)
-            out.finish()
-        publish(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(target, "wb") as f:
+        out = McapWriter(f, profile="ros2", chunk_size=chunk_size, compression=compression)
+        schema_ids: dict[str, int] = {}
+        groups = []
+        for topic, msgtype, t, payload in streams:
+            if msgtype not in schema_ids:
+                text = store.generate_msgdef(msgtype, ros_version=2)[0]
+                schema_ids[msgtype] = out.add_schema(msgtype, "ros2msg", text.encode())
+            cid = out.add_channel(topic, "cdr", schema_ids[msgtype])
+            groups.append(Messages(cid, t, payload))
+        out.write_messages(groups)
+        out.finish()
 
 
 def _write_ros1(
@@ -179,17 +171,11 @@ def _write_ros1(
     for i, (topic, msgtype, _t, _p) in enumerate(streams):
         text, md5 = store.generate_msgdef(msgtype, ros_version=1)
         conns.append(ros1_write.Connection(i, topic, msgtype.replace("/msg/", "/"), md5, text))
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w+b") as f:
-            ros1_write.write_bag(
-                f, conns, [(s[2], s[3]) for s in streams], chunk_size=chunk_size,
-                compression=compression if compression in ("lz4", "bz2") else "none",
-            )  # fmt: skip
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(target, "w+b") as f:
+        ros1_write.write_bag(
+            f, conns, [(s[2], s[3]) for s in streams], chunk_size=chunk_size,
+            compression=compression if compression in ("lz4", "bz2") else "none",
+        )  # fmt: skip
 
 
 def _write_ros2(
@@ -197,9 +183,7 @@ def _write_ros2(
 ) -> None:
     from rosbags.rosbag2 import Writer
 
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        inner = tmpdir / "bag"
+    with atomic_directory(target) as inner:  # named as the target: rosbags names the .db3 after it
         store = rosmsg.typestore("cdr")
         # Merge by time so a player sees the messages in order.
         t_all = np.concatenate([s[2] for s in streams])
@@ -231,25 +215,5 @@ def _write_ros2(
                 for i, r, t in rows:
                     p = payloads[i][r]
                     writer.write(conns[i], t, p if isinstance(p, bytes) else p.tobytes())
-        if target.exists():
-            if target.is_dir():
-                shutil.rmtree(target)
-            else:
-                target.unlink()
-        os.replace(inner, target)
-        # rosbags names the storage file after the directory; keep metadata consistent.
-        _rename_bag_storage(target)
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
 
 
-def _rename_bag_storage(bag: Path) -> None:
-    """Rename `bag.db3` inside a ROS 2 bag directory to `<dirname>.db3`, updating metadata.yaml."""
-    meta = bag / "metadata.yaml"
-    olds = list(bag.glob("bag.db3"))
-    if not olds or not meta.exists():
-        return
-    new = f"{bag.name}.db3"
-    os.replace(olds[0], bag / new)
-    text = meta.read_text()
-    meta.write_text(text.replace("- bag.db3", f"- {new}"))

@@ -10,14 +10,14 @@ import csv
 import io
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..core.types import EVENT_COLUMNS, SAMPLE_COLUMNS, Event
-from ..errors import DataError, OutputError
+from ..errors import DataError
+from .atomic import atomic_write
 
 #: Rows of the per-sample CSV formatted at a time (memory stays flat however long the log).
 SAMPLE_ROWS_PER_PIECE = 50_000
@@ -54,38 +54,11 @@ def _num(x: float) -> str:
     return "" if x is None or (isinstance(x, float) and math.isnan(x)) else repr(float(x))
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def publish(tmp: str | os.PathLike[str], target: Path) -> None:
-    """Rename a finished temporary file onto target, with the mode a plain open() would give
-    (mkstemp makes it 0600, which would hide the output from other users and tools)."""
-    os.chmod(tmp, 0o666 & ~_umask())
-    os.replace(tmp, target)
-
-
 def _atomic_write(path: Path, text: str | Iterable[str]) -> Path:
-    """Write text (or its pieces, one after another) to a temporary file beside path, then rename
-    it into place; nothing is left behind on an error or an interrupt."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as err:
-        raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            for piece in [text] if isinstance(text, str) else text:
-                f.write(piece)
-        publish(tmp, path)
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise OutputError(f"Could not write {path}: {err.strerror or err}.") from err
-    except BaseException:  # an interrupt mid-write: leave nothing behind
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write text (or its pieces, one after another) atomically (io.atomic)."""
+    with atomic_write(path, "w") as f:
+        for piece in [text] if isinstance(text, str) else text:
+            f.write(piece)
     return path
 
 

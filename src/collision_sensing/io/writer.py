@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -29,6 +28,7 @@ from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg
 from . import mcap_raw as raw
+from .atomic import atomic_write
 from .eventmsg import (
     ARROW_SCALE_M,
     SPHERE_DIAMETER_M,
@@ -38,7 +38,6 @@ from .eventmsg import (
 )
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
-from .tables import publish
 
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
@@ -662,14 +661,9 @@ def write_annotated(
         rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
         raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
     wr = wr.reshape(-1, 6)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    except OSError as err:
-        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
     notes: list[str] = []
     try:
-        with os.fdopen(fd, "wb") as f:
+        with atomic_write(target, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
             profile = "ros1" if fmt == "ros1" else "ros2"
             if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
@@ -718,18 +712,9 @@ def write_annotated(
                 w.close()
                 if helper is not None:
                     helper.shutdown(wait=True, cancel_futures=True)
-        publish(tmp, target)
-    except CollisionSensingError:
-        Path(tmp).unlink(missing_ok=True)
+    except CollisionSensingError:  # atomic_write has removed the partial output
         raise
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
-    except BaseException as err:
-        Path(tmp).unlink(missing_ok=True)
-        if not isinstance(err, Exception):  # KeyboardInterrupt, SystemExit: no partial output
-            raise
-        # sqlite3 / rosbags / struct errors while copying the input
+    except Exception as err:  # sqlite3 / rosbags / struct errors while copying the input
         raise LogReadError(
             f"Could not copy {input_path} into {target}: {type(err).__name__}: {brief(err)}."
         ) from err

@@ -15,7 +15,6 @@ from ..core.model import Arm, build_arm
 from ..core.transforms import Array
 from ..core.types import EVENT_COLUMNS, Event, Recording
 from ..core.urdf import load_urdf
-from ..errors import OutputError
 from .geometry import contact_links, line_entries
 from .physics import ArmPhysics, PhysicsResult
 from .scenarios import T0_NS, Scenario, build_scenario
@@ -351,7 +350,8 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
 
     Returns (log, truth, settings) paths.
     """
-    from ..io.logwrite import write_log  # the writer lives in io; sim only uses it
+    from ..io.atomic import write_text  # the writers live in io; sim only uses them
+    from ..io.logwrite import write_log
 
     out = Path(out)
     fmt_io = format_for(out, fmt)
@@ -372,11 +372,6 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
         current=r.current,
         urdf=r.urdf,
     )
-    try:
-        truth_path.write_text(truth_csv_text(sim, out.name), encoding="utf-8")
-        toml_path.write_text(settings_toml_text(sim, out.name), encoding="utf-8")
-    except OSError as err:
-        raise OutputError(
-            f"{truth_path.parent}: cannot write the truth and settings: {err}."
-        ) from None
+    write_text(truth_path, truth_csv_text(sim, out.name))
+    write_text(toml_path, settings_toml_text(sim, out.name))
     return out, truth_path, toml_path

@@ -1,0 +1,113 @@
+"""The command-line options shared by several commands, declared once, and the one function that
+turns them into the application's `Options` (whose `validate` holds every rule between them)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..app.options import Options, parse_gravity
+from ..errors import ConfigError
+from ..robots import BUILTIN
+
+LogArg = Annotated[
+    Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
+]
+UrdfOpt = Annotated[
+    Path | None,
+    typer.Option("--urdf", help="Robot model (URDF file); default: the log's /robot_description."),
+]
+RobotOpt = Annotated[
+    str | None, typer.Option("--robot", help="A built-in robot model: " + ", ".join(BUILTIN) + ".")
+]
+ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="Settings file (TOML): torque constants, noise levels, filters, thresholds, "
+        "gravity, wrench sign. See the README's 'Settings' section for a documented example.",
+    ),
+]
+FtOpt = Annotated[str | None, typer.Option("--ft-topic", help="F/T topic (WrenchStamped).")]
+JointOpt = Annotated[str | None, typer.Option("--joint-topic", help="Joint-state topic.")]
+CurrentOpt = Annotated[
+    str | None,
+    typer.Option("--current-topic", help="Motor-current topic (JointState, current in effort)."),
+]
+SolverOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--solver",
+        help="Localisation solver: wls (weighted least squares, default) or paper (the "
+        "paper's compatibility solution).",
+    ),
+]
+SignOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--wrench-sign",
+        help="-1 for sensors that publish the wrench on the robot instead of on the sensor.",
+    ),
+]
+CalibrationOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--calibration", help="Inertial calibration from `cs calibrate` (refused for another URDF)."
+    ),
+]
+AutoCalOpt = Annotated[
+    bool,
+    typer.Option(
+        "--auto-calibrate",
+        help="Fit the arm's inertial parameters on this log's contact-free samples first, when "
+        "they excite the arm enough (says so when they do not).",
+    ),
+]
+GravityOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--gravity", help="Gravity in the URDF root frame, m/s², as 'x,y,z' (default 0,0,-9.81)."
+    ),
+]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")]
+
+
+def _s(p: Path | None) -> str | None:
+    return None if p is None else str(p)
+
+
+def build_options(
+    *,
+    urdf: Path | None = None,
+    robot: str | None = None,
+    config: Path | None = None,
+    ft_topic: str | None = None,
+    joint_topic: str | None = None,
+    current_topic: str | None = None,
+    solver: str | None = None,
+    wrench_sign: float | None = None,
+    gravity: str | None = None,
+    calibration: Path | None = None,
+    auto_calibrate: bool = False,
+) -> Options:
+    """The command's flags as validated Options: a rule broken is bad usage (exit 2), as Typer's
+    own checks are; a malformed --gravity is a ConfigError (exit 1)."""
+    opts = Options(
+        urdf=_s(urdf),
+        robot=robot,
+        config=_s(config),
+        ft_topic=ft_topic,
+        joint_topic=joint_topic,
+        current_topic=current_topic,
+        solver=solver,
+        wrench_sign=wrench_sign,
+        gravity=parse_gravity(gravity),
+        calibration=_s(calibration),
+        auto_calibrate=auto_calibrate,
+    )
+    try:
+        return opts.validate()
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from None
