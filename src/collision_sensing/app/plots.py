@@ -15,8 +15,7 @@ import numpy as np
 
 from ..core.kinematics import forward_kinematics
 from ..core.model import Arm, Primitive
-from ..core.pipeline import Result
-from ..core.types import Event
+from ..core.types import Event, Result
 from ..errors import CollisionSensingError
 from ..io.atomic import atomic_write
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataError
 from .align import Aligned, align
-from .columns import joint_columns, noise_cov, take_columns
+from .columns import joint_positions, noise_cov
 from .detect import detect
 from .dynamics import sensor_wrench
 from .model import Arm, RobotModel
@@ -36,8 +36,7 @@ from .regressor import (
     structural_basis,
 )
 from .settings import Settings
-from .transforms import Array
-from .types import Recording
+from .types import Array, Recording
 
 #: Samples this close to a detected contact are left out of the fit too, s.
 CONTACT_PAD_S = 0.05
@@ -95,10 +94,7 @@ def prepare(
 ) -> Prepared:
     """Align a recording's joints onto its F/T stamps as the pipeline does, differentiating over
     `derivative_window_s` (at least the settings' window)."""
-    jcols, _ = joint_columns(arm, rec.joint_names, "joints")
-    qj = take_columns(rec.joint_position, jcols)
-    assert qj is not None
-    qdj = take_columns(rec.joint_velocity, jcols)
+    qj, qdj, _ = joint_positions(rec, arm, settings)
     if qdj is not None and not np.isfinite(qdj).all():
         qdj = None
     s = settings

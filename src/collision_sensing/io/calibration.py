@@ -11,7 +11,7 @@ import numpy as np
 from ..core.calibration import Calibration, check_applies
 from ..core.model import Arm
 from ..core.regressor import N_PARAM, body_inertials
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ConfigError
 from .atomic import write_text
 from .tomlfile import read_toml
