@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collision_sensing.app.process import Options, analyse, write_outputs
+from collision_sensing.app.options import Options
+from collision_sensing.app.process import analyse, write_outputs
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.tftree import robot_tf, tf_samples
 from collision_sensing.errors import LogReadError

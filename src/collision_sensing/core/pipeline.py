@@ -13,15 +13,16 @@ from typing import cast
 
 import numpy as np
 
-from ..errors import DataError, MissingJointError
+from ..errors import DataError
 from ._detect_kernel import prefix as prefix_sums
 from .align import Aligned, align
+from .columns import joint_columns, joint_positions, noise_cov, take_columns
 from .detect import Detection, detect
 from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
-from .model import Arm, follow_mimic
+from .model import Arm
 from .offsets import estimate_offsets
 from .settings import Settings
 from .stats import chi2_isf
@@ -41,64 +42,6 @@ INFLATION_ROWS = 4000
 PEAK_WINDOW_S = 0.005
 
 Progress = Callable[[str], None]
-
-
-def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarray, list[str]]:
-    """Column of each arm joint in a channel's names (-1 where absent), and notes on what is missing."""
-    index = {n: i for i, n in enumerate(names)}
-    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
-    notes = []
-    missing = [n for n, c in zip(arm.joint_names, cols, strict=True) if c < 0]
-    if missing:
-        notes.append(f"{what}: no data for joint(s) {', '.join(missing)} of the model; taken as 0")
-    return cols, notes
-
-
-def take_columns(x: Array | None, cols: np.ndarray) -> Array | None:
-    """Columns `cols` of x (T, m) (-1: a joint the channel lacks, taken as 0), shape (T, len(cols))."""
-    if x is None:
-        return None
-    out = np.zeros((x.shape[0], cols.size))
-    ok = cols >= 0
-    out[:, ok] = x[:, cols[ok]]
-    return out
-
-
-def joint_positions(rec: Recording, arm: Arm, s: Settings) -> tuple[Array, Array | None, list[str]]:
-    """The arm's joint positions (T_j, n) and logged velocities (or None) from the log's joint
-    channel: mimic joints follow their leaders (URDF <mimic>), a joint the settings fix
-    ([joints.fixed]) holds its value; MissingJointError naming any other joint the log lacks."""
-    index = {n: i for i, n in enumerate(rec.joint_names)}
-    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
-    mimic = arm.mimic_leader >= 0
-    fixed = np.array([n in s.joints_fixed for n in arm.joint_names], dtype=bool)
-    lacking = [n for k, n in enumerate(arm.joint_names)
-               if cols[k] < 0 and not mimic[k] and not fixed[k]]
-    if lacking:
-        raise MissingJointError(
-            f"{rec.source}: joint channel has no data for moving joint(s) {', '.join(lacking)} of "
-            f"the model; record them, or give each a constant position in the settings "
-            f"([joints.fixed] {lacking[0]} = POSITION).")
-    cols = np.where(mimic, -1, cols)  # a mimic joint follows its leader, whatever the log says
-    q = take_columns(rec.joint_position, cols)
-    assert q is not None
-    qd = take_columns(rec.joint_velocity, cols)
-    held = np.flatnonzero(fixed & (cols < 0))
-    for k in held:
-        q[:, k] = s.joints_fixed[arm.joint_names[k]]
-    notes = []
-    if held.size:
-        notes.append(f"joints: {', '.join(arm.joint_names[k] for k in held)} held at the settings' "
-                     "[joints.fixed] position(s)")
-    q, qd, _ = follow_mimic(arm, q, qd)
-    return q, qd, notes
-
-
-def noise_cov(settings: Settings) -> Array | None:
-    """The configured per-sample F/T noise covariance (6, 6), or None to estimate it."""
-    if settings.noise_force_n is None or settings.noise_torque_nm is None:
-        return None
-    return np.diag([settings.noise_force_n**2] * 3 + [settings.noise_torque_nm**2] * 3)
 
 
 def _lowpass(fc_hz: float, fs_hz: float) -> tuple[tuple[Array, Array] | None, float]:
