@@ -34,6 +34,7 @@ from .eventmsg import event_bytes
 from .markers import event_markers
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
+from .scan import Storage
 
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
@@ -291,7 +292,7 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
         elif topic == tfmsg.TOPIC_TF:
             meta = {"offered_qos_profiles": tfmsg.TF_QOS, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
-    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]  # type: ignore[index]  # a structured dtype
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
     groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
     if new.events:
@@ -654,7 +655,7 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
         if count >= COPY_BATCH:
             flush()
 
-    scan, _conns = ros1_bulk.scan_ros1(path, None, on_messages)
+    scan = ros1_bulk.scan_ros1(path, None, on_messages)
     flush()
     notes.extend(scan.notes)
 
@@ -753,7 +754,7 @@ def write_annotated(
         with atomic_write(target, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
             profile = "ros1" if fmt == "ros1" else "ros2"
-            if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
+            if fmt in ("mcap", "ros2") and sources and sources[0][0] is Storage.MCAP:
                 with open(sources[0][1], "rb") as fh:
                     fh.read(8)
                     try:
@@ -785,10 +786,10 @@ def write_annotated(
                     if helper is not None
                     else None
                 )
-                for kind, p in sources:
-                    if kind == "mcap":
+                for storage, p in sources:
+                    if storage is Storage.MCAP:
                         _copy_mcap(p, w, notes)
-                    elif kind == "sqlite":
+                    elif storage is Storage.SQLITE:
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
