@@ -68,9 +68,10 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
     """The joint (and current) stream offsets of a log as `cs localize` would estimate them
     (for `cs info --check`): (offsets, None) or ((), why) when they cannot be estimated."""
     from .. import errors
-    from ..core.pipeline import joint_columns, joint_positions, stream_offsets, take_columns
+    from ..core.columns import joint_columns, joint_positions, take_columns
+    from ..core.pipeline import stream_offsets
 
-    s = settings_for(opts)
+    s = opts.settings()
     rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
                    current_topic=opts.current_topic)
     try:

@@ -137,7 +137,8 @@ def info(
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
     if check:
-        from ..app.process import Options, stream_offsets_of
+        from ..app.options import Options
+        from ..app.process import stream_offsets_of
 
         opts = Options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
                        joint_topic=joint_topic, current_topic=current_topic)
