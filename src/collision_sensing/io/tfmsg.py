@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.tftree import RobotTf
 from . import rosmsg
+from .scan import Storage
 
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 TOPIC_TF = "/tf"
@@ -121,7 +122,7 @@ def input_tf_frames(fmt: str, sources: list[tuple[str, Any]]) -> tuple[bool, set
     sends it at its rate, so each shows up there)."""
     from pathlib import Path
 
-    mcaps = [Path(p) for kind, p in sources if kind == "mcap"]
+    mcaps = [Path(p) for kind, p in sources if kind is Storage.MCAP]
     if mcaps and len(mcaps) == len(sources):
         return _mcap_tf_frames(mcaps)
     return _rosbags_tf_frames(fmt, sources)
@@ -173,7 +174,7 @@ def _rosbags_tf_frames(fmt: str, sources: list[tuple[str, Any]]) -> tuple[bool, 
 
     from rosbags.highlevel import AnyReader
 
-    paths = sorted({Path(p) if kind != "sqlite" else Path(p).parent for kind, p in sources})
+    paths = sorted({Path(p) if kind is not Storage.SQLITE else Path(p).parent for kind, p in sources})
     msgs: list[Any] = []
     try:
         with AnyReader(paths) as r:

@@ -663,10 +663,10 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 # --------------------------------------------------------------------------- the input's own
 
 
-def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
+def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> None:
     """LogReadError when the input already has the tool's channels (they would be duplicated)."""
     for kind, p in sources:
-        if kind != "mcap":
+        if kind is not Storage.MCAP:
             continue
         with open(p, "rb") as f:
             try:
