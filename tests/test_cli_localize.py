@@ -127,3 +127,68 @@ def test_rows_limits_the_printed_table_not_the_outputs(tmp_path):
     r = runner.invoke(app, ["localize", str(src), "--no-mcap", "--rows", "0"],
                       env={"COLUMNS": "160"})
     assert r.exit_code == 0 and "more (--rows" not in r.output
+
+
+def _table_rows(text: str) -> list[list[str]]:
+    return [[c.strip() for c in line.split("│")[1:-1]] for line in text.splitlines()
+            if line.startswith("│")]  # fmt: skip
+
+
+def test_table_times_from_the_log_start_csv_absolute(tmp_path):
+    src, cfg = SAMPLES / "paper_static.mcap", SAMPLES / "paper_static.toml"
+    ev_csv = tmp_path / "e.csv"
+    code, out, err = cs("localize", str(src), "--config", str(cfg), "--no-mcap", "--csv", str(ev_csv))
+    assert code == 0, err
+    from collision_sensing.io.open import open_log
+    from collision_sensing.io.tables import read_events_csv
+
+    t0 = int(open_log(src).ft_t_ns[0])
+    events = read_events_csv(ev_csv)
+    assert events[0].t_onset_ns > 1e18  # the CSV keeps the absolute header stamps
+    rows = _table_rows(out)
+    assert len(rows) == len(events) == 4
+    for row, ev in zip(rows, events, strict=True):
+        assert float(row[1]) == pytest.approx((ev.t_onset_ns - t0) * 1e-9, abs=1e-3)
+    assert f"6.0 s from t = {t0 * 1e-9:.3f} s)" in out  # the table's origin, named
+
+
+def test_ambiguous_column_names_candidates_only_when_there_are_some():
+    from collision_sensing.cli.localize import _ambiguous
+    from collision_sensing.io.tables import read_events_csv
+
+    ev = read_events_csv(SAMPLES / "paper_static.truth.csv")[0]
+    from dataclasses import replace
+
+    assert _ambiguous(replace(ev, ambiguous=False)) == "no"
+    assert _ambiguous(replace(ev, ambiguous=True, candidates=())) == "yes"
+    assert _ambiguous(replace(ev, ambiguous=True, candidates=("link2", "link3"))) == "yes: link2, link3"
+
+
+def test_end_samples_note_only_when_verbose_unless_joints_start_late(tmp_path):
+    src, cfg = SAMPLES / "paper_static.mcap", SAMPLES / "paper_static.toml"
+    edge = "F/T samples lie outside the joint data's time span"
+    code, out, err = cs("localize", str(src), "--config", str(cfg), "--no-mcap")
+    assert code == 0, err
+    assert edge not in out + err
+    code, out, err = cs("localize", str(src), "--config", str(cfg), "--no-mcap", "--verbose")
+    assert code == 0, err
+    assert edge in out  # the wording core/align uses, which app/process.py filters on
+    # Joint data that start 1 s after the F/T data: a sixth of the log unanalysed, always said.
+    from dataclasses import replace
+
+    from collision_sensing.app.process import notes_for_user
+    from collision_sensing.io.open import open_log
+
+    rec = open_log(src)
+    late = rec.joint_t_ns >= rec.ft_t_ns[0] + 1_000_000_000
+    cut = {k: None if getattr(rec, k) is None else getattr(rec, k)[late]
+           for k in ("joint_t_ns", "joint_position", "joint_velocity", "joint_effort")}  # fmt: skip
+    rec = replace(rec, **cut)
+    from collision_sensing.app.config import load_arm, settings_from_toml
+    from collision_sensing.core.pipeline import run
+
+    arm = load_arm(urdf_path=None, robot=None, urdf_text=rec.urdf, sensor_frame=rec.ft_frame,
+                   origin=str(src))  # fmt: skip
+    res = run(rec, arm, settings_from_toml(cfg))
+    shown = notes_for_user(rec, res)
+    assert any(edge in n and n.startswith("joints: 1") for n in shown), shown

@@ -7,6 +7,8 @@ import os
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from ..core.pipeline import Progress, run
 from ..core.tftree import annotation_tf
 from ..core.types import Recording, Result
@@ -109,3 +111,34 @@ def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], o
                                          wrench=res.aligned.wrench, ext_wrench=res.external,
                                          contact=res.detection.contact, link=names,
                                          point=res.track.point, force=res.track.force))
+
+
+#: How core.align words the note on F/T samples outside the joint data's span (the derivative
+#: window's ends included); tests/test_cli_localize.py pins the wording.
+_EDGE_NOTE = "F/T samples lie outside the joint data's time span"
+
+
+def notes_for_user(rec: Recording, res: Result, verbose: bool = False) -> list[str]:
+    """The pipeline's notes worth printing (the reader's own were shown as warnings already).
+
+    The note on unanalysed samples at the ends is only printed with `verbose` when the joint
+    data span the F/T data to within a joint period: then it names just the derivative window's
+    ends, which every log loses; when the joint data start late or end early, it matters and is
+    always printed.
+    """
+    out = []
+    for note in res.notes:
+        if note in rec.notes:
+            continue
+        if _EDGE_NOTE in note and not verbose and _joints_span_ft(rec):
+            continue
+        out.append(note)
+    return out
+
+
+def _joints_span_ft(rec: Recording) -> bool:
+    tj, tf = np.asarray(rec.joint_t_ns), np.asarray(rec.ft_t_ns)
+    if tj.size < 2 or tf.size == 0:
+        return False
+    period = float(np.median(np.diff(np.sort(tj))))
+    return bool(tj.min() <= tf.min() + period and tj.max() >= tf.max() - period)

@@ -49,9 +49,16 @@ def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore
 MAX_ROWS = 50
 
 
-def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0) -> Table:
-    """The events (of a Result, or as they are) as a Rich table (the first max_rows; 0: all)."""
+def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0,
+                 t0_ns: int | None = None) -> Table:  # fmt: skip
+    """The events (of a Result, or as they are) as a Rich table (the first max_rows; 0: all).
+
+    Onsets are in seconds from t0_ns (for a Result: its first F/T sample, the plots' origin too);
+    with no t0_ns, the absolute stamps. The CSV keeps the absolute stamps either way.
+    """
     events = res.events if isinstance(res, Result) else list(res)
+    if t0_ns is None and isinstance(res, Result) and res.aligned.t_ns.size:
+        t0_ns = int(res.aligned.t_ns[0])
     t = Table(title=title, title_justify="left")
     for col, just in (("#", "right"), ("onset [s]", "right"), ("dur [ms]", "right"),
                       ("link", "left"), ("point in sensor frame [mm]", "right"),
@@ -59,13 +66,19 @@ def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0) -
                       ("ambiguous", "left")):
         t.add_column(col, justify=just)  # type: ignore[arg-type]
     for e in events[: max_rows or None]:
-        t.add_row(str(e.event), f"{e.t_onset_ns * 1e-9:.3f}",
+        t.add_row(str(e.event), f"{(e.t_onset_ns - (t0_ns or 0)) * 1e-9:.3f}",
                   f"{(e.t_end_ns - e.t_onset_ns) * 1e-6:.0f}", e.link,
                   " ".join(f"{v * 1e3:7.1f}" for v in e.point),
                   " ".join(f"{v:6.1f}" for v in e.force), f"{e.force_norm:.1f}",
                   f"{e.point_std_mm:.2f}",
-                  ("yes: " + ", ".join(e.candidates)) if e.ambiguous else "no")
+                  _ambiguous(e))
     return t
+
+
+def _ambiguous(e: Event) -> str:
+    if not e.ambiguous:
+        return "no"
+    return "yes: " + ", ".join(e.candidates) if e.candidates else "yes"
 
 
 def localize(
@@ -87,7 +100,8 @@ def localize(
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")] = False,
     quiet: QuietOpt = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Also print the time taken "
-                                          "by each phase.")] = False,
+                                          "by each phase, and notes on samples every log loses "
+                                          "(the derivative window's ends).")] = False,
     plots: Annotated[Path | None, typer.Option(
         "--plots", help="Write pictures into this folder: LOG_STEM.timeline.png and "
         "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').")] = None,
@@ -96,7 +110,7 @@ def localize(
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
-    from ..app.process import analyse, default_output, write_outputs
+    from ..app.process import analyse, default_output, notes_for_user, write_outputs
 
     if plots is not None:
         from ..app.plots import require_matplotlib
@@ -122,14 +136,13 @@ def localize(
     if quiet:
         return
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
-    for note in res.notes:
-        if note not in rec.notes:  # the reader's notes were already shown as warnings
-            console.print(f"note: {note}", markup=False)
+    for note in notes_for_user(rec, res, verbose):
+        console.print(f"note: {note}", markup=False)
     n = len(res.events)
+    t = res.aligned.t_ns
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
-                               f"({res.aligned.t_ns.size} F/T samples, "
-                               f"{(res.aligned.t_ns[-1] - res.aligned.t_ns[0]) * 1e-9:.1f} s)",
-                               rows))
+                               f"({t.size} F/T samples, {(t[-1] - t[0]) * 1e-9:.1f} s from "
+                               f"t = {t[0] * 1e-9:.3f} s)", rows))  # fmt: skip
     if rows and n > rows:
         console.print(f"... and {n - rows} more (--rows 0 prints them all; every event is in "
                       f"{'the --csv file and ' if csv else ''}the annotated MCAP"
