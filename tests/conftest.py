@@ -1,4 +1,4 @@
-"""Shared test fixtures: paths to the shared third-party data and to example-robot-data URDFs."""
+"""Shared pytest fixtures; where the fixture files are is tests/fixtures.py."""
 
 from __future__ import annotations
 
@@ -6,20 +6,10 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def shared_dir() -> Path | None:
-    """The project's ../shared folder (beside the checkout; in a git worktree, one level further)."""
-    for cand in (REPO.parent / "shared", REPO.parent.parent / "shared"):
-        if (cand / "data").is_dir():
-            return cand
-    return None
+from . import fixtures
 
 
 @pytest.fixture(scope="session")
 def third_party() -> Path:
-    d = shared_dir()
-    if d is None:
-        pytest.skip("../shared/data/third_party is not beside this checkout")
-    return d / "data" / "third_party"
+    """../shared/data/third_party (the test fails when it is missing: tests/fixtures.py)."""
+    return fixtures.third_party()

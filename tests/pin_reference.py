@@ -9,19 +9,11 @@ the sensor is its negative.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-ERD = Path(pin.__file__).resolve()
-for _up in ERD.parents:
-    cand = _up / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-    if cand.is_dir():
-        ERD_ROBOTS: Path | None = cand
-        break
-else:  # pragma: no cover - example-robot-data missing
-    ERD_ROBOTS = None
+from .fixtures import PANDA, UR5, erd_urdf
 
 
 def subtree_urdf(urdf: str, sensor_link: str) -> str:
@@ -99,16 +91,14 @@ def load_quiet(text: str):  # type: ignore[no-untyped-def]
 
 
 def reference_robots() -> list[tuple[str, str, str]]:
-    """(name, URDF text, sensor link): the paper arm, and Panda and UR5 when example-robot-data is there."""
+    """(name, URDF text, sensor link): the paper arm, Panda and UR5 (example-robot-data)."""
     from collision_sensing.robots import builtin_urdf
 
-    out = [("paper-arm", builtin_urdf("paper-arm"), "ft_sensor")]
-    if ERD_ROBOTS is not None:
-        out.append(("panda", (ERD_ROBOTS / "panda_description/urdf/panda.urdf").read_text(),
-                    "panda_link0"))
-        out.append(("ur5", (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text(),
-                    "world"))
-    return out
+    return [
+        ("paper-arm", builtin_urdf("paper-arm"), "ft_sensor"),
+        ("panda", erd_urdf(PANDA).read_text(), "panda_link0"),
+        ("ur5", erd_urdf(UR5).read_text(), "world"),
+    ]
 
 
 def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # type: ignore[no-untyped-def]

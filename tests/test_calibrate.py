@@ -326,10 +326,9 @@ def test_the_determined_combinations_are_the_base_parameters(world):
 
 
 def test_a_six_joint_arm_calibrates_to_the_exact_model():
-    from .pin_reference import ERD_ROBOTS
+    from .fixtures import UR5, erd_urdf
 
-    assert ERD_ROBOTS is not None, "example-robot-data is not installed"
-    nominal = (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text()
+    nominal = erd_urdf(UR5).read_text()
     # Every link's mass and inertia 10-20 % off, every CoM 15 % further out plus 1 cm per axis.
     root = ET.fromstring(nominal)
     rng = np.random.default_rng(1)

@@ -27,27 +27,7 @@ from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surf
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 
-UR5 = Path(
-    "/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"
-    "ur_description/urdf/ur5_robot.urdf"
-)
-
-
-def _find_ur5() -> Path | None:
-    try:
-        import example_robot_data  # noqa: F401
-        from example_robot_data.robots_loader import getModelPath  # type: ignore[import-untyped]
-
-        p = (
-            Path(getModelPath("ur_description/urdf/ur5_robot.urdf"))
-            / "ur_description/urdf/ur5_robot.urdf"
-        )
-        if p.exists():
-            return p
-    except Exception:
-        pass
-    return UR5 if UR5.exists() else None
-
+from .fixtures import UR5, erd_urdf
 
 # Three primitives per moving UR5 link (cylinder with caps, sphere, box), overlapping so that the
 # union rule matters: (link, [(kind, xyz, rpy, dims)]).
@@ -99,9 +79,7 @@ def ur5_with_primitives(text: str) -> str:
 
 
 def six_joint_arm() -> Arm:
-    path = _find_ur5()
-    if path is None:
-        pytest.skip("example-robot-data's UR5 URDF is not installed")
+    path = erd_urdf(UR5)
     return build_arm(
         load_urdf(ur5_with_primitives(path.read_text()), origin=str(path)), "base_link"
     )

@@ -23,7 +23,8 @@ from collision_sensing.core.regressor import (
 )
 from collision_sensing.robots import builtin_urdf
 
-from .pin_reference import ERD_ROBOTS, load_quiet, random_states, reference_robots
+from .fixtures import UR5, erd_urdf
+from .pin_reference import load_quiet, random_states, reference_robots
 
 G = np.array([0.0, 0.0, -9.81])
 
@@ -35,8 +36,7 @@ _states = random_states
 
 def test_six_joint_arm_is_available():
     # Must-show 1 needs a 6-joint arm; fail loudly rather than skip when the URDF is missing.
-    assert ERD_ROBOTS is not None, "example-robot-data is not installed"
-    arm = build_arm(_load((ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text()), "world")
+    arm = build_arm(_load(erd_urdf(UR5).read_text()), "world")
     assert arm.n_joints == 6
 
 

@@ -23,7 +23,8 @@ from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim.scenarios import SCENARIOS
 from collision_sensing.sim.simulate import simulate, write_simulation
 
-from .pin_reference import ERD_ROBOTS, load_quiet
+from .fixtures import PANDA, UR5, erd_urdf
+from .pin_reference import load_quiet
 from .tfread import Tree, read_tree
 
 REPO = Path(__file__).resolve().parents[1]
@@ -145,13 +146,7 @@ def _strip_geometry(urdf: str) -> str:
 
 
 def _erd(name: str) -> str:
-    if ERD_ROBOTS is None:
-        pytest.fail("example-robot-data is not installed (pip install '.[test]')")
-    rel = {
-        "panda": "panda_description/urdf/panda.urdf",
-        "ur5": "ur_description/urdf/ur5_robot.urdf",
-    }[name]
-    return _strip_geometry((ERD_ROBOTS / rel).read_text())
+    return _strip_geometry(erd_urdf({"panda": PANDA, "ur5": UR5}[name]).read_text())
 
 
 @pytest.mark.parametrize("robot", ["panda", "ur5"])

@@ -9,16 +9,6 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
-
-
-def third_party_dir() -> Path | None:
-    for base in (REPO / ".." / "shared", REPO / ".." / ".." / "shared"):
-        d = (base / "data" / "third_party").resolve()
-        if d.is_dir():
-            return d
-    return None
-
 
 @dataclass
 class MsgSet:
