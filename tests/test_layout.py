@@ -104,3 +104,18 @@ def test_cli_help_and_version():
     )
     assert "Usage: cs" in out.stdout
     assert "--version" in out.stdout
+
+
+def test_architecture_map_names_every_module_and_only_those():
+    """docs/architecture.md (linked from the README) has one row per module of the package."""
+    import re
+
+    repo = Path(__file__).resolve().parents[1]  # the checkout (the package may be installed)
+    src = repo / "src" / "collision_sensing"
+    doc = (repo / "docs" / "architecture.md").read_text(encoding="utf-8")
+    rows = set(re.findall(r"^\| `([\w/]+\.py)` \|", doc, flags=re.M))
+    modules = {p.relative_to(src).as_posix() for p in src.rglob("*.py")}
+    assert sorted(modules - rows) == [], "modules missing from docs/architecture.md"
+    assert sorted(rows - modules) == [], "docs/architecture.md names modules that do not exist"
+    readme = (repo / "README.md").read_text(encoding="utf-8")
+    assert "(docs/architecture.md)" in readme
