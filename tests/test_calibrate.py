@@ -83,7 +83,8 @@ def world():
     nominal = builtin_urdf("paper-arm")
     true = perturbed_urdf(nominal, np.random.default_rng(3))
     arm, true_arm = _arm(nominal), _arm(true)
-    sim = simulate("no-collision", urdf=true, sensor_link=SENSOR, seed=1, duration_s=60.0)
+    sim = simulate("no-collision", urdf=true, sensor_link=SENSOR, seed=1, duration_s=60.0,
+                   control="kinematic")  # fmt: skip
     cal = calibrate([sim.recording], arm, Settings())
     return {"nominal": nominal, "true": true, "arm": arm, "true_arm": true_arm, "sim": sim,
             "cal": cal}  # fmt: skip
@@ -110,7 +111,7 @@ def test_the_true_robot_differs_as_specified(world):
 def test_calibration_brings_held_out_residual_to_the_noise(world):
     cal, arm, true_arm = world["cal"], world["arm"], world["true_arm"]
     held = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=2,
-                    duration_s=20.0).recording  # fmt: skip
+                    duration_s=20.0, control="kinematic").recording  # fmt: skip
     before = _residual_rms(held, arm) / NOISE
     after = _residual_rms(held, cal.apply(arm)) / NOISE
     exact = _residual_rms(held, true_arm) / NOISE
@@ -144,7 +145,8 @@ def test_identified_parameters_match_the_true_robot(world):
 
 
 def test_localisation_with_the_calibrated_arm_is_as_good_as_with_the_exact_model(world):
-    mv = simulate("moving", urdf=world["true"], sensor_link=SENSOR, seed=5, duration_s=12.0)
+    mv = simulate("moving", urdf=world["true"], sensor_link=SENSOR, seed=5, duration_s=12.0,
+                  control="kinematic")  # fmt: skip
     truth = [te.event for te in mv.truth]
     s = Settings(torque_constants=mv.torque_constants)
     # --auto-calibrate: fitted on this log's own contact-free samples (its contacts left out).
@@ -208,9 +210,12 @@ def test_auto_calibrate_says_when_the_log_does_not_excite_enough(world):
 
     arm = world["arm"]
     true_arm = world["true_arm"]
+    from collision_sensing.sim.control import ControlSettings
+
     scen = Scenario(
-        "static", "still, no contact", 10.0, T0_NS, still(np.array([0.5, -0.4, 0.7])), ()
-    )
+        "static", "still, no contact", 10.0, T0_NS, still(np.array([0.5, -0.4, 0.7])), (),
+        control=ControlSettings(mode="kinematic"),
+    )  # fmt: skip
     rec = run_scenario(scen, true_arm, world["true"], np.random.default_rng(0)).recording
     out, cal = auto_calibrate(rec, arm)
     assert out is arm and not cal.excites_enough and cal.n_identified == 0
@@ -228,7 +233,8 @@ def test_cs_calibrate_cli(world, tmp_path):
     from collision_sensing.cli.app import _register, app
     from collision_sensing.sim import write_simulation
 
-    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=4, duration_s=20.0)
+    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=4, duration_s=20.0,
+                   control="kinematic")  # fmt: skip
     # The log carries the *true* URDF; the user calibrates the built-in nominal model.
     sim = replace(sim, recording=replace(sim.recording, urdf=None))
     log, _, _ = write_simulation(sim, tmp_path / "free.mcap")
@@ -262,7 +268,8 @@ def test_a_contact_in_a_calibration_log_moves_the_parameters_less_than_their_unc
     from collision_sensing.core.dynamics import contact_wrench
     from collision_sensing.core.kinematics import forward_kinematics
 
-    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=6, duration_s=20.0)
+    sim = simulate("no-collision", urdf=world["true"], sensor_link=SENSOR, seed=6, duration_s=20.0,
+                   control="kinematic")  # fmt: skip
     rec = sim.recording
     t = (rec.ft_t_ns - rec.ft_t_ns[0]) * 1e-9
     # 80 N on link3's surface, 30 ms ramps and a 0.2 s hold at 10 s, where the true arm is then.
@@ -354,10 +361,12 @@ def test_a_six_joint_arm_calibrates_to_the_exact_model():
         warnings.simplefilter("ignore")
         arm, true_arm = build_arm(load_urdf(nominal), "world"), build_arm(load_urdf(true), "world")
     assert arm.n_joints == 6
-    sim = simulate("no-collision", urdf=true, sensor_link="world", seed=1, duration_s=60.0)
+    sim = simulate("no-collision", urdf=true, sensor_link="world", seed=1, duration_s=60.0,
+                   control="kinematic")  # fmt: skip
     cal = calibrate([sim.recording], arm)
     assert cal.consistent.all()
-    held = simulate("no-collision", urdf=true, sensor_link="world", seed=2, duration_s=10.0)
+    held = simulate("no-collision", urdf=true, sensor_link="world", seed=2, duration_s=10.0,
+                    control="kinematic")  # fmt: skip
     before = _residual_rms(held.recording, arm) / NOISE
     after = _residual_rms(held.recording, cal.apply(arm)) / NOISE
     exact = _residual_rms(held.recording, true_arm) / NOISE

@@ -23,7 +23,9 @@ def _arm():
 
 
 def _run(scenario, seed, *, currents=True, torque_constants=True, duration=None, solver="wls"):
-    sim = simulate(scenario, urdf=URDF, sensor_link="ft_sensor", seed=seed, duration_s=duration)
+    # Kinematic mode: these are the pipeline's results on arms that do not react (issue 14).
+    sim = simulate(scenario, urdf=URDF, sensor_link="ft_sensor", seed=seed, duration_s=duration,
+                   control="kinematic")  # fmt: skip
     rec = sim.recording
     s = Settings(solver=solver, noise_force_n=0.05, noise_torque_nm=0.002)
     if torque_constants:
@@ -116,7 +118,7 @@ def test_sliding_contact_is_followed():
         assert x.found.link == x.truth.link
         assert x.position_mm < 2.0
     # the per-sample track moves along the link by about the slide length
-    sl = simulate("sliding", urdf=URDF, sensor_link="ft_sensor", seed=61).truth
+    sl = simulate("sliding", urdf=URDF, sensor_link="ft_sensor", seed=61, control="kinematic").truth
     assert max(te.slide_mm for te in sl) > 30
 
 
@@ -129,7 +131,7 @@ def test_paper_solver_is_selectable():
 
 
 def test_per_sample_track_localises_every_contact_sample_and_leaves_events_unchanged():
-    sim = simulate("static", urdf=URDF, sensor_link="ft_sensor", seed=11)
+    sim = simulate("static", urdf=URDF, sensor_link="ft_sensor", seed=11, control="kinematic")
     s = Settings(noise_force_n=0.05, noise_torque_nm=0.002).with_values(
         {"torque_constants": sim.torque_constants})
     with warnings.catch_warnings():

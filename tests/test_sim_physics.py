@@ -128,15 +128,20 @@ def test_rotating_link_matches_the_analytic_dynamics() -> None:
     np.testing.assert_allclose(w[:, 3:], tau, atol=1e-9, rtol=0)
 
 
-def test_moving_arm_ft_agrees_with_pinocchio_centroidal_momentum_rate() -> None:
+@pytest.mark.parametrize("control", ["kinematic", "servo"])
+def test_moving_arm_ft_agrees_with_pinocchio_centroidal_momentum_rate(control: str) -> None:
     sim = simulate(
-        "moving", urdf=URDF, sensor_link="ft_sensor", seed=7, duration_s=4.0, with_noise=False
-    )
+        "moving", urdf=URDF, sensor_link="ft_sensor", seed=7, duration_s=4.0, with_noise=False,
+        control=control,
+    )  # fmt: skip
     # The logged wrench is the clean one, offset and noise off.
     np.testing.assert_array_equal(sim.recording.wrench, sim.wrench_clean)
-    # The accelerations are the trajectory's: compare with central differences of q̇.
-    dt = 1e-3
-    np.testing.assert_allclose((sim.qd[2:] - sim.qd[:-2]) / (2 * dt), sim.qdd[1:-1], atol=1e-5)
+    if control == "kinematic":
+        # The accelerations are the trajectory's: compare with central differences of q̇.
+        dt = 1e-3
+        np.testing.assert_allclose(
+            (sim.qd[2:] - sim.qd[:-2]) / (2 * dt), sim.qdd[1:-1], atol=1e-5
+        )
     assert np.abs(sim.qd).max() <= 0.5 + 1e-12
     assert np.abs(sim.qd).max() > 0.2
     # Independent algorithm: the wrench on the sensor is M g - dh/dt, torque c × M g - dL_O/dt.
@@ -164,9 +169,11 @@ def test_moving_arm_ft_agrees_with_pinocchio_centroidal_momentum_rate() -> None:
 
 
 def test_moving_arm_contact_part_is_the_point_force() -> None:
+    # Kinematic mode: the force's direction is fixed on the link (closed loop: fixed in S).
     sim = simulate(
-        "moving", urdf=URDF, sensor_link="ft_sensor", seed=8, duration_s=4.0, with_noise=False
-    )
+        "moving", urdf=URDF, sensor_link="ft_sensor", seed=8, duration_s=4.0, with_noise=False,
+        control="kinematic",
+    )  # fmt: skip
     poses = forward_kinematics(sim.arm, sim.q)
     expect = np.zeros((sim.q.shape[0], 6))
     t = sim.recording.ft_t_ns

@@ -182,9 +182,18 @@ def test_channels_keep_their_own_rates_offsets_and_jitter() -> None:
     assert np.all(np.abs(sim.ft_offset[:3]) >= 1.0)
     assert np.all(np.abs(sim.ft_offset[:3]) <= 3.0)
     assert np.all(np.abs(sim.ft_drift_per_s[:3]) > 0)
-    # Joint positions are the trajectory plus small noise at the joint stamps.
-    q, _, _ = sim.scenario.trajectory((rec.joint_t_ns - sim.scenario.t0_ns) * 1e-9)
+    # Joint positions are the arm's (closed loop: the integrated motion) plus small noise at the
+    # joint stamps.
+    assert sim.closed is not None
+    q = sim.closed.joints.q
     assert (rec.joint_position - q).std() == pytest.approx(sm.joint_position_sigma_rad, rel=0.1)
+    # In kinematic mode, that motion is the trajectory.
+    kin = simulate("async", urdf=URDF, sensor_link="ft_sensor", seed=33, duration_s=3.0,
+                   control="kinematic")  # fmt: skip
+    q, _, _ = kin.scenario.trajectory((kin.recording.joint_t_ns - kin.scenario.t0_ns) * 1e-9)
+    assert (kin.recording.joint_position - q).std() == pytest.approx(
+        sm.joint_position_sigma_rad, rel=0.1
+    )
 
 
 def test_no_collision_is_thirty_seconds_of_motion_only() -> None:

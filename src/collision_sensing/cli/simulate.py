@@ -21,6 +21,12 @@ class _Scenario(str, Enum):
     sliding = "sliding"
 
 
+class _Control(str, Enum):
+    servo = "servo"
+    impedance = "impedance"
+    kinematic = "kinematic"
+
+
 class _Format(str, Enum):
     mcap = "mcap"
     bag = "bag"
@@ -75,6 +81,15 @@ def simulate(
             help="Length of the log, s (default per scenario: 6-8 s, no-collision 30 s).", min=1.0
         ),
     ] = None,
+    control: Annotated[
+        _Control | None,
+        typer.Option(
+            help="How the arm is driven: servo (a stiff computed-torque position servo, the "
+            "default), impedance (joint impedance with gravity and Coriolis compensation), or "
+            "kinematic (the arm follows its trajectory whatever the contacts do). Closed loop, a "
+            "contact moves the arm and the controller pushes back. Default: the scenario's."
+        ),
+    ] = None,
 ) -> None:
     """Simulate a log with known collisions: writes OUT, <stem>.truth.csv and <stem>.toml.
 
@@ -83,6 +98,7 @@ def simulate(
     from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
     from ..sim import simulate as run
     from ..sim import write_simulation
+    from ..sim.simulate import state_path
 
     if urdf is not None:
         if sensor_link is None:
@@ -96,7 +112,14 @@ def simulate(
         if robot not in BUILTIN:
             raise typer.BadParameter(f"unknown robot '{robot}'; built-in: {', '.join(BUILTIN)}.")
         text, link = builtin_urdf(robot), sensor_link or builtin_sensor_link(robot)
-    sim = run(scenario.value, urdf=text, sensor_link=link, seed=seed, duration_s=duration)
+    sim = run(
+        scenario.value,
+        urdf=text,
+        sensor_link=link,
+        seed=seed,
+        duration_s=duration,
+        control=None if control is None else control.value,
+    )
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
     typer.echo(
         f"wrote {log} ({sim.scenario.name}, {sim.scenario.duration_s:g} s, "
@@ -104,3 +127,6 @@ def simulate(
     )
     typer.echo(f"wrote {truth}")
     typer.echo(f"wrote {toml}")
+    state = state_path(log)
+    if state.exists():
+        typer.echo(f"wrote {state}")

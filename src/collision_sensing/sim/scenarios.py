@@ -15,6 +15,7 @@ from ..core.model import Arm
 from ..core.transforms import Array
 from ..errors import ModelError
 from .contacts import ContactSpec, push_direction
+from .control import ControlSettings
 from .geometry import _to_prim, contact_links, inside, line_entries, sample_surface_point
 from .physics import GRAVITY_ROOT, ArmPhysics, Contact
 from .sensors import ChannelTiming, SensorModel
@@ -47,6 +48,7 @@ class Scenario:
     contacts: tuple[ContactSpec, ...]
     sensors: SensorModel = field(default_factory=SensorModel)
     gravity_root: Array = field(default_factory=lambda: GRAVITY_ROOT.copy())
+    control: ControlSettings = field(default_factory=ControlSettings)
 
 
 def home_pose(arm: Arm, rng: np.random.Generator, spread: float = 0.0) -> Array:

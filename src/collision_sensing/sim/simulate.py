@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,8 @@ from ..core.transforms import Array
 from ..core.types import EVENT_COLUMNS, Event, Recording
 from ..core.urdf import load_urdf
 from ..errors import OutputError
+from .closedloop import ClosedLoop, ClosedLoopResult
+from .control import ControlSettings, resolve
 from .geometry import contact_links, line_entries
 from .physics import ArmPhysics, PhysicsResult
 from .scenarios import T0_NS, Scenario, build_scenario
@@ -49,8 +51,12 @@ class Simulation:
     recording: what the log holds (noisy, offset). wrench_clean (T, 6): the exact wrench on the
     sensor at the F/T stamps (no noise, offset or drift); wrench_contact (T, 6): its contact part
     (p, c × p). ft_offset (6,) and ft_drift_per_s (6,): offset(t) = ft_offset + drift · (t - t0).
-    q, qd, qdd (T, n): the exact joint state at the F/T stamps. tau_current (Tc, n) N m: the exact
-    motor torques at the current stamps. torque_constants: joint -> N m/A.
+    q, qd, qdd (T, n): the exact joint state at the F/T stamps (closed loop: the integrated motion,
+    q̈ from the equations of motion there). tau_current (Tc, n) N m: the exact motor torques at the
+    current stamps. torque_constants: joint -> N m/A. Closed loop only (None in kinematic mode):
+    tau_link, tau_motor (T, n) N m: link-side joint torque and commanded motor torque at the F/T
+    stamps; effort_clean (Tj, n): the exact `/joint_states` effort at the joint stamps; closed:
+    the integrator's full result (every stream, and the per-step record when asked for).
     """
 
     scenario: Scenario
@@ -67,6 +73,10 @@ class Simulation:
     qdd: Array
     tau_current: Array
     torque_constants: dict[str, float] = field(default_factory=dict)
+    tau_link: Array | None = None
+    tau_motor: Array | None = None
+    effort_clean: Array | None = None
+    closed: ClosedLoopResult | None = None
 
 
 def simulate(
@@ -78,16 +88,27 @@ def simulate(
     duration_s: float | None = None,
     t0_ns: int = T0_NS,
     with_noise: bool = True,
+    control: str | ControlSettings | None = None,
+    record_grid: bool = False,
 ) -> Simulation:
     """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
 
     Every random draw comes from one generator seeded with `seed`, in a fixed order: same arguments,
-    same arrays. `with_noise` False leaves out noise, offset and drift (for tests).
+    same arrays. `with_noise` False leaves out noise, offset and drift (for tests). `control`: a
+    mode name ("servo", "impedance", "kinematic") replacing the scenario's own controller mode, or
+    full ControlSettings; None keeps the scenario's (closed loop, servo, unless the scenario says
+    otherwise). record_grid keeps the integrator's per-step record (closed loop; for tests).
     """
     rng = np.random.default_rng(seed)
     arm = build_arm(load_urdf(urdf), sensor_link)
     scen0 = build_scenario(scenario, arm, ArmPhysics(arm, urdf), rng, duration_s, t0_ns)
-    return run_scenario(scen0, arm, urdf, rng, seed=seed, with_noise=with_noise)
+    if isinstance(control, str):
+        scen0 = replace(scen0, control=scen0.control.with_mode(control))
+    elif control is not None:
+        scen0 = replace(scen0, control=control)
+    return run_scenario(
+        scen0, arm, urdf, rng, seed=seed, with_noise=with_noise, record_grid=record_grid
+    )
 
 
 def run_scenario(
@@ -98,6 +119,7 @@ def run_scenario(
     *,
     seed: int = 0,
     with_noise: bool = True,
+    record_grid: bool = False,
 ) -> Simulation:
     """Simulate a built scenario (see `simulate`)."""
     physics = ArmPhysics(arm, urdf, scen.gravity_root)
@@ -109,9 +131,25 @@ def run_scenario(
     def state(t_ns: Array) -> tuple[Array, Array, Array]:
         return scen.trajectory((t_ns - scen.t0_ns) * 1e-9)
 
-    q, qd, qdd = state(t_ft)
-    free = physics.compute(q, qd, qdd)
-    ft = physics.compute(q, qd, qdd, tuple(c.sampled(t_ft) for c in scen.contacts), free=free)
+    closed: ClosedLoopResult | None = None
+    if scen.control.closed_loop:
+        # The controller's feedback noise comes from its own generator (seeded from rng), so that
+        # the draws below keep the kinematic mode's order.
+        ctrl_rng = np.random.default_rng(int(rng.integers(2**63)))
+        cl = ClosedLoop(arm, urdf, resolve(scen.control, arm), scen.gravity_root)
+        closed = cl.run(
+            scen.trajectory, scen.contacts, scen.t0_ns, t_ft, t_j, t_c, ctrl_rng, record_grid
+        )
+        q, qd, qdd = closed.ft.q, closed.ft.qd, closed.ft.qdd
+        ft = PhysicsResult(
+            closed.wrench, closed.ft.tau_motor, closed.points, closed.forces, closed.starts
+        )
+        contact_w = _contact_wrench(t_ft.shape[0], closed.points, closed.forces, closed.starts)
+    else:
+        q, qd, qdd = state(t_ft)
+        free = physics.compute(q, qd, qdd)
+        ft = physics.compute(q, qd, qdd, tuple(c.sampled(t_ft) for c in scen.contacts), free=free)
+        contact_w = ft.wrench_on_sensor - free.wrench_on_sensor
     n = arm.n_joints
     kt_lo, kt_hi = sm.torque_constant_nm_per_a
     kt = rng.uniform(kt_lo, kt_hi, size=n)
@@ -125,12 +163,26 @@ def run_scenario(
         ]
     )
     ft_noise = rng.normal(size=(t_ft.shape[0], 6)) * sm.ft_sigma
-    qj, qdj, _ = state(t_j)
+    if closed is not None:
+        qj, qdj = closed.joints.q, closed.joints.qd
+    else:
+        qj, qdj, _ = state(t_j)
     qj_noise = rng.normal(size=qj.shape) * sm.joint_position_sigma_rad
     qdj_noise = rng.normal(size=qj.shape) * sm.joint_velocity_sigma_rad_s
-    qc, qdc, qddc = state(t_c)
-    tau_c = physics.compute(qc, qdc, qddc, tuple(c.sampled(t_c) for c in scen.contacts)).tau
+    if closed is not None:
+        tau_c = closed.currents.tau_motor
+    else:
+        qc, qdc, qddc = state(t_c)
+        tau_c = physics.compute(qc, qdc, qddc, tuple(c.sampled(t_c) for c in scen.contacts)).tau
     cur_noise = rng.normal(size=tau_c.shape) * sm.current_sigma_a
+    effort_clean: Array | None = None
+    effort: Array | None = None
+    if closed is not None:
+        side = scen.control.effort
+        effort_clean = closed.joints.tau_link if side == "link" else closed.joints.tau_motor
+        effort = effort_clean + rng.normal(size=qj.shape) * scen.control.effort_sigma_nm
+        if not with_noise:
+            effort = effort_clean.copy()
     if not with_noise:
         offset[:] = 0.0
         drift[:] = 0.0
@@ -147,6 +199,8 @@ def run_scenario(
         position = quantize(position, sm.joint_position_resolution_rad)
         velocity = quantize(velocity, sm.joint_velocity_resolution_rad_s)
         current = quantize(current, sm.current_resolution_a)
+        if effort is not None:
+            effort = quantize(effort, sm.current_resolution_a)
     rec = Recording(
         ft_t_ns=t_ft,
         wrench=wrench,
@@ -155,11 +209,13 @@ def run_scenario(
         joint_names=arm.joint_names,
         joint_position=position,
         joint_velocity=velocity,
+        joint_effort=effort,
         current_t_ns=t_c,
         current_names=arm.joint_names,
         current=current,
         urdf=urdf,
-        source=f"cs simulate --scenario {scen.name} --seed {seed}",
+        source=f"cs simulate --scenario {scen.name} --seed {seed}"
+        + ("" if closed is None else f" --control {scen.control.mode}"),
     )
     truth = _truth(scen, arm, physics, t_ft, q, ft)
     return Simulation(
@@ -169,7 +225,7 @@ def run_scenario(
         recording=rec,
         truth=truth,
         wrench_clean=ft.wrench_on_sensor,
-        wrench_contact=ft.wrench_on_sensor - free.wrench_on_sensor,
+        wrench_contact=contact_w,
         ft_offset=offset,
         ft_drift_per_s=drift,
         q=q,
@@ -177,7 +233,22 @@ def run_scenario(
         qdd=qdd,
         tau_current=tau_c,
         torque_constants={name: float(k) for name, k in zip(arm.joint_names, kt, strict=True)},
+        tau_link=None if closed is None else closed.ft.tau_link,
+        tau_motor=None if closed is None else closed.ft.tau_motor,
+        effort_clean=effort_clean,
+        closed=closed,
     )
+
+
+def _contact_wrench(
+    n_t: int, points: tuple[Array, ...], forces: tuple[Array, ...], starts: tuple[int, ...]
+) -> Array:
+    """The contact wrench (p, c × p) summed over the contacts, (T, 6) in S."""
+    out = np.zeros((n_t, 6))
+    for c, f, i0 in zip(points, forces, starts, strict=True):
+        out[i0 : i0 + len(c), :3] += f
+        out[i0 : i0 + len(c), 3:] += np.cross(c, f)
+    return out
 
 
 def _truth(
@@ -325,7 +396,59 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
         lines.append(f"{role}_rate_hz = {_num(ch.rate_hz)}")
         lines.append(f"{role}_offset_s = {_num(ch.offset_s)}")
         lines.append(f"{role}_jitter_s = {_num(ch.jitter_s)}")
+    cs = sim.scenario.control
+    if cs.closed_loop:  # (kinematic mode: the file stays as it always was)
+        dr = resolve(cs, sim.arm)
+
+        def vec(a: Array) -> str:
+            return "[" + ", ".join(map(_num, a)) + "]"
+
+        lines += [
+            f'control = "{cs.mode}"  # the arm reacts: {cs.mode} at '
+            f"{_num(cs.controller_hz)} Hz, RK4 steps of {_num(cs.step_s * 1e3)} ms",
+            f"servo_bandwidth_rad_s = {_num(cs.bandwidth_rad_s)}",
+            f"impedance_stiffness = {vec(dr.stiffness)}  # N m/rad",
+            f"impedance_damping = {vec(dr.damping)}  # N m s/rad",
+            f"rotor_inertia = {vec(dr.rotor_inertia)}  # kg m², reflected: in currents, not F/T",
+            f"friction_coulomb = {vec(dr.coulomb)}  # N m, tanh(q̇ / {_num(cs.stribeck_rad_s)})",
+            f"friction_viscous = {vec(dr.viscous)}  # N m s/rad",
+            f"friction_ripple = {vec(dr.ripple)}  # N m, sin({_num(cs.ripple_cycles)} q + phase)",
+            f"friction_compensation = {_num(cs.friction_compensation)}",
+            f"feedback_noise = [{_num(cs.feedback_position_sigma_rad)}, "
+            f"{_num(cs.feedback_velocity_sigma_rad_s)}]  # rad, rad/s, in the controller",
+            f'effort = "{cs.effort}"  # /joint_states effort: link- or motor-side torque',
+            f"effort_sigma_nm = {_num(cs.effort_sigma_nm)}",
+        ]
     return "\n".join(lines) + "\n"
+
+
+def state_path(out: Path) -> Path:
+    """The true-state file beside a log: `<stem>.state.npz` (closed loop only)."""
+    stem = out.name if out.suffix == "" else out.stem
+    return out.with_name(f"{stem}.state.npz")
+
+
+def state_arrays(sim: Simulation) -> dict[str, Array]:
+    """The exact arm state at the F/T stamps (closed loop): t_ns, q, qd, qdd (the true q̈),
+    tau_link, tau_motor (N m), wrench_contact (N, N m in S), and the joint stamps' true q, q̇,
+    effort."""
+    assert sim.closed is not None and sim.tau_link is not None and sim.tau_motor is not None
+    r = sim.recording
+    return {
+        "t_ns": r.ft_t_ns,
+        "q": sim.q,
+        "qd": sim.qd,
+        "qdd": sim.qdd,
+        "tau_link": sim.tau_link,
+        "tau_motor": sim.tau_motor,
+        "wrench_clean": sim.wrench_clean,
+        "wrench_contact": sim.wrench_contact,
+        "joint_t_ns": r.joint_t_ns,
+        "joint_q": sim.closed.joints.q,
+        "joint_qd": sim.closed.joints.qd,
+        "joint_effort": sim.effort_clean if sim.effort_clean is not None else np.zeros(0),
+        "joint_names": np.array(sim.arm.joint_names),
+    }
 
 
 def companion_paths(out: Path) -> tuple[Path, Path]:
@@ -367,6 +490,7 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
         joint_names=r.joint_names,
         joint_position=r.joint_position,
         joint_velocity=r.joint_velocity,
+        joint_effort=r.joint_effort,
         current_t_ns=r.current_t_ns,
         current_names=r.current_names,
         current=r.current,
@@ -375,6 +499,9 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
     try:
         truth_path.write_text(truth_csv_text(sim, out.name), encoding="utf-8")
         toml_path.write_text(settings_toml_text(sim, out.name), encoding="utf-8")
+        if sim.closed is not None:
+            with open(state_path(out), "wb") as fh:
+                np.savez_compressed(fh, **state_arrays(sim))  # type: ignore[arg-type]
     except OSError as err:
         raise OutputError(
             f"{truth_path.parent}: cannot write the truth and settings: {err}."
