@@ -16,6 +16,7 @@ from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim import SCENARIOS, simulate
 from collision_sensing.sim.geometry import _to_prim, inside, line_entries, sample_surface_point
 from collision_sensing.sim.physics import ArmPhysics, Contact
+from collision_sensing.sim.scenarios import CLOSED_LOOP_PROFILE, KINEMATIC_PROFILE
 
 URDF = builtin_urdf("paper-arm")
 ARM = build_arm(load_urdf(URDF), "ft_sensor")
@@ -77,9 +78,17 @@ def test_surface_samples_lie_on_the_union_surface_and_are_found_again() -> None:
     assert all(0.045 - 1e-12 <= p.point[0] <= 0.155 + 1e-12 for p in tip if p.primitive == 0)
 
 
+@pytest.mark.parametrize("control", ["kinematic", "servo"])
 @pytest.mark.parametrize("scenario", ["static", "moving", "async", "sliding"])
-def test_truth_is_what_the_sensor_saw(scenario: str) -> None:
-    sim = simulate(scenario, urdf=URDF, sensor_link="ft_sensor", seed=31, with_noise=False)
+def test_truth_is_what_the_sensor_saw(scenario: str, control: str) -> None:
+    sim = simulate(scenario, urdf=URDF, sensor_link="ft_sensor", seed=31, with_noise=False,
+                   control=control)  # fmt: skip
+    # closed loop: 25-90 N, slides held 400 ms; the force is fixed in S, so its angle to the
+    # link's normal can change by the link's small rotation under the push
+    prof = KINEMATIC_PROFILE if control == "kinematic" else CLOSED_LOOP_PROFILE
+    f_lo, f_hi = prof.force_n
+    hold_lo, hold_hi = prof.slide_hold_ms if scenario == "sliding" else prof.hold_ms
+    max_angle = 50.0 if control == "kinematic" else 52.0
     t = sim.recording.ft_t_ns
     touching = np.any(sim.wrench_contact != 0.0, axis=1)
     assert len(sim.truth) >= 4
@@ -97,14 +106,14 @@ def test_truth_is_what_the_sensor_saw(scenario: str) -> None:
         assert not touching[on[-1] + 1]
         assert abs(e.t_peak_ns - spec.t_mid_hold_ns) <= 500_000 + 20_000
         assert te.t_hold_start_ns < e.t_peak_ns < te.t_hold_end_ns
-        assert 100e6 <= te.t_hold_end_ns - te.t_hold_start_ns <= 300e6
+        assert hold_lo * 1e6 - 1 <= te.t_hold_end_ns - te.t_hold_start_ns <= hold_hi * 1e6
         spans.append((e.t_onset_ns, e.t_end_ns))
         i = int(np.searchsorted(t, e.t_peak_ns))
         f, c = np.array(e.force), np.array(e.point)
         np.testing.assert_allclose(sim.wrench_contact[i], np.r_[f, np.cross(c, f)], atol=1e-9)
-        assert 30.0 <= e.force_norm <= 100.0
+        assert f_lo <= e.force_norm <= f_hi
         n = np.array(e.normal)
-        assert f @ n < -np.cos(np.radians(50.0 + 1e-9)) * e.force_norm
+        assert f @ n < -np.cos(np.radians(max_angle + 1e-9)) * e.force_norm
         # The link point, moved by the link's pose at t_peak, is the point in S.
         poses = forward_kinematics(sim.arm, sim.q[i : i + 1])
         k = sim.arm.link_index(e.link)

@@ -18,7 +18,10 @@ class _Scenario(str, Enum):
     async_ = "async"
     no_collision = "no-collision"
     ambiguous = "ambiguous"
+    ambiguous_moving = "ambiguous-moving"
     sliding = "sliding"
+    impedance = "impedance"
+    friction = "friction"
 
 
 class _Control(str, Enum):
@@ -48,12 +51,17 @@ def simulate(
         typer.Option(
             help="static: at rest, hits on each link; moving: smooth motion <= 0.5 rad/s; async: "
             "moving, joints 125 Hz and currents 200 Hz offset and jittered, F/T drift; "
-            "no-collision: motion only (30 s); ambiguous: lines of action entering two links; "
-            "sliding: contacts sliding along a link."
+            "no-collision: motion only (30 s); ambiguous: lines of action entering two links "
+            "(ambiguous-moving: while moving); sliding: contacts sliding along a link; impedance: "
+            "moving under joint impedance control (e.g. --robot panda); friction: moving with "
+            "strong uncompensated joint friction, motor-side effort."
         ),
     ] = _Scenario.static,
     robot: Annotated[
-        str, typer.Option(help="Built-in robot model (ignored with --urdf).")
+        str,
+        typer.Option(
+            help="Built-in robot model: paper-arm, ur5e-like, panda (ignored with --urdf)."
+        ),
     ] = "paper-arm",
     urdf: Annotated[
         Path | None,

@@ -5,7 +5,13 @@ from __future__ import annotations
 from importlib import resources
 
 #: name -> (URDF file in this package, its F/T sensor link)
-BUILTIN: dict[str, tuple[str, str]] = {"paper-arm": ("paper_arm.urdf", "ft_sensor")}
+BUILTIN: dict[str, tuple[str, str]] = {
+    "paper-arm": ("paper_arm.urdf", "ft_sensor"),
+    # A UR5-class 6R arm and the Franka Panda, from example-robot-data (LICENSES.md), with
+    # primitive collision geometry.
+    "ur5e-like": ("ur5e_like.urdf", "ft_sensor"),
+    "panda": ("panda.urdf", "ft_sensor"),
+}
 
 
 def builtin_urdf(name: str) -> str:

@@ -69,7 +69,8 @@ class ControlSettings:
     Per-joint fields take a tuple (one value per joint), a single number for every joint, or None
     for the robot's default. bandwidth_rad_s: the servo's closed-loop natural frequency (critically
     damped: Kp = ω², Kd = 2ω on the model-decoupled error). friction_compensation: the fraction of
-    the friction model the controller feeds forward (from the desired velocity). ripple_nm,
+    the friction model the controller feeds forward (from the desired velocity). friction_scale
+    multiplies the Coulomb and viscous terms. ripple_nm (default: ripple_fraction × Coulomb),
     ripple_cycles: a torque ripple A·sin(cycles·q + phase) per joint (cogging-like, position
     dependent). stribeck_rad_s: the Coulomb term is Fc·tanh(q̇ / stribeck_rad_s). The controller
     reads q and q̇ with Gaussian noise of feedback_*_sigma. effort: "link" (a joint torque
@@ -84,7 +85,9 @@ class ControlSettings:
     rotor_inertia: tuple[float, ...] | float | None = None
     coulomb: tuple[float, ...] | float | None = None
     viscous: tuple[float, ...] | float | None = None
-    ripple_nm: tuple[float, ...] | float = 0.0
+    friction_scale: float = 1.0
+    ripple_fraction: float = 0.1
+    ripple_nm: tuple[float, ...] | float | None = None
     ripple_cycles: float = 6.0
     stribeck_rad_s: float = 0.03
     friction_compensation: float = 0.5
@@ -164,14 +167,19 @@ def _per_joint(value: tuple[float, ...] | float | None, key: str, arm: Arm) -> A
 def resolve(settings: ControlSettings, arm: Arm) -> DriveTrain:
     """Per-joint drive-train arrays of `settings` for `arm` (robot defaults where None)."""
     n = arm.n_joints
-    ripple = _per_joint(settings.ripple_nm, "ripple", arm)
+    k = settings.friction_scale
+    coulomb = k * _per_joint(settings.coulomb, "coulomb", arm)
+    if settings.ripple_nm is None:
+        ripple = settings.ripple_fraction * coulomb
+    else:
+        ripple = _per_joint(settings.ripple_nm, "ripple", arm)
     # A fixed phase per joint (golden-angle spaced): the ripple is a property of the drive.
     phase = np.mod(np.arange(n) * 2.399963, 2 * np.pi)
     return DriveTrain(
         settings,
         rotor_inertia=_per_joint(settings.rotor_inertia, "rotor_inertia", arm),
-        coulomb=_per_joint(settings.coulomb, "coulomb", arm),
-        viscous=_per_joint(settings.viscous, "viscous", arm),
+        coulomb=coulomb,
+        viscous=k * _per_joint(settings.viscous, "viscous", arm),
         ripple=ripple,
         ripple_phase=phase,
         stiffness=_per_joint(settings.stiffness, "stiffness", arm),

@@ -24,7 +24,11 @@ from .trajectory import SineTrajectory, random_sines, still
 #: Log start on the F/T clock (2023-11-14T22:13:20Z), ns: realistic epoch stamps.
 T0_NS = 1_700_000_000_000_000_000
 #: Home poses of known robots (URDF robot name -> q, rad); others start from mid-range.
-HOME: dict[str, tuple[float, ...]] = {"paper_arm": (np.pi / 6, -np.pi / 6, -np.pi / 4)}
+HOME: dict[str, tuple[float, ...]] = {
+    "paper_arm": (np.pi / 6, -np.pi / 6, -np.pi / 4),
+    "ur5e_like": (0.0, -1.2, 1.4, -1.8, -1.57, 0.0),
+    "panda": (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
+}
 #: Largest angle between a simulated force and the inward normal, degrees.
 MAX_PUSH_ANGLE_DEG = 50.0
 #: Force sizes during the hold, N.
@@ -34,6 +38,24 @@ FORCE_RANGE_N = (30.0, 100.0)
 RESOLVABLE_TORQUE_NM = 1.5
 
 MS = 1_000_000
+
+
+@dataclass(frozen=True)
+class Profile:
+    """The collisions' sizes and timing: force during the hold (N), ramp and hold lengths (ms),
+    and the sliding contacts' hold (ms). The draws are the same in number whatever the ranges, so
+    a seed draws the same scenario shape under either profile."""
+
+    force_n: tuple[float, float] = FORCE_RANGE_N
+    ramp_ms: tuple[float, float] = (20.0, 50.0)
+    hold_ms: tuple[float, float] = (100.0, 300.0)
+    slide_hold_ms: tuple[float, float] = (250.0, 300.0)
+
+
+#: The kinematic mode's collisions (as the simulator always drew them).
+KINEMATIC_PROFILE = Profile()
+#: Closed loop: 25-90 N, 20 ms ramps, 100-300 ms holds, slides over 400 ms (issue 14's logs).
+CLOSED_LOOP_PROFILE = Profile((25.0, 90.0), (20.0, 20.0), (100.0, 300.0), (400.0, 400.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +90,7 @@ def _schedule(
     duration_s: float,
     t0_ns: int,
     hold_ms: tuple[float, float] = (100.0, 300.0),
+    ramp_ms: tuple[float, float] = (20.0, 50.0),
 ) -> list[tuple[int, int, int, int]]:
     """(t_start, ramp_up, hold, ramp_down) ns of the contacts that fit, one per 1.2 s slot."""
     out: list[tuple[int, int, int, int]] = []
@@ -76,9 +99,9 @@ def _schedule(
         start_s = 0.8 + 1.2 * k + rng.uniform(0.0, 0.1)
         if start_s + 0.9 > duration_s:
             return out
-        up = int(rng.uniform(20, 50) * MS)
+        up = int(rng.uniform(*ramp_ms) * MS)
         hold = int(rng.uniform(*hold_ms) * MS)
-        down = int(rng.uniform(20, 50) * MS)
+        down = int(rng.uniform(*ramp_ms) * MS)
         out.append((t0_ns + round(start_s * 1e9), up, hold, down))
         k += 1
 
@@ -105,13 +128,15 @@ def _point_contacts(
     rng: np.random.Generator,
     duration_s: float,
     t0_ns: int,
+    prof: Profile,
 ) -> tuple[ContactSpec, ...]:
     links = contact_links(arm)
     if not links:
         raise ModelError(f"URDF '{arm.model.name}' has no <collision> primitives above the sensor.")
     order = list(rng.permutation(len(links)))
     out = []
-    for k, (start, up, hold, down) in enumerate(_schedule(rng, duration_s, t0_ns)):
+    sched = _schedule(rng, duration_s, t0_ns, prof.hold_ms, prof.ramp_ms)
+    for k, (start, up, hold, down) in enumerate(sched):
         link = links[order[k % len(links)]]
         q_mid, _, _ = traj(np.array([(start + up + hold / 2 - t0_ns) * 1e-9]))
         for _ in range(200):
@@ -123,13 +148,18 @@ def _point_contacts(
                 f"no point of link '{link}' is clear of the other links at the simulated pose."
             )
         d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
-        size = float(rng.uniform(*FORCE_RANGE_N))
+        size = float(rng.uniform(*prof.force_n))
         out.append(ContactSpec(link, sp.point, sp.point, sp.normal, d, size, start, up, hold, down))
     return tuple(out)
 
 
 def _static(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
 ) -> Scenario:
     traj = still(home_pose(arm, rng, 0.2))
     return Scenario(
@@ -138,12 +168,17 @@ def _static(
         duration_s,
         t0_ns,
         traj,
-        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns, prof),
     )
 
 
 def _moving(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
 ) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
     return Scenario(
@@ -152,12 +187,17 @@ def _moving(
         duration_s,
         t0_ns,
         traj,
-        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns, prof),
     )
 
 
 def _async(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
 ) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
     sensors = SensorModel(
@@ -173,13 +213,18 @@ def _async(
         duration_s,
         t0_ns,
         traj,
-        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns),
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns, prof),
         sensors,
     )
 
 
 def _no_collision(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
 ) -> Scenario:
     traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
     return Scenario(
@@ -188,17 +233,25 @@ def _no_collision(
 
 
 def _ambiguous(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
+    moving: bool = False,
 ) -> Scenario:
-    traj = still(home_pose(arm, rng, 0.1))
-    q = traj.q0
+    home = home_pose(arm, rng, 0.1)
+    traj = random_sines(arm, home, rng) if moving else still(home)
     links = contact_links(arm)
     if len(links) < 2:
         raise ModelError("the ambiguous scenario needs two links with collision primitives.")
-    R, p = physics.link_poses(q[None], links)
     zero = np.zeros((1, arm.n_joints))
     out = []
-    for start, up, hold, down in _schedule(rng, duration_s, t0_ns):
+    for start, up, hold, down in _schedule(rng, duration_s, t0_ns, prof.hold_ms, prof.ramp_ms):
+        # the line is drawn through two links at the pose of the hold's middle
+        q = traj(np.array([(start + up + hold / 2 - t0_ns) * 1e-9]))[0][0] if moving else traj.q0
+        R, p = physics.link_poses(q[None], links)
         for _ in range(20000):
             ia, ib = rng.choice(len(links), size=2, replace=False)
             a = sample_surface_point(arm, links[ia], rng)
@@ -213,7 +266,7 @@ def _ambiguous(
             entries = line_entries(arm, links[ib], R[0, ib], p[0, ib], ca, d_s)
             if not entries:
                 continue
-            size = float(rng.uniform(*FORCE_RANGE_N))
+            size = float(rng.uniform(*prof.force_n))
             f_a = Contact(links[ia], a.point[None], (R[0, ia].T @ d_s * size)[None])
             f_b = Contact(links[ib], entries[0].point[None], (R[0, ib].T @ d_s * size)[None])
             ta = physics.compute(q[None], zero, zero, (f_a,)).tau
@@ -238,9 +291,9 @@ def _ambiguous(
         else:
             raise ModelError(f"no ambiguous contact found on URDF '{arm.model.name}'.")
     return Scenario(
-        "ambiguous",
-        "the arm at rest; each force's line of action enters a second "
-        "link's surface, the currents tell which",
+        "ambiguous-moving" if moving else "ambiguous",
+        ("smooth motion up to 0.5 rad/s" if moving else "the arm at rest")
+        + "; each force's line of action enters a second link's surface, the currents tell which",
         duration_s,
         t0_ns,
         traj,
@@ -248,8 +301,24 @@ def _ambiguous(
     )
 
 
+def _ambiguous_moving(
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
+) -> Scenario:
+    return _ambiguous(arm, physics, rng, duration_s, t0_ns, prof, moving=True)
+
+
 def _sliding(
-    arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float, t0_ns: int
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
 ) -> Scenario:
     traj = still(home_pose(arm, rng, 0.2))
     cyl = [
@@ -264,7 +333,8 @@ def _sliding(
         )
     out = []
     margin = 0.005
-    for start, up, hold, down in _schedule(rng, duration_s, t0_ns, hold_ms=(250.0, 300.0)):
+    sched = _schedule(rng, duration_s, t0_ns, prof.slide_hold_ms, prof.ramp_ms)
+    for start, up, hold, down in sched:
         for _ in range(1000):
             name, k, prim = cyl[int(rng.integers(len(cyl)))]
             L = prim.length
@@ -292,7 +362,7 @@ def _sliding(
                 continue
             normal = Rp @ n_p
             d = push_direction(normal, rng, 40.0)
-            size = float(rng.uniform(*FORCE_RANGE_N))
+            size = float(rng.uniform(*prof.force_n))
             out.append(ContactSpec(name, path[0], path[-1], normal, d, size, start, up, hold, down))
             break
     return Scenario(
@@ -305,7 +375,51 @@ def _sliding(
     )
 
 
-Builder = Callable[[Arm, ArmPhysics, np.random.Generator, float, int], Scenario]
+def _impedance(
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
+) -> Scenario:
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    return Scenario(
+        "impedance",
+        "joint impedance control (a Franka's: K, D per joint, gravity and Coriolis compensated); "
+        "smooth motion up to 0.5 rad/s; the arm yields by millimetres to centimetres",
+        duration_s,
+        t0_ns,
+        traj,
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns, prof),
+        control=ControlSettings(mode="impedance"),
+    )
+
+
+def _friction(
+    arm: Arm,
+    physics: ArmPhysics,
+    rng: np.random.Generator,
+    duration_s: float,
+    t0_ns: int,
+    prof: Profile,
+) -> Scenario:
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    return Scenario(
+        "friction",
+        "moving under the servo with strong joint friction (3x Coulomb and viscous, ripple 30 % "
+        "of Coulomb), none of it compensated; /joint_states effort is the motor-side torque",
+        duration_s,
+        t0_ns,
+        traj,
+        _point_contacts(arm, physics, traj, rng, duration_s, t0_ns, prof),
+        control=ControlSettings(
+            friction_scale=3.0, ripple_fraction=0.3, friction_compensation=0.0, effort="motor"
+        ),
+    )
+
+
+Builder = Callable[[Arm, ArmPhysics, np.random.Generator, float, int, Profile], Scenario]
 
 #: name -> (builder, default duration s)
 SCENARIOS: dict[str, tuple[Builder, float]] = {
@@ -314,8 +428,13 @@ SCENARIOS: dict[str, tuple[Builder, float]] = {
     "async": (_async, 6.0),
     "no-collision": (_no_collision, 30.0),
     "ambiguous": (_ambiguous, 6.0),
+    "ambiguous-moving": (_ambiguous_moving, 6.0),
     "sliding": (_sliding, 6.0),
+    "impedance": (_impedance, 6.0),
+    "friction": (_friction, 6.0),
 }
+#: Scenarios whose own controller is not the default servo.
+DEFAULT_MODE: dict[str, str] = {"impedance": "impedance"}
 
 
 def build_scenario(
@@ -325,9 +444,16 @@ def build_scenario(
     rng: np.random.Generator,
     duration_s: float | None = None,
     t0_ns: int = T0_NS,
+    closed_loop: bool = True,
 ) -> Scenario:
-    """The named scenario for `arm`, drawn from `rng`; duration defaults per scenario."""
+    """The named scenario for `arm`, drawn from `rng`; duration defaults per scenario.
+
+    closed_loop picks the collisions' profile (CLOSED_LOOP_PROFILE, else KINEMATIC_PROFILE, the
+    ranges the kinematic mode always drew from); the draws are the same either way.
+    """
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS)}")
     builder, default = SCENARIOS[name]
-    return builder(arm, physics, rng, default if duration_s is None else float(duration_s), t0_ns)
+    prof = CLOSED_LOOP_PROFILE if closed_loop else KINEMATIC_PROFILE
+    dur = default if duration_s is None else float(duration_s)
+    return builder(arm, physics, rng, dur, t0_ns, prof)

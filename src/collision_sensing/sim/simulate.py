@@ -20,7 +20,7 @@ from .closedloop import ClosedLoop, ClosedLoopResult
 from .control import ControlSettings, resolve
 from .geometry import contact_links, line_entries
 from .physics import ArmPhysics, PhysicsResult
-from .scenarios import T0_NS, Scenario, build_scenario
+from .scenarios import DEFAULT_MODE, T0_NS, Scenario, build_scenario
 from .sensors import quantize, signed_sizes
 
 #: Columns the truth CSV has after EVENT_COLUMNS: the first two as in `cs localize`'s events CSV
@@ -101,7 +101,14 @@ def simulate(
     """
     rng = np.random.default_rng(seed)
     arm = build_arm(load_urdf(urdf), sensor_link)
-    scen0 = build_scenario(scenario, arm, ArmPhysics(arm, urdf), rng, duration_s, t0_ns)
+    if isinstance(control, str):
+        mode = control
+    elif control is not None:
+        mode = control.mode
+    else:
+        mode = DEFAULT_MODE.get(scenario, "servo")
+    closed = mode != "kinematic"
+    scen0 = build_scenario(scenario, arm, ArmPhysics(arm, urdf), rng, duration_s, t0_ns, closed)
     if isinstance(control, str):
         scen0 = replace(scen0, control=scen0.control.with_mode(control))
     elif control is not None:
