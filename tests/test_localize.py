@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from collision_sensing.app.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
 from collision_sensing.core.kinematics import LinkPoses, forward_kinematics, joint_axes
 from collision_sensing.core.localize import (
     default_wrench_cov,
@@ -25,12 +26,11 @@ from collision_sensing.core.model import Arm, build_arm
 from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surface
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
-from collision_sensing.paper import PAPER_Q, experiment_points, inward_direction, paper_arm
 
-UR5 = Path(
-    "/work/venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots/"
-    "ur_description/urdf/ur5_robot.urdf"
-)
+from .pin_reference import ERD_ROBOTS
+
+# found from the installed packages, never from a versioned path
+UR5 = None if ERD_ROBOTS is None else ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf"
 
 
 def _find_ur5() -> Path | None:
@@ -46,7 +46,7 @@ def _find_ur5() -> Path | None:
             return p
     except Exception:
         pass
-    return UR5 if UR5.exists() else None
+    return UR5 if UR5 is not None and UR5.exists() else None
 
 
 # Three primitives per moving UR5 link (cylinder with caps, sphere, box), overlapping so that the
@@ -470,7 +470,7 @@ def test_jump_rule_contradiction_is_ambiguous() -> None:
 
 def test_paper_compatibility_path_is_exact_without_noise() -> None:
     """The six five-of-six solutions (forced past the rank test) agree on the exact contact."""
-    from collision_sensing.core.localize import _whitener, solve_paper
+    from collision_sensing.core.solvers import solve_paper, whitener
 
     arm = paper_arm()
     poses, link, c, p, _, _, _ = random_contacts(arm, 1200, seed=31, max_incidence_deg=60.0)
@@ -489,7 +489,7 @@ def test_paper_compatibility_path_is_exact_without_noise() -> None:
         link,
         start,
         np.where(ok, hits.patch[t, link], 0),
-        _whitener(default_wrench_cov()),
+        whitener(default_wrench_cov()),
         rank_tol=-1.0,
     )
     err = np.linalg.norm(fit.point - c, axis=1)[ok]

@@ -19,7 +19,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import DataError
 from . import _align_kernel
-from .transforms import Array
+from .types import Array
 
 #: Use the compiled read-off loops when numba is installed (False forces the numpy path, e.g. in
 #: tests).
@@ -43,6 +43,8 @@ class Aligned:
     valid: np.ndarray
     current: Array | None
     notes: tuple[str, ...]
+    #: the joint data's own (median) rate, Hz (NaN when not known)
+    joint_rate_hz: float = float("nan")
 
 
 def clean_stamps(
@@ -348,4 +350,4 @@ def align(
             cur = _interp_linear(tc, cv, t)
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
-    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes))
+    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes), 1.0 / h)

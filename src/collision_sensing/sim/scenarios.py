@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ModelError
 from .contacts import ContactSpec, push_direction
 from .control import ControlSettings
