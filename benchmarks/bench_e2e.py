@@ -39,6 +39,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--keep", type=Path, default=None, help="write the log here and keep it")
     ap.add_argument("--scenario", default="moving", help="cs simulate scenario (default moving)")
+    ap.add_argument("--control", default="kinematic",
+                    help="simulator mode: kinematic (default: the fast generator the reference "
+                         "figures were measured with), servo or impedance (closed loop, slower)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     tmp = Path(args.keep or tempfile.mkdtemp())
@@ -47,7 +50,7 @@ def main() -> None:
     if not log.exists():
         t0 = time.perf_counter()
         sim = simulate(args.scenario, urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=9,
-                       duration_s=args.seconds)
+                       duration_s=args.seconds, control=args.control)
         write_simulation(sim, log)
         print(f"simulated {args.seconds:.0f} s in {time.perf_counter() - t0:.1f} s "
               f"({log.stat().st_size / 1e6:.1f} MB)")

@@ -44,7 +44,7 @@ def _log(args: argparse.Namespace) -> Path:
 
         t0 = time.perf_counter()
         sim = simulate(args.scenario, urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor",
-                       seed=9, duration_s=args.seconds)  # fmt: skip
+                       seed=9, duration_s=args.seconds, control=args.control)  # fmt: skip
         write_simulation(sim, log)
         print(f"simulated {args.seconds:.0f} s in {time.perf_counter() - t0:.1f} s")
     return log
@@ -54,6 +54,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keep", type=Path, default=None, help="the log's folder (kept)")
     ap.add_argument("--scenario", default="moving", help="cs simulate scenario (default moving)")
+    ap.add_argument("--control", default="kinematic",
+                    help="simulator mode: kinematic (default: the fast generator the reference "
+                         "figures were measured with), servo or impedance (closed loop, slower)")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()

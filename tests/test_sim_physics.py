@@ -142,8 +142,11 @@ def test_moving_arm_ft_agrees_with_pinocchio_centroidal_momentum_rate(control: s
         np.testing.assert_allclose(
             (sim.qd[2:] - sim.qd[:-2]) / (2 * dt), sim.qdd[1:-1], atol=1e-5
         )
-    assert np.abs(sim.qd).max() <= 0.5 + 1e-12
-    assert np.abs(sim.qd).max() > 0.2
+    if control == "kinematic":
+        assert np.abs(sim.qd).max() <= 0.5 + 1e-12
+        assert np.abs(sim.qd).max() > 0.2
+    else:  # closed loop: the fastest joint peaks at >= 0.5 rad/s (issue 14), below 0.9
+        assert 0.5 <= np.abs(sim.qd).max() <= 0.9 + 0.05
     # Independent algorithm: the wrench on the sensor is M g - dh/dt, torque c × M g - dL_O/dt.
     model = pin.buildModelFromXML(subtree_urdf(URDF, "ft_sensor"), pin.JointModelFreeFlyer())
     data = model.createData()

@@ -44,18 +44,20 @@ MS = 1_000_000
 class Profile:
     """The collisions' sizes and timing: force during the hold (N), ramp and hold lengths (ms),
     and the sliding contacts' hold (ms). The draws are the same in number whatever the ranges, so
-    a seed draws the same scenario shape under either profile."""
+    a seed draws the same scenario shape under either profile. max_speed bounds Σ|a ω| of each
+    joint's sines (the moving scenarios' fastest joint peaks at ~0.6-0.9 of it)."""
 
     force_n: tuple[float, float] = FORCE_RANGE_N
     ramp_ms: tuple[float, float] = (20.0, 50.0)
     hold_ms: tuple[float, float] = (100.0, 300.0)
     slide_hold_ms: tuple[float, float] = (250.0, 300.0)
+    max_speed: float = 0.5
 
 
 #: The kinematic mode's collisions (as the simulator always drew them).
 KINEMATIC_PROFILE = Profile()
 #: Closed loop: 25-90 N, 20 ms ramps, 100-300 ms holds, slides over 400 ms (issue 14's logs).
-CLOSED_LOOP_PROFILE = Profile((25.0, 90.0), (20.0, 20.0), (100.0, 300.0), (400.0, 400.0))
+CLOSED_LOOP_PROFILE = Profile((25.0, 90.0), (20.0, 20.0), (100.0, 300.0), (400.0, 400.0), 0.9)
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,10 +182,10 @@ def _moving(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
     return Scenario(
         "moving",
-        "smooth motion up to 0.5 rad/s; collisions on each link in turn",
+        f"smooth motion, joint speeds below {prof.max_speed:g} rad/s; collisions on each link",
         duration_s,
         t0_ns,
         traj,
@@ -199,7 +201,7 @@ def _async(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
     sensors = SensorModel(
         ft=ChannelTiming(1000.0, 0.0, 10e-6),
         joints=ChannelTiming(125.0, 0.0037, 0.0006),
@@ -226,7 +228,7 @@ def _no_collision(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
     return Scenario(
         "no-collision", "smooth motion only, nothing touches the arm", duration_s, t0_ns, traj, ()
     )
@@ -242,7 +244,7 @@ def _ambiguous(
     moving: bool = False,
 ) -> Scenario:
     home = home_pose(arm, rng, 0.1)
-    traj = random_sines(arm, home, rng) if moving else still(home)
+    traj = random_sines(arm, home, rng, max_speed=prof.max_speed) if moving else still(home)
     links = contact_links(arm)
     if len(links) < 2:
         raise ModelError("the ambiguous scenario needs two links with collision primitives.")
@@ -292,7 +294,7 @@ def _ambiguous(
             raise ModelError(f"no ambiguous contact found on URDF '{arm.model.name}'.")
     return Scenario(
         "ambiguous-moving" if moving else "ambiguous",
-        ("smooth motion up to 0.5 rad/s" if moving else "the arm at rest")
+        (f"smooth motion below {prof.max_speed:g} rad/s" if moving else "the arm at rest")
         + "; each force's line of action enters a second link's surface, the currents tell which",
         duration_s,
         t0_ns,
@@ -383,11 +385,11 @@ def _impedance(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
     return Scenario(
         "impedance",
         "joint impedance control (a Franka's: K, D per joint, gravity and Coriolis compensated); "
-        "smooth motion up to 0.5 rad/s; the arm yields by millimetres to centimetres",
+        f"smooth motion below {prof.max_speed:g} rad/s; the arm yields by mm to cm",
         duration_s,
         t0_ns,
         traj,
@@ -404,7 +406,7 @@ def _friction(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
     return Scenario(
         "friction",
         "moving under the servo with strong joint friction (3x Coulomb and viscous, ripple 30 % "
