@@ -27,6 +27,7 @@ from bench_read import floor
 from collision_sensing.app.config import load_arm, settings_from_toml
 from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.pipeline import run
+from collision_sensing.core.tftree import TfSource
 from collision_sensing.io.open import open_log
 from collision_sensing.io.tables import read_events_csv, write_events_csv
 from collision_sensing.io.writer import write_annotated
@@ -77,9 +78,13 @@ def main() -> None:
     t_run, res = _timed(lambda: run(rec, arm, s))
     out = tmp / "e2e.annotated.mcap"
     out.unlink(missing_ok=True)  # else the rename also frees a previous run's 120 MB (~0.05 s)
-    t_write, _ = _timed(lambda: write_annotated(log, out, ext_t_ns=res.aligned.t_ns,
-                                                ext_wrench=res.external, frame=arm.sensor_link,
-                                                events=res.events))
+
+    def write() -> None:  # as `cs localize` does it: the robot's /tf and the markers' frames too
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), s.tf_rate_hz)
+        write_annotated(log, out, ext_t_ns=res.aligned.t_ns, ext_wrench=res.external,
+                        frame=arm.sensor_link, events=res.events, tf=tf)
+
+    t_write, _ = _timed(write)
     t_csv, _ = _timed(lambda: write_events_csv(tmp / "e2e.csv", res.events))
     n = rec.n_ft
     rows = [("floor: read + decompress", t_floor), ("read (open_log)", t_read)]
@@ -98,6 +103,7 @@ def main() -> None:
           f"{t_imp / t_floor:>9.2f}")
     ev = evaluate(res.events, read_events_csv(tmp / "e2e.truth.csv"))
     print(f"found {len(ev.matches)}, missed {len(ev.missed)}, invented {len(ev.invented)}")
+    print(f"annotated MCAP {out.stat().st_size / 1e6:.1f} MB (input {log.stat().st_size / 1e6:.1f} MB)")
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]

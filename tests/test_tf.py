@@ -342,3 +342,25 @@ def test_cs_info_recognises_an_annotated_mcap(tmp_path: Path) -> None:
         ), r
     code, text, _ = cs("info", str(log))  # the input: nothing of the kind
     assert code == 0 and "written by cs" not in text and "annotated by cs" not in text
+
+
+def test_compiled_and_numpy_relative_transforms_agree() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from collision_sensing.core import _tf_kernel, tftree
+
+    if _tf_kernel.relative_kernel is None:
+        pytest.skip("numba is not installed: only the numpy path exists")
+    R = Rotation.random(4000, random_state=2).as_matrix().reshape(1000, 4, 3, 3)
+    p = np.random.default_rng(1).normal(size=(1000, 4, 3))
+    par, chi = np.array([0, 1, 2, 0]), np.array([1, 2, 3, 3])
+    tr, qu = np.empty((1000, 4, 3)), np.empty((1000, 4, 4))
+    _tf_kernel.relative_kernel(R, p, par, chi, tr, qu)
+    tn, qn = tftree._relative_numpy(R, p, par, chi)
+    np.testing.assert_allclose(tr, tn, atol=1e-14)
+    np.testing.assert_allclose(qu, qn, atol=1e-14)
+    # and against scipy: the child's pose in the parent's frame
+    ref = Rotation.from_matrix(np.einsum("nji,njk->nik", R[:, par[1]], R[:, chi[1]]))
+    q = ref.as_quat()
+    q *= np.sign(q[:, 3:4])
+    np.testing.assert_allclose(qu[:, 1], q, atol=1e-12)

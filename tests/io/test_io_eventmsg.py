@@ -86,6 +86,15 @@ def test_hand_written_bytes_equal_rosbags(encoding: str) -> None:
                 )
                 ref = _serialize(store, marker_message(store, specs), MARKER_ARRAY, encoding)
                 assert markers.marker_array_bytes(specs, encoding) == ref
+            # the writer's path, without the dicts, gives the same bytes
+            p, f = np.array(ev.point), np.array(ev.force)
+            (_t0, add), (_t1, rm) = markers.event_markers(ev, frame, p, f, encoding)
+            assert add == markers.marker_array_bytes(
+                markers.marker_specs(ev, frame, p, f), encoding
+            )
+            assert rm == markers.marker_array_bytes(
+                markers.marker_specs(ev, frame, p, f, delete=True), encoding
+            )
 
 
 @pytest.mark.parametrize("encoding", ["cdr", "ros1"])

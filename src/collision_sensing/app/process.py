@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..core.pipeline import Progress, Result, run
 from ..core.settings import Settings
-from ..core.tftree import annotation_tf
+from ..core.tftree import TfSource
 from ..core.types import Recording
 from ..errors import OutputError
 from ..io.open import open_log
@@ -126,10 +126,10 @@ def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], o
                events_csv: Path | None, samples_csv: Path | None,
                tf_rate_hz: float = 100.0) -> None:
     if out is not None:
-        tf, geometry = annotation_tf(res.arm, res.aligned, res.events, tf_rate_hz)
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), tf_rate_hz)
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events, tf=tf, marker_geometry=geometry))
+                                       events=res.events, tf=tf))
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:

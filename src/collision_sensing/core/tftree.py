@@ -14,6 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import _tf_kernel
 from .align import Aligned
 from .kinematics import forward_kinematics
 from .model import MOVABLE, Arm, RobotModel, build_arm
@@ -63,38 +64,43 @@ class RobotTf:
         )
 
 
-def quaternion_from_matrix(R: Array) -> Array:
-    """Unit quaternions (..., 4) as (x, y, z, w), w >= 0, of rotation matrices (..., 3, 3)
-    (Shepperd's method: from the largest of w², x², y², z², so never from a tiny divisor)."""
-    R = np.asarray(R, float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+def _quaternion_rows(m: Array) -> Array:
+    """Quaternions (4, M) as rows x, y, z, w (w >= 0) of rotations given as rows (9, M) of their
+    entries m00, m01, ..., m22 (Shepperd's method: from the largest of w², x², y², z², so
+    never from a tiny divisor). Row layout: every operation runs on contiguous rows."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
     tr = m00 + m11 + m22
-    cand = np.stack([tr, m00, m11, m22], axis=-1)
-    k = np.argmax(cand, axis=-1)
-    big = np.take_along_axis(cand, k[..., None], -1)[..., 0]
+    cand = np.stack([tr, m00, m11, m22])
+    k = np.argmax(cand, axis=0)
+    big = np.take_along_axis(cand, k[None], 0)[0]
     s = 2.0 * np.sqrt(np.maximum(1.0 + 2.0 * big - tr, 1e-300))  # 4·the largest component
-    d21, d02, d10 = (
-        R[..., 2, 1] - R[..., 1, 2],
-        R[..., 0, 2] - R[..., 2, 0],
-        R[..., 1, 0] - R[..., 0, 1],
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
+    s21, s02, s10 = m21 + m12, m02 + m20, m10 + m01
+    q = np.empty((4, m.shape[1]))
+    # k = 0: w largest; 1: x; 2: y; 3: z. Each column from its own case.
+    cases = (
+        (d21, d02, d10, None),
+        (None, s10, s02, d21),
+        (s10, None, s21, d02),
+        (s02, s21, None, d10),
     )
-    s21, s02, s10 = (
-        R[..., 2, 1] + R[..., 1, 2],
-        R[..., 0, 2] + R[..., 2, 0],
-        R[..., 1, 0] + R[..., 0, 1],
-    )
-    q = np.empty((*R.shape[:-2], 4))
-    # k = 0: w largest; 1: x; 2: y; 3: z (s = 4·that component)
-    opts = [
-        (d21 / s, d02 / s, d10 / s, 0.25 * s),
-        (0.25 * s, s10 / s, s02 / s, d21 / s),
-        (s10 / s, 0.25 * s, s21 / s, d02 / s),
-        (s02 / s, s21 / s, 0.25 * s, d10 / s),
-    ]
-    for j in range(4):
-        q[..., j] = np.select([k == i for i in range(4)], [o[j] for o in opts])
-    q *= np.where(q[..., 3:4] < 0, -1.0, 1.0)
-    out: Array = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    for i, case in enumerate(cases):
+        sel = np.flatnonzero(k == i)
+        if sel.size == 0:
+            continue
+        si = s[sel]
+        for j, num in enumerate(case):
+            q[j, sel] = 0.25 * si if num is None else num[sel] / si
+    q *= np.where(q[3] < 0, -1.0, 1.0)
+    q /= np.sqrt((q * q).sum(axis=0))
+    return q
+
+
+def quaternion_from_matrix(R: Array) -> Array:
+    """Unit quaternions (..., 4) as (x, y, z, w), w >= 0, of rotation matrices (..., 3, 3)."""
+    R = np.asarray(R, float)
+    rows = np.ascontiguousarray(R.reshape(-1, 9).T)
+    out: Array = _quaternion_rows(rows).T.reshape((*R.shape[:-2], 4))
     return out
 
 
@@ -123,7 +129,11 @@ def tf_samples(t_ns: np.ndarray, ok: np.ndarray, rate_hz: float, keep_ns: np.nda
     inside = pos < t.size
     pos, kn = pos[inside], kn[inside]
     keep = pos[t[pos] == kn]
-    return np.unique(np.concatenate([picked, keep]))
+    out = np.concatenate([picked, keep])
+    out.sort(kind="stable")
+    first = np.ones(out.size, bool)
+    first[1:] = out[1:] != out[:-1]
+    return out[first]
 
 
 def robot_tf(arm: Arm, t_ns: np.ndarray, q: Array) -> RobotTf:
@@ -159,10 +169,12 @@ def robot_tf(arm: Arm, t_ns: np.ndarray, q: Array) -> RobotTf:
     chi = np.array([index[j.child] for j in moving], np.int64)
     if moving and n:
         poses = forward_kinematics(whole, qw)
-        Rp, Rc = poses.R[:, par], poses.R[:, chi]
-        R_rel = np.einsum("njki,njkl->njil", Rp, Rc)
-        p_rel = np.einsum("njki,njk->nji", Rp, poses.p[:, chi] - poses.p[:, par])
-        rot = quaternion_from_matrix(R_rel)
+        if _tf_kernel.relative_kernel is not None:
+            p_rel = np.empty((n, len(moving), 3))
+            rot = np.empty((n, len(moving), 4))
+            _tf_kernel.relative_kernel(poses.R, poses.p, par, chi, p_rel, rot)
+        else:
+            p_rel, rot = _relative_numpy(poses.R, poses.p, par, chi)
     else:
         p_rel = np.zeros((n, len(moving), 3))
         rot = np.zeros((n, len(moving), 4))
@@ -178,14 +190,28 @@ def robot_tf(arm: Arm, t_ns: np.ndarray, q: Array) -> RobotTf:
     )
 
 
-def annotation_tf(
+def _relative_numpy(R: Array, p: Array, par: np.ndarray, chi: np.ndarray) -> tuple[Array, Array]:
+    """`_tf_kernel.relative_kernel` without numba: (T, J, 3) translations, (T, J, 4) quaternions."""
+    n, nj = R.shape[0], par.size
+    # Row layout (entry, sample·joint): contiguous rows for every operation below.
+    Rp = np.ascontiguousarray(R[:, par].reshape(-1, 9).T)
+    Rc = np.ascontiguousarray(R[:, chi].reshape(-1, 9).T)
+    dp = np.ascontiguousarray((p[:, chi] - p[:, par]).reshape(-1, 3).T)
+    rel = np.empty_like(Rp)  # Rp^T Rc
+    for i in range(3):
+        for j in range(3):
+            rel[3 * i + j] = Rp[i] * Rc[j] + Rp[3 + i] * Rc[3 + j] + Rp[6 + i] * Rc[6 + j]
+    p_rows = np.stack([Rp[i] * dp[0] + Rp[3 + i] * dp[1] + Rp[6 + i] * dp[2] for i in range(3)])
+    return p_rows.T.reshape(n, nj, 3), _quaternion_rows(rel).T.reshape(n, nj, 4)
+
+
+def annotation_tree(
     arm: Arm, al: Aligned, events: Sequence[Event], rate_hz: float = 100.0
-) -> tuple[RobotTf, list[tuple[str, Array, Array]]]:
-    """What the annotated MCAP shows of the robot: its transform tree on the F/T clock from the
-    aligned joint positions the pipeline used (at the joint rate, at most rate_hz, where joint
-    data cover the sample; and at every event's onset, peak and end, so that a lookup there is
-    exact), and per event (link, contact point (3,) m, force (3,) N) in the link's own frame at
-    t_peak, for the markers."""
+) -> RobotTf:
+    """The robot's transform tree for the annotated MCAP, on the F/T clock, from the aligned
+    joint positions the pipeline used: at the joint rate, at most rate_hz, where joint data
+    cover the sample; and at every event's onset, peak and end, so that a lookup there is
+    exact."""
     rate = al.joint_rate_hz
     if rate_hz > 0 and (not np.isfinite(rate) or rate > rate_hz):
         rate = rate_hz
@@ -194,7 +220,14 @@ def annotation_tf(
         [t for ev in events for t in (ev.t_onset_ns, ev.t_peak_ns, ev.t_end_ns)], np.int64
     )
     idx = tf_samples(al.t_ns, ok, rate, keep)
-    tf = robot_tf(arm, al.t_ns[idx], al.q[idx])
+    return robot_tf(arm, al.t_ns[idx], al.q[idx])
+
+
+def marker_geometry(
+    arm: Arm, al: Aligned, events: Sequence[Event]
+) -> list[tuple[str, Array, Array]]:
+    """Per event (link, contact point (3,) m, force (3,) N) in the link's own frame at t_peak,
+    for the markers."""
     geometry: list[tuple[str, Array, Array]] = []
     if events:
         peak = np.searchsorted(al.t_ns, [ev.t_peak_ns for ev in events])
@@ -204,4 +237,32 @@ def annotation_tf(
             i = arm.link_index(ev.link)
             f_link = poses.R[k, i].T @ np.asarray(ev.force, float)
             geometry.append((ev.link, np.asarray(ev.link_point, float), f_link))
-    return tf, geometry
+    return geometry
+
+
+def annotation_tf(
+    arm: Arm, al: Aligned, events: Sequence[Event], rate_hz: float = 100.0
+) -> tuple[RobotTf, list[tuple[str, Array, Array]]]:
+    """`annotation_tree` and `marker_geometry`."""
+    return annotation_tree(arm, al, events, rate_hz), marker_geometry(arm, al, events)
+
+
+@dataclass(frozen=True, eq=False)
+class TfSource:
+    """What `annotation_tree` and `marker_geometry` need, for a writer to compute them where it
+    suits it, e.g. on helper threads while it copies the input."""
+
+    arm: Arm
+    aligned: Aligned
+    events: tuple[Event, ...]
+    rate_hz: float = 100.0
+
+    def frames(self) -> set[str]:
+        """The child frame of every transform the tree will have (every non-root link)."""
+        return {j.child for j in self.arm.model.joints}
+
+    def tree(self) -> RobotTf:
+        return annotation_tree(self.arm, self.aligned, self.events, self.rate_hz)
+
+    def geometry(self) -> list[tuple[str, Array, Array]]:
+        return marker_geometry(self.arm, self.aligned, self.events)

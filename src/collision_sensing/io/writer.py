@@ -17,7 +17,7 @@ import struct
 import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.tftree import RobotTf
+from ..core.tftree import RobotTf, TfSource
 from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg, tfmsg
@@ -237,13 +237,19 @@ def _prepare(
     wr: np.ndarray,
     frame: str,
     events: Sequence[Event],
-    tf: RobotTf | None = None,
+    tf: RobotTf | TfSource | None = None,
     geometry: Sequence[Any] | None = None,
+    only: set[str] | None = None,
+    tf_part: Future[_TfPart] | None = None,
 ) -> _NewMessages:
+    """The new messages; the tree's from `tf_part` when another thread prepares it."""
+    if isinstance(tf, TfSource):
+        geometry = tf.geometry()
     recs, body = _records(t, rosmsg.wrench_layout(frame, encoding).size)
     rosmsg.serialize_wrench(t, wr, frame, encoding, out=body)
     t_mk, mk = _event_markers(events, frame, encoding, geometry)
-    new = _NewMessages(
+    part = tf_part.result() if tf_part is not None else _prepare_tf(encoding, tf, only)
+    return _NewMessages(
         t,
         recs,
         body,
@@ -251,13 +257,25 @@ def _prepare(
         [event_bytes(ev, frame, encoding) for ev in events],
         t_mk,
         mk,
-        tf,
+        *part,
     )
-    if tf is not None and tf.child and tf.t_ns.size:
-        edges = tfmsg.tf_edges(tf)
-        new.tf_records, new.tf_body = _records(tf.t_ns, tfmsg.tf_layout(edges, encoding).size)
-        tfmsg.serialize_tf(tf.t_ns, edges, tf.translation, tf.rotation, encoding, out=new.tf_body)
-    return new
+
+
+_TfPart = tuple[RobotTf | None, np.ndarray | None, np.ndarray | None]
+
+
+def _prepare_tf(encoding: str, tf: RobotTf | TfSource | None, only: set[str] | None) -> _TfPart:
+    """The tree (computed here from a TfSource, restricted to `only`) and its /tf records."""
+    if isinstance(tf, TfSource):
+        tf = tf.tree()
+    if tf is not None and only is not None:
+        tf = tf.only(only)
+    if tf is None or not tf.child or not tf.t_ns.size:
+        return tf, None, None
+    edges = tfmsg.tf_edges(tf)
+    recs, body = _records(tf.t_ns, tfmsg.tf_layout(edges, encoding).size)
+    tfmsg.serialize_tf(tf.t_ns, edges, tf.translation, tf.rotation, encoding, out=body)
+    return tf, recs, body
 
 
 def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
@@ -298,6 +316,10 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
     if new.events:
         groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
         groups.append(Messages(ids[TOPIC_MARKERS], new.t_mk, new.markers))
+    w.write_messages(groups)
+    # The tree in chunks of its own: interleaved with the wrench, the many short runs would
+    # make the writer lay every chunk out message by message (several times slower).
+    groups = []
     if tf is not None and tfmsg.TOPIC_TF_STATIC in ids:
         # Latched, so first: at the earliest time of the file.
         firsts = [int(x[0]) for x in (new.t_ns, tf.t_ns) if x.size]
@@ -683,21 +705,20 @@ def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
 
 
 def _missing_frames(
-    tf: RobotTf, fmt: str, sources: list[tuple[str, Path]], notes: list[str]
-) -> RobotTf | None:
-    """The robot's tree, or only the frames the input's own /tf and /tf_static lack."""
+    robot: set[str], fmt: str, sources: list[tuple[str, Path]], notes: list[str]
+) -> set[str] | None:
+    """Which of the robot's frames to add: None for all (the input has no /tf of its own), else
+    those its own /tf and /tf_static lack (a note says which)."""
     has, frames = tfmsg.input_tf_frames(fmt, sources)
     if not has:
-        return tf
-    robot = {c for _p, c, _t, _r in tf.static} | set(tf.child)
-    lacking = robot - frames
-    if not lacking:
         return None
-    notes.append(
-        f"{sources[0][1]} has its own /tf without the robot's frame(s) "
-        f"{', '.join(sorted(lacking))}; added those on new /tf and /tf_static channels."
-    )
-    return tf.only(lacking)
+    lacking = robot - frames
+    if lacking:
+        notes.append(
+            f"{sources[0][1]} has its own /tf without the robot's frame(s) "
+            f"{', '.join(sorted(lacking))}; added those on new /tf and /tf_static channels."
+        )
+    return lacking
 
 
 # --------------------------------------------------------------------------- entry point
@@ -713,7 +734,7 @@ def write_annotated(
     events: Iterable[Event],
     chunk_size: int = 1 << 20,
     compression: str = "zstd",
-    tf: RobotTf | None = None,
+    tf: RobotTf | TfSource | None = None,
     marker_geometry: Sequence[Any] | None = None,
 ) -> Path:
     """Write the annotated MCAP: every record of `input_path` plus the collision channels.
@@ -723,8 +744,10 @@ def write_annotated(
     CollisionEvent each at t_peak, and MarkerArrays (sphere, force arrow, label) added at onset
     and deleted after the end plus `markers.HOLD_NS`. marker_geometry: per event (frame, point
     (3,), force (3,)), the contact link's frame and the vectors in it; None: the sensor frame.
-    tf: the robot's transform tree (`core.tftree`), written as /tf_static and /tf unless the
-    input has its own /tf (then only the robot frames its tree lacks are added, with a note).
+    tf: the robot's transform tree (`core.tftree.RobotTf`, or a `TfSource` to compute it and
+    the marker geometry on the helper thread while the input is copied), written as /tf_static
+    and /tf unless the input has its own /tf (then only the robot frames its tree lacks are
+    added, with a note).
     An input that is itself an annotated MCAP (it has /collision/events) is refused: run on the
     original log. Raises LogReadError for an unreadable input, OutputError when the output
     cannot be written.
@@ -750,9 +773,16 @@ def write_annotated(
     except OSError as err:
         raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
     notes: list[str] = []
+    only: set[str] | None = None
     if tf is not None:
-        notes.extend(tf.notes)
-        tf = _missing_frames(tf, fmt, sources, notes)
+        robot = (
+            tf.frames()
+            if isinstance(tf, TfSource)
+            else {c for _p, c, _t, _r in tf.static} | set(tf.child)
+        )
+        only = _missing_frames(robot, fmt, sources, notes)
+        if only is not None and not only:
+            tf = None  # the input's tree has the whole robot
     try:
         with os.fdopen(fd, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
@@ -780,15 +810,17 @@ def write_annotated(
             )
             # The new messages are serialised on a helper while this thread copies the input
             # (mostly file I/O, which releases the GIL).
+            # The robot's tree on a second helper (its kernels release the GIL).
             helper = (
-                ThreadPoolExecutor(1, thread_name_prefix="cs-annotate") if PACK_THREADS else None
+                ThreadPoolExecutor(2, thread_name_prefix="cs-annotate") if PACK_THREADS else None
             )
             try:
-                prep = (
-                    helper.submit(_prepare, encoding, t, wr, frame, evs, tf, marker_geometry)
-                    if helper is not None
-                    else None
-                )
+                prep = None
+                if helper is not None:
+                    part = helper.submit(_prepare_tf, encoding, tf, only) if tf else None
+                    prep = helper.submit(
+                        _prepare, encoding, t, wr, frame, evs, tf, marker_geometry, only, part
+                    )
                 for kind, p in sources:
                     if kind == "mcap":
                         _copy_mcap(p, w, notes)
@@ -799,8 +831,10 @@ def write_annotated(
                 new = (
                     prep.result()
                     if prep is not None
-                    else _prepare(encoding, t, wr, frame, evs, tf, marker_geometry)
+                    else _prepare(encoding, t, wr, frame, evs, tf, marker_geometry, only)
                 )
+                if new.tf is not None:
+                    notes.extend(new.tf.notes)
                 _add_new_channels(w, encoding, new)
                 w.finish()
             finally:
