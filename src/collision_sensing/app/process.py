@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.pipeline import Progress, run
-from ..core.tftree import annotation_tf
+from ..core.tftree import TfSource
 from ..core.types import Recording, Result
 from ..errors import OutputError
 from ..io.open import open_log
@@ -139,11 +139,10 @@ def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], o
                events_csv: Path | None, samples_csv: Path | None,
                tf_rate_hz: float = 100.0) -> None:
     if out is not None:
-        tf, geometry = annotation_tf(res.arm, res.aligned, res.events, tf_rate_hz)
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), tf_rate_hz)
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events, tf=tf, marker_geometry=geometry,
-                                       metadata=offsets_metadata(res)))
+                                       events=res.events, tf=tf, metadata=offsets_metadata(res)))
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:
