@@ -160,10 +160,10 @@ def test_rotated_fixed_heavy_body_matches_pinocchio(path, tilt):
 def test_tilted_offset_mount_end_to_end():
     """The simulator (Pinocchio, its own gravity transform) and the estimator on a sensor mounted
     at rpy (0.5, -0.4, 0.9), 0.3 m off the root: every collision found, located as upright."""
+    from collision_sensing.app.evaluate import evaluate
     from collision_sensing.core.pipeline import run
     from collision_sensing.core.settings import Settings
     from collision_sensing.core.urdf import load_urdf
-    from collision_sensing.app.evaluate import evaluate
     from collision_sensing.sim.simulate import simulate
 
     urdf = _mounted("0.5 -0.4 0.9", "0.3 -0.1 0.2")
@@ -188,3 +188,17 @@ def test_tilted_offset_mount_end_to_end():
     assert len(pos) >= 8
     assert np.median(pos) < 1.0, pos
     assert max(onset) <= 5.0
+
+
+def test_ancestors_and_supporting_joints_from_the_urdf_tree():
+    """The paper arm's chain read off its URDF by eye: link3 <- joint3 - link2 <- joint2 - link1 <-
+    joint1 - link0 <- fixed - ft_sensor."""
+    arm = build_arm(load_quiet(builtin_urdf("paper-arm")), "ft_sensor")
+    names = [arm.link_names[i] for i in arm.ancestors(arm.link_index("link3"))]
+    assert names == ["link3", "link2", "link1", "link0", "ft_sensor"]
+    assert arm.ancestors(0) == [0]
+    assert arm.joints_supporting(arm.link_index("link0")) == []
+    assert [arm.joint_names[j] for j in arm.joints_supporting(arm.link_index("link2"))] == [
+        "joint1",
+        "joint2",
+    ]
