@@ -158,6 +158,8 @@ def test_false_alarms_on_contact_free_logs_against_the_configured_rate(quiet_log
     estimated from the log, the 2 ms mean makes neighbours correlated), and at the default 1e-10
     (4e-4 per hour at 1 kHz) no event in 20 minutes."""
     runs = [detect(t, r, np.ones(t.size, bool)) for t, r in quiet_logs]
+    # the documented default (README, [detection]): false_alarm_per_sample = 1e-10
+    assert runs[0].threshold == pytest.approx(chi2_isf(1e-10, 6), rel=1e-12)
     assert sum(len(d.events) for d in runs) == 0
     # The statistic does not depend on the configured rate, only its threshold does.
     stat = np.concatenate([d.statistic for d in runs])

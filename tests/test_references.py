@@ -202,3 +202,15 @@ def test_ancestors_and_supporting_joints_from_the_urdf_tree():
         "joint1",
         "joint2",
     ]
+
+
+def test_contact_wrench_of_one_and_two_points_by_hand():
+    """h(c, p) = (p, c x p) for c = (0.1, 0.2, 0.3) m, p = (1, 0, 0) N: torque (0, 0.3, -0.2) N m;
+    one row in, one row out (and two in, two out)."""
+    from collision_sensing.core.dynamics import contact_wrench
+
+    w = contact_wrench(np.array([[0.1, 0.2, 0.3]]), np.array([[1.0, 0.0, 0.0]]))
+    np.testing.assert_allclose(w, [[1.0, 0.0, 0.0, 0.0, 0.3, -0.2]], atol=1e-15)
+    w2 = contact_wrench(np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 1.0]]), np.array([[1.0, 0, 0]] * 2))
+    np.testing.assert_allclose(w2[1], [1.0, 0.0, 0.0, 0.0, 1.0, 0.0], atol=1e-15)
+    assert w2.shape == (2, 6)
