@@ -77,6 +77,19 @@ def robust_cov(x: Array, floor: Array | None = None) -> Array:
     return c + np.diag(np.maximum(MIN_RELATIVE_VARIANCE * d.max(initial=1e-300) - d, 0.0))
 
 
+#: Once the contacts are known (after the first pass), the offset's blocks are this short (s):
+#: a drift is followed closely, and the blocks a long contact covers are left out (interpolated
+#: between their neighbours), which the first pass's long blocks cannot do before it knows them.
+FOLLOW_WINDOW_S = 1.0
+
+
+def tracker_window(iteration: int, offset_window_s: float) -> float:
+    """The offset tracker's block length in detection pass `iteration`: the settings' window
+    first (long enough that an unknown long contact cannot drag a block's median), then at most
+    FOLLOW_WINDOW_S with the contacts found left out."""
+    return offset_window_s if iteration == 0 else min(offset_window_s, FOLLOW_WINDOW_S)
+
+
 def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) -> Array:
     """Offset (T, C): medians of contact-free rows per block of `window_s`, linearly interpolated."""
     n = x.shape[0]
@@ -159,8 +172,8 @@ def detect(
     offset = np.zeros_like(residual)
     prev_events: np.ndarray | None = None
     need = max(3, W // 4)
-    for _ in range(iterations):
-        offset = block_offset(t_ns, residual, free, offset_window_s)
+    for it in range(iterations):
+        offset = block_offset(t_ns, residual, free, tracker_window(it, offset_window_s))
         e = np.ascontiguousarray(residual - offset)
         cs = np.empty((n + 1, n_c))
         _k.prefix(e, cs)

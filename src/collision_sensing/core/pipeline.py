@@ -220,7 +220,7 @@ def run(
     # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
     # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
     # per-sample track (cs export) localises every sample besides.
-    preps, blocks = _prepare(al, smooth, det, s, step)
+    preps, blocks = _prepare(al, smooth, det, s, step, residual)
     if preps:
         inflation = _noise_inflation(
             external,
@@ -366,8 +366,44 @@ class _Block:
     q: Array
 
 
+def bias_under_contacts(al: Aligned, residual: Array, det: Detection, s: Settings,
+                        idx: np.ndarray, eid: np.ndarray) -> Array:
+    """The residual's level without the contact at samples idx (K,) of events eid (K,), (K, C):
+    the pre-onset level (det.baseline, the mean of the baseline window ending baseline_gap_s
+    before the onset) and the residual's mean over the same window starting baseline_gap_s after
+    the end,
+    linearly interpolated in time between the two windows' middles. When the window after the
+    contact is not contact-free and analysable (another contact, a gap, the log's end), the
+    offset tracker's change over the contact (det.offset) stands in for it."""
+    ev = det.events
+    n = al.t_ns.size
+    i0, i1 = np.maximum(0, ev[:, 0] - 1), np.minimum(ev[:, 1], n - 1)
+    dt_s = (al.t_ns[i1] - al.t_ns[i0]) * 1e-9 / np.maximum(1, i1 - i0)
+    W = np.maximum(5, np.round(s.baseline_window_s / dt_s)).astype(np.int64)
+    gap = np.maximum(1, np.round(s.baseline_gap_s / dt_s)).astype(np.int64)
+    pre_lo, pre_hi = np.maximum(0, ev[:, 0] - gap - W), np.maximum(1, ev[:, 0] - gap)
+    post_lo = np.minimum(ev[:, 1] + gap, n)
+    post_hi = np.minimum(post_lo + W, n)
+    busy = np.concatenate([[0], np.cumsum(~al.valid | det.contact)])
+    ok = (post_hi - post_lo >= W) & (busy[post_hi] - busy[post_lo] == 0)
+    finite = np.where(np.isfinite(residual), residual, 0.0)  # unanalysable samples may be NaN
+    cs = np.concatenate([np.zeros((1, residual.shape[1])), np.cumsum(finite, axis=0)])
+    post = (cs[post_hi] - cs[post_lo]) / np.maximum(1, post_hi - post_lo)[:, None]
+    t = (al.t_ns - al.t_ns[0]).astype(float) * 1e-9
+    t_pre = 0.5 * (t[pre_lo] + t[pre_hi - 1])
+    t_post = 0.5 * (t[np.maximum(post_lo, 0) % n] + t[np.maximum(post_hi - 1, 0) % n])
+    drift = det.offset[np.maximum(ev[:, 1] - 1, 0)] - det.offset[ev[:, 0]]
+    t_on, t_end = t[ev[:, 0]], t[np.maximum(ev[:, 1] - 1, 0)]
+    pre = det.baseline
+    post = np.where(ok[:, None], post, pre + drift)
+    t_post = np.where(ok, t_post, t_end)
+    t_pre = np.where(ok, t_pre, t_on)
+    frac = (t[idx] - t_pre[eid]) / np.maximum(t_post - t_pre, 1e-9)[eid]
+    return pre[eid] + frac[:, None] * (post - pre)[eid]
+
+
 def _prepare(
-    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int
+    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int, residual: Array
 ) -> tuple[list[_Prepared], list[_Block]]:
     """The events worth localising (peak force at least min_force_n) and their blocks of `step`
     samples (means of the used ones, placed at their middle sample), all events at once."""
@@ -379,9 +415,10 @@ def _prepare(
     first = np.concatenate([[0], np.cumsum(lens)[:-1]])
     eid = np.repeat(np.arange(ev.shape[0]), lens)
     idx = np.arange(int(lens.sum())) - np.repeat(first - ev[:, 0], lens)
-    # The contact's own wrench: the (low-passed) residual against the level just before it,
-    # which also takes out slowly varying model error.
-    w = smooth[idx] - det.baseline[eid]
+    # The contact's own wrench: the (low-passed) residual against the level just before it and
+    # the level just after it, interpolated in time (a drifting sensor offset and slowly varying
+    # model error are not frozen at their pre-onset value under a long contact).
+    w = smooth[idx] - bias_under_contacts(al, residual, det, s, idx, eid)
     fn = np.linalg.norm(w[:, :3], axis=1)
     peak = np.maximum.reduceat(fn, first)
     use = (fn >= np.maximum(s.min_force_n, 0.2 * peak)[eid]) & (peak >= s.min_force_n)[eid]
