@@ -22,6 +22,9 @@ class _Scenario(str, Enum):
     sliding = "sliding"
     impedance = "impedance"
     friction = "friction"
+    late_joints = "late-joints"
+    drifting = "drifting"
+    field = "field"
 
 
 class _Control(str, Enum):
@@ -54,7 +57,9 @@ def simulate(
             "no-collision: motion only (30 s); ambiguous: lines of action entering two links "
             "(ambiguous-moving: while moving); sliding: contacts sliding along a link; impedance: "
             "moving under joint impedance control (e.g. --robot panda); friction: moving with "
-            "strong uncompensated joint friction, motor-side effort."
+            "strong uncompensated joint friction, motor-side effort; late-joints: moving, joint "
+            "stamps 8 ms late and currents 3 ms (0.2 ms jitter); drifting: moving, F/T offset "
+            "drifting 3 N/30 s plus a 1 N 12 s sinusoid; field: both (20 s each)."
         ),
     ] = _Scenario.static,
     robot: Annotated[
@@ -98,6 +103,34 @@ def simulate(
             "contact moves the arm and the controller pushes back. Default: the scenario's."
         ),
     ] = None,
+    joint_latency_ms: Annotated[
+        float | None,
+        typer.Option(help="Joint states stamped this late against the F/T stamps, ms (receipt "
+                     "stamping; negative: early). Default: the scenario's (0)."),
+    ] = None,
+    joint_jitter_ms: Annotated[
+        float, typer.Option(help="1-sigma jitter of the joint stamps' latency, ms.", min=0.0)
+    ] = 0.0,
+    current_latency_ms: Annotated[
+        float | None,
+        typer.Option(help="Motor currents stamped this late against the F/T stamps, ms."),
+    ] = None,
+    current_jitter_ms: Annotated[
+        float, typer.Option(help="1-sigma jitter of the current stamps' latency, ms.", min=0.0)
+    ] = 0.0,
+    drift_ramp: Annotated[
+        float | None, typer.Option(help="F/T offset ramp, N/s (along (1,-1,1)/sqrt 3).")
+    ] = None,
+    drift_sine: Annotated[
+        float, typer.Option(help="F/T offset sinusoid amplitude, N (with --drift-period).")
+    ] = 0.0,
+    drift_period: Annotated[
+        float, typer.Option(help="Period of the F/T offset sinusoid, s.", min=0.01)
+    ] = 12.0,
+    drift_step: Annotated[float, typer.Option(help="F/T offset step, N (at --drift-step-at).")] = 0.0,
+    drift_step_at: Annotated[
+        float, typer.Option(help="When the F/T offset step happens, s after the start.")
+    ] = 0.0,
 ) -> None:
     """Simulate a log with known collisions: writes OUT, <stem>.truth.csv and <stem>.toml.
 
@@ -127,6 +160,9 @@ def simulate(
         seed=seed,
         duration_s=duration,
         control=None if control is None else control.value,
+        sensors=_sensor_options(joint_latency_ms, joint_jitter_ms, current_latency_ms,
+                                current_jitter_ms, drift_ramp, drift_sine, drift_period,
+                                drift_step, drift_step_at),
     )
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
     typer.echo(
@@ -138,3 +174,19 @@ def simulate(
     state = state_path(log)
     if state.exists():
         typer.echo(f"wrote {state}")
+
+
+def _sensor_options(j_ms: float | None, j_jit: float, c_ms: float | None, c_jit: float,
+                    ramp: float | None, sine: float, period: float, step: float, step_at: float
+                    ) -> dict[str, object]:
+    """SensorModel fields from the latency and drift options (only those given)."""
+    from ..sim.sensors import FtDrift, StreamLatency
+
+    out: dict[str, object] = {}
+    if j_ms is not None or j_jit:
+        out["joint_latency"] = StreamLatency((j_ms or 0.0) * 1e-3, j_jit * 1e-3)
+    if c_ms is not None or c_jit:
+        out["current_latency"] = StreamLatency((c_ms or 0.0) * 1e-3, c_jit * 1e-3)
+    if ramp is not None or sine or step:
+        out["ft_extra_drift"] = FtDrift(ramp or 0.0, sine, period, step, step_at)
+    return out

@@ -7,7 +7,8 @@ scenario. Contacts are scheduled one at a time, the first after 0.8 s of contact
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from .contacts import ContactSpec, push_direction
 from .control import ControlSettings
 from .geometry import _to_prim, contact_links, inside, line_entries, sample_surface_point
 from .physics import GRAVITY_ROOT, ArmPhysics, Contact
-from .sensors import ChannelTiming, SensorModel
+from .sensors import ChannelTiming, FtDrift, SensorModel, StreamLatency
 from .trajectory import SineTrajectory, random_sines, still
 
 #: Log start on the F/T clock (2023-11-14T22:13:20Z), ns: realistic epoch stamps.
@@ -422,6 +423,20 @@ def _friction(
 Builder = Callable[[Arm, ArmPhysics, np.random.Generator, float, int, Profile], Scenario]
 
 #: name -> (builder, default duration s)
+def _field(
+    name: str, description: str, **sensors: Any
+) -> Builder:
+    """A moving scenario with field-recording sensor effects (sim/sensors.py) set."""
+
+    def build(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
+              t0_ns: int, prof: Profile) -> Scenario:
+        scen = _moving(arm, physics, rng, duration_s, t0_ns, prof)
+        return replace(scen, name=name, description=description,
+                       sensors=replace(scen.sensors, **sensors))
+
+    return build
+
+
 SCENARIOS: dict[str, tuple[Builder, float]] = {
     "static": (_static, 6.0),
     "moving": (_moving, 8.0),
@@ -432,6 +447,17 @@ SCENARIOS: dict[str, tuple[Builder, float]] = {
     "sliding": (_sliding, 6.0),
     "impedance": (_impedance, 6.0),
     "friction": (_friction, 6.0),
+    # field recordings: joint states stamped 8 ms late (currents 3 ms), 0.2 ms jitter; F/T drift
+    "late-joints": (_field("late-joints", "moving; joint stamps 8 ms late and currents 3 ms "
+                           "late, 0.2 ms jitter",
+                           joint_latency=StreamLatency(0.008, 0.0002),
+                           current_latency=StreamLatency(0.003, 0.0002)), 20.0),
+    "drifting": (_field("drifting", "moving; F/T offset drifting 3 N over 30 s plus a 1 N, 12 s "
+                        "sinusoid", ft_extra_drift=FtDrift(0.1, 1.0, 12.0)), 20.0),
+    "field": (_field("field", "moving; joint stamps 8 ms late (0.2 ms jitter) and the F/T "
+                     "offset drifting 3 N over 30 s plus a 1 N, 12 s sinusoid",
+                     joint_latency=StreamLatency(0.008, 0.0002),
+                     ft_extra_drift=FtDrift(0.1, 1.0, 12.0)), 20.0),
 }
 #: Scenarios whose own controller is not the default servo.
 DEFAULT_MODE: dict[str, str] = {"impedance": "impedance"}

@@ -34,6 +34,56 @@ class ChannelTiming:
 
 
 @dataclass(frozen=True)
+class StreamLatency:
+    """A stream stamped late (joint states stamped on receipt): each stamp is its sample instant
+    plus latency_s plus Gaussian jitter of jitter_s (1-sigma, clipped at ±4 sigma and at a third
+    of the smallest sampling step, so stamps stay increasing)."""
+
+    latency_s: float = 0.0
+    jitter_s: float = 0.0
+
+    def stamp(self, t_ns: Array, rng: np.random.Generator) -> Array:
+        """The logged stamps (N,) int64 of samples taken at t_ns (N,)."""
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        if self.latency_s == 0.0 and self.jitter_s == 0.0:
+            return t_ns
+        late = np.full(t_ns.size, self.latency_s * 1e9)
+        if self.jitter_s > 0 and t_ns.size:
+            step = float(np.diff(t_ns).min()) if t_ns.size > 1 else 1e9
+            lim = min(4 * self.jitter_s * 1e9, step / 3)
+            late += np.clip(rng.normal(scale=self.jitter_s * 1e9, size=t_ns.size), -lim, lim)
+        return np.asarray(t_ns + np.round(late).astype(np.int64))
+
+
+#: Direction of the F/T drift below: force along (1, -1, 1)/√3, torque the same times 0.03 m.
+DRIFT_DIRECTION: Array = np.concatenate([np.ones(3) * [1, -1, 1], 0.03 * np.array([1, -1, 1])]) / np.sqrt(3)
+
+
+@dataclass(frozen=True)
+class FtDrift:
+    """F/T offset drift on top of the linear per-axis drift: a ramp (N/s), a sinusoid (amplitude
+    N, period s) and a step (N at step_at_s after the start), all along DRIFT_DIRECTION."""
+
+    ramp_n_per_s: float = 0.0
+    sine_n: float = 0.0
+    sine_period_s: float = 12.0
+    step_n: float = 0.0
+    step_at_s: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        return bool(self.ramp_n_per_s or self.sine_n or self.step_n)
+
+    def wrench(self, elapsed_s: Array) -> Array:
+        """The drift (T, 6) N, N m at elapsed_s (T,) after the log's start."""
+        e = np.asarray(elapsed_s, dtype=float)
+        d = self.ramp_n_per_s * e + self.step_n * (e >= self.step_at_s)
+        if self.sine_n:
+            d = d + self.sine_n * np.sin(2 * np.pi * e / self.sine_period_s)
+        return np.asarray(d[:, None] * DRIFT_DIRECTION[None, :])
+
+
+@dataclass(frozen=True)
 class SensorModel:
     """Sampling and noise of every simulated channel (defaults: CONTRACT.md-realistic values).
 
@@ -41,6 +91,8 @@ class SensorModel:
     each axis's size in [offset/3, offset]; a linear drift (per second) drawn the same way.
     Joints: position and velocity noise (rad, rad/s). Currents: noise (A); torque constants drawn
     per joint in `torque_constant_nm_per_a` (N m at the joint per A of motor current).
+    joint_latency / current_latency: how late those streams are stamped (StreamLatency);
+    ft_extra_drift: ramp, sinusoid and step of the F/T offset (FtDrift).
     Every logged value is rounded to its channel's `*_resolution` (as an ADC or encoder does): far
     below the noise, and it keeps the logged bytes independent of last-bit differences between
     CPUs' floating-point kernels, so that a seed gives the same files on any machine.
@@ -64,6 +116,9 @@ class SensorModel:
     joint_position_resolution_rad: float = 1e-7
     joint_velocity_resolution_rad_s: float = 1e-6
     current_resolution_a: float = 1e-5
+    joint_latency: StreamLatency = field(default_factory=StreamLatency)
+    current_latency: StreamLatency = field(default_factory=StreamLatency)
+    ft_extra_drift: FtDrift = field(default_factory=FtDrift)
 
     @property
     def ft_sigma(self) -> Array:

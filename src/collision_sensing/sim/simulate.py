@@ -8,6 +8,7 @@ import csv
 import io
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -89,6 +90,7 @@ def simulate(
     with_noise: bool = True,
     control: str | ControlSettings | None = None,
     record_grid: bool = False,
+    sensors: dict[str, Any] | None = None,
 ) -> Simulation:
     """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
 
@@ -97,6 +99,7 @@ def simulate(
     mode name ("servo", "impedance", "kinematic") replacing the scenario's own controller mode, or
     full ControlSettings; None keeps the scenario's (closed loop, servo, unless the scenario says
     otherwise). record_grid keeps the integrator's per-step record (closed loop; for tests).
+    sensors: SensorModel fields replacing the scenario's (e.g. joint_latency, ft_extra_drift).
     """
     rng = np.random.default_rng(seed)
     arm = build_arm(load_urdf(urdf), sensor_link)
@@ -112,6 +115,8 @@ def simulate(
         scen0 = replace(scen0, control=scen0.control.with_mode(control))
     elif control is not None:
         scen0 = replace(scen0, control=control)
+    if sensors:
+        scen0 = replace(scen0, sensors=replace(scen0.sensors, **sensors))
     return run_scenario(
         scen0, arm, urdf, rng, seed=seed, with_noise=with_noise, record_grid=record_grid
     )
@@ -198,6 +203,8 @@ def run_scenario(
         cur_noise[:] = 0.0
     elapsed = ((t_ft - scen.t0_ns) * 1e-9)[:, None]
     wrench = ft.wrench_on_sensor + offset + drift * elapsed + ft_noise
+    if with_noise and sm.ft_extra_drift.active:
+        wrench = wrench + sm.ft_extra_drift.wrench(elapsed[:, 0])
     position, velocity, current = qj + qj_noise, qdj + qdj_noise, tau_c / kt + cur_noise
     if with_noise:
         res = np.array([sm.ft_force_resolution_n] * 3 + [sm.ft_torque_resolution_nm] * 3)
@@ -211,12 +218,13 @@ def run_scenario(
         ft_t_ns=t_ft,
         wrench=wrench,
         ft_frame=arm.sensor_link,
-        joint_t_ns=t_j,
+        # stamps late by the streams' latencies (a generator of its own: other draws unchanged)
+        joint_t_ns=sm.joint_latency.stamp(t_j, np.random.default_rng([seed, 15, 1])),
         joint_names=arm.joint_names,
         joint_position=position,
         joint_velocity=velocity,
         joint_effort=effort,
-        current_t_ns=t_c,
+        current_t_ns=sm.current_latency.stamp(t_c, np.random.default_rng([seed, 15, 2])),
         current_names=arm.joint_names,
         current=current,
         urdf=urdf,
@@ -402,6 +410,17 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
         lines.append(f"{role}_rate_hz = {_num(ch.rate_hz)}")
         lines.append(f"{role}_offset_s = {_num(ch.offset_s)}")
         lines.append(f"{role}_jitter_s = {_num(ch.jitter_s)}")
+    for role, lat in (("joints", sm.joint_latency), ("currents", sm.current_latency)):
+        if lat.latency_s or lat.jitter_s:  # stamps late against the F/T stamps
+            lines.append(f"{role}_latency_s = {_num(lat.latency_s)}")
+            lines.append(f"{role}_latency_jitter_s = {_num(lat.jitter_s)}")
+    dr = sm.ft_extra_drift
+    if dr.active:
+        lines.append(
+            f"ft_drift = {{ ramp_n_per_s = {_num(dr.ramp_n_per_s)}, sine_n = {_num(dr.sine_n)}, "
+            f"sine_period_s = {_num(dr.sine_period_s)}, step_n = {_num(dr.step_n)}, "
+            f"step_at_s = {_num(dr.step_at_s)} }}  # along (1, -1, 1)/sqrt(3) N, 0.03 of it N m"
+        )
     cs = sim.scenario.control
     if cs.closed_loop:  # (kinematic mode: the file stays as it always was)
         dr = resolve(cs, sim.arm)
