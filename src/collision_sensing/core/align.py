@@ -12,7 +12,7 @@ is only good to 256 ns). The read-off loops are compiled (`_align_kernel`) when 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -20,6 +20,9 @@ from numpy.lib.stride_tricks import sliding_window_view
 from ..errors import DataError
 from . import _align_kernel
 from .transforms import Array
+
+#: Confidence intervals of q̈ in the window choice near contacts, in sigmas (`rederive`).
+ICI_SIGMAS = 2.5
 
 #: Use the compiled read-off loops when numba is installed (False forces the numpy path, e.g. in
 #: tests).
@@ -32,7 +35,9 @@ class Aligned:
 
     t_ns (T,) int64; wrench (T, 6) raw (sign applied); q, qd, qdd (T, n) rad, rad/s, rad/s²;
     valid (T,) bool: joint data cover the sample (no gap, no extrapolation); current (T, m) A or None.
-    notes: what was dropped or repaired, for the user.
+    notes: what was dropped or repaired, for the user. fit: what `rederive` needs; qdd_sigma
+    (T, n): the 1-sigma of q̈ from the joints' noise where `rederive` changed the fits (None
+    before).
     """
 
     t_ns: np.ndarray
@@ -43,6 +48,29 @@ class Aligned:
     valid: np.ndarray
     current: Array | None
     notes: tuple[str, ...]
+    fit: JointFit | None = None
+    qdd_sigma: Array | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class JointFit:
+    """What `rederive` needs to fit the joints again near breakpoints: the uniform grid (G,) int64
+    ns at step h s; the joint values interpolated onto it, x (c, G) (n rows of q, then n of logged
+    q̇ when present); the fits of the first pass q, qd, qdd (n, G); the window's half-width and
+    polynomial order; r = σ_q / σ_q̇ s, the weight of the q̇ rows (0: q only); the joints' noise
+    sigma_q, sigma_qd (n,) as measured (rad, rad/s; sigma_qd zero when q̇ is not used)."""
+
+    grid: np.ndarray
+    h: float
+    x: Array
+    q: Array
+    qd: Array
+    qdd: Array
+    half: int
+    polyorder: int
+    r: float
+    sigma_q: Array
+    sigma_qd: Array
 
 
 def clean_stamps(
@@ -196,6 +224,117 @@ def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...
     return out
 
 
+def fit_coeffs(lo: int, hi: int, polyorder: int, h: float, r: float) -> tuple[Array, Array]:
+    """The linear estimators of q, q̇, q̈ at a sample from the grid samples lo..hi (offsets from it,
+    lo <= 0 <= hi) of q and, with weight r = σ_q / σ_q̇ (s; 0: none), of logged q̇: the weighted
+    least-squares polynomial of order polyorder through both. Returns (cq, cd), each (3, m),
+    applied to the m samples of q and of q̇ (cd is zero when r == 0)."""
+    k = np.arange(lo, hi + 1, dtype=np.float64)
+    m = k.size
+    s = float(max(-lo, hi, 1))
+    u = k / s
+    p = min(polyorder, m - 1 if r <= 0 else 2 * m - 1)
+    aq = u[:, None] ** np.arange(p + 1)
+    sc = np.array([1.0, 1.0 / (s * h), 2.0 / (s * h) ** 2])
+    cq = np.zeros((3, m))
+    cd = np.zeros((3, m))
+    if r > 0:
+        ad = np.zeros_like(aq)
+        ad[:, 1:] = np.arange(1, p + 1) * u[:, None] ** np.arange(p) / (s * h)
+        pinv = np.linalg.pinv(np.vstack([aq, r * ad]))
+        nr = min(3, p + 1)
+        cq[:nr] = pinv[:nr, :m] * sc[:nr, None]
+        cd[:nr] = pinv[:nr, m:] * (r * sc[:nr, None])
+    else:
+        pinv = np.linalg.pinv(aq)
+        nr = min(3, p + 1)
+        cq[:nr] = pinv[:nr] * sc[:nr, None]
+    return cq, cd
+
+
+def conv_fits(x: Array, n: int, lo: int, hi: int, polyorder: int, h: float, r: float
+              ) -> tuple[Array, Array, Array]:
+    """q, q̇, q̈ (n, G) at every grid sample from the fit (`fit_coeffs`) over the samples at offsets
+    lo..hi from it (centred: -half..half; causal: -2 half..0), of q rows x[:n] and, when r > 0,
+    logged q̇ rows x[n:2n], as FFT convolutions in overlapping frames (one forward transform of
+    all rows); where the window leaves the data, the fit of the data's first or last window."""
+    cq, cd = fit_coeffs(lo, hi, polyorder, h, r)
+    rows = 2 * n if r > 0 else n
+    x = x[:rows]
+    g = x.shape[1]
+    win = hi - lo + 1
+    nfft = max(4096, 1 << (4 * win - 1).bit_length())
+    hop = nfft - (win - 1)
+    nb = -(-g // hop)
+    x0 = x.mean(axis=1, keepdims=True)  # constants out, for the rounding
+    xp = np.zeros((rows, (nb - 1) * hop + nfft))
+    np.subtract(x, x0, out=xp[:, -lo : -lo + g])
+    spec = np.fft.rfft(sliding_window_view(xp, nfft, axis=1)[:, ::hop], axis=2)
+    outs = []
+    for d in range(3):
+        # out[i] = sum over offsets o of c[o] x[i + o]: a convolution with c reversed
+        y = np.fft.irfft(spec[:n] * np.fft.rfft(cq[d, ::-1], n=nfft), n=nfft, axis=2)
+        if r > 0:
+            y += np.fft.irfft(spec[n:] * np.fft.rfft(cd[d, ::-1], n=nfft), n=nfft, axis=2)
+        y = y[:, :, win - 1 :].reshape(n, nb * hop)[:, :g]
+        y += x0[:n] * cq[d].sum()
+        if r > 0:
+            y += x0[n:] * cd[d].sum()
+        outs.append(np.ascontiguousarray(y))
+    ends = np.unique(np.concatenate([np.arange(min(-lo, g)), np.arange(max(0, g - hi), g)]))
+    if ends.size:
+        fits = local_fits(x, n, ends, np.zeros(ends.size, np.int64),
+                          np.full(ends.size, g, np.int64), np.full(ends.size, win // 2, np.int64),
+                          polyorder, h, r)
+        for o, f in zip(outs, fits, strict=True):
+            o[:, ends] = f
+    return outs[0], outs[1], outs[2]
+
+
+def local_fits(x: Array, n: int, at: np.ndarray, seg_lo: np.ndarray, seg_hi: np.ndarray,
+               half: np.ndarray, polyorder: int, h: float, r: float,
+               sigma: tuple[Array, Array] | None = None) -> tuple[Array, ...]:
+    """q, q̇, q̈ (n, k) at grid samples `at` (k,), each from a fit (`fit_coeffs`) over 2 half + 1
+    samples centred on it where its segment [seg_lo, seg_hi) allows, else the segment's first or
+    last 2 half + 1 samples (all of it if shorter): fits that never cross a segment's bounds.
+    Rows x[:n] are q, x[n:] logged q̇ (used when r > 0). Samples sharing a window shape share
+    one set of coefficients. With sigma = (σ_q, σ_q̇) (n,) each, also the variance (n, k) of
+    each q̈ from white noise of those sigmas."""
+    at = np.asarray(at, np.int64)
+    L = 2 * half
+    lo = np.maximum(seg_lo, at - half)
+    hi = np.minimum(seg_hi - 1, lo + L)
+    lo = np.maximum(seg_lo, hi - L)
+    key = np.stack([lo - at, hi - at], axis=1)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    out = tuple(np.empty((n, at.size)) for _ in range(3 if sigma is None else 4))
+    order = np.argsort(inv, kind="stable")
+    cuts = np.searchsorted(inv[order], np.arange(1, uniq.shape[0]))
+    for (a, b), rows in zip(uniq, np.split(order, cuts), strict=True):
+        cq, cd = fit_coeffs(int(a), int(b), polyorder, h, r)
+        idx = at[rows][:, None] + np.arange(a, b + 1)[None]  # (k, m)
+        vq = x[:n][:, idx]  # (n, k, m)
+        res = np.einsum("nkm,dm->dnk", vq, cq)
+        if r > 0:
+            res += np.einsum("nkm,dm->dnk", x[n:][:, idx], cd)
+        for d in range(3):
+            out[d][:, rows] = res[d]
+        if sigma is not None:
+            var = sigma[0] ** 2 * (cq[2] ** 2).sum() + sigma[1] ** 2 * (cd[2] ** 2).sum()
+            out[3][:, rows] = var[:, None]
+    return out
+
+
+def noise_sigma(x: Array, order: int) -> Array:
+    """Robust per-row white-noise sigma (c,) of rows x (c, N) from their order-th differences
+    (a smooth signal's are far below the noise): MAD over the binomial coefficients' norm."""
+    d = np.diff(x, n=order, axis=1)
+    norm = math.sqrt(math.comb(2 * order, order))
+    med = np.median(d, axis=1, keepdims=True)
+    return np.asarray(np.median(np.abs(d - med), axis=1) * 1.4826 / norm)
+
+
 def _grid_index(grid: np.ndarray, t: np.ndarray) -> np.ndarray:
     """i (T,) with grid[i] <= t < grid[i + 1], clipped to [0, G - 2], for a uniform int64 grid
     (G >= 2,) and stamps t (T,) inside it: by arithmetic, then one correction step each way (the
@@ -282,8 +421,12 @@ def align(
     derivative_window_s: float = 0.161,
     derivative_polyorder: int = 5,
     max_joint_gap_s: float = 0.1,
+    fuse_velocity: bool = True,
 ) -> Aligned:
-    """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`."""
+    """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`.
+
+    fuse_velocity: with logged velocities, fit q and q̇ together, each weighted by its measured
+    noise (else q̇, q̈ from the logged q̇ alone, as before issue 14)."""
     notes: list[str] = []
     t, w, n1 = clean_stamps(ft_t_ns, wrench, "F/T")
     notes += n1
@@ -308,11 +451,24 @@ def align(
         raise DataError("the log is too short to differentiate the joint positions.")
     # One row per channel from here on: every step then works on long contiguous rows.
     on_grid = _onto_grid(tj, np.ascontiguousarray(jv.T), grid)
+    r = 0.0
+    raw = np.ascontiguousarray(jv.T)
+    sig_q = noise_sigma(raw[:cols], 4)
+    sig_qd = np.zeros(cols)
     if qd is None:
         q_s, qd_s, qdd_s = _savgol(on_grid, win, derivative_polyorder, h, (0, 1, 2))
-    else:
+    elif not fuse_velocity:
         (q_s,) = _savgol(on_grid[:cols], win, derivative_polyorder, h, (0,))
         qd_s, qdd_s = _savgol(on_grid[cols:], win, derivative_polyorder, h, (0, 1))
+    else:
+        # q and the logged q̇ in one weighted fit, each by its own noise (measured on the raw
+        # samples): q̇ carries the fast part of q̈ far better than twice-differentiated q does in
+        # short windows, and q the slow part (issue 14's measurements, METHOD.md section 5).
+        sig_qd = noise_sigma(raw[cols:], 3)
+        sq, sd = float(np.median(sig_q)), float(np.median(sig_qd))
+        r = sq / sd if sd > 0 and sq > 0 else (0.0 if sd > 0 else 1e3 * h)
+        half = win // 2
+        q_s, qd_s, qdd_s = conv_fits(on_grid, cols, -half, half, derivative_polyorder, h, r)
 
     # Cubic Hermite between grid nodes (q from q and q̇, q̇ from q̇ and q̈; q̈ linearly): exact to the
     # grid's own accuracy at F/T rates above the joint rate.
@@ -348,4 +504,103 @@ def align(
             cur = _interp_linear(tc, cv, t)
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
-    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes))
+    fit = JointFit(grid, h, on_grid, q_s, qd_s, qdd_s, win // 2, derivative_polyorder, r,
+                   sig_q, sig_qd if r > 0 else np.zeros(cols))
+    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes), fit)
+
+
+def causal(al: Aligned, polyorder: int = 3) -> Aligned:
+    """q, q̇, q̈ at every sample from fits over the first pass's window length ending at the sample
+    (no future data: a contact's reaction cannot show before it starts). Noisier and lagging
+    compared to the centred fits, for detection only."""
+    f = al.fit
+    if f is None:
+        return al
+    n = f.q.shape[0]
+    q, qd, qdd = conv_fits(f.x, n, -2 * f.half, 0, polyorder, f.h, f.r)
+    a, b, c = _hermite(f.grid, al.t_ns, q, qd, qdd)
+    return replace(al, q=a, qd=b, qdd=c)
+
+
+def rederive(al: Aligned, onsets_ns: np.ndarray, ends_ns: np.ndarray, *,
+             min_half_s: float = 0.01, growth: float = 1.0, polyorder: int = 3
+             ) -> tuple[Aligned, np.ndarray]:
+    """q, q̇, q̈ of the first pass fitted again with breakpoints at contact onsets and ends, where
+    the arm's reaction bursts: no fit crosses a breakpoint. Within a contact the windows are
+    short (half-width min_half_s, a polynomial of order polyorder), so that the reaction's bursts
+    of q̈ are neither smeared nor averaged away (their noise averages out in an event's summary,
+    their bias would not); after an end they grow as growth × the distance to it. Before an onset
+    the arm moved smoothly: full-length windows, ending at the breakpoint. Beyond the first
+    pass's half window from every breakpoint nothing changes.
+
+    Returns the new Aligned and the F/T samples (T,) bool whose q, q̇, q̈ changed.
+    """
+    f = al.fit
+    changed = np.zeros(al.t_ns.size, dtype=bool)
+    if f is None or onsets_ns.size + ends_ns.size == 0:
+        return al, changed
+    g = f.grid.size
+    n = f.q.shape[0]
+    tb = np.concatenate([onsets_ns, ends_ns])
+    is_end = np.concatenate([np.zeros(onsets_ns.size, bool), np.ones(ends_ns.size, bool)])
+    # b: the first grid node at or after each breakpoint (segments are [b_k, b_k+1))
+    b = np.clip(np.searchsorted(f.grid, tb, side="left"), 1, g - 1)
+    order = np.lexsort((~is_end, b))
+    b, is_end = b[order], is_end[order]
+    hmin = max(2, round(min_half_s / f.h))
+    keep = np.concatenate([[True], np.diff(b) > 2 * hmin])  # closer: the first one stands
+    b, is_end = b[keep], is_end[keep]
+    H = f.half
+    mark = np.zeros(g + 1, dtype=np.int64)  # the grid nodes within H of a breakpoint ...
+    np.add.at(mark, np.clip(b - H - 1, 0, g), 1)
+    np.add.at(mark, np.clip(b + H + 1, 0, g), -1)
+    on = np.flatnonzero(~is_end[:-1] & is_end[1:])  # ... and inside a contact
+    np.add.at(mark, b[on], 1)
+    np.add.at(mark, b[on + 1], -1)
+    at = np.flatnonzero(np.cumsum(mark[:g]) > 0)
+    if at.size == 0:
+        return al, changed
+    k = np.searchsorted(b, at, side="right")  # segment number
+    bounds = np.concatenate([[0], b, [g]])
+    seg_lo, seg_hi = bounds[k], bounds[k + 1]
+    # After an end the arm settles: windows at most growth × the distance to the end. Inside a
+    # contact and before an onset, up to full length, clipped at the breakpoints.
+    prev_end = np.concatenate([[False], is_end])[k]  # the segment starts at an end
+    next_end = np.concatenate([is_end, [False]])[k]  # the segment ends at an end: in contact
+    dist = np.where(prev_end & ~next_end, at - seg_lo + 0.5, np.inf)
+    cap = np.clip(np.round(growth * np.minimum(dist, 1e9)), hmin, H).astype(np.int64)
+    # Within the cap, the widest window whose estimate of q̈ agrees with every narrower one's
+    # (the intersection of confidence intervals, Katkovnik): a reaction's bursts are followed
+    # where they bias the wide windows, and where the arm does not react, the wide windows'
+    # low noise is kept.
+    halves = sorted({*(hmin * 2 ** np.arange(8)[hmin * 2 ** np.arange(8) < H]), H})
+    sig = (f.sigma_q, f.sigma_qd)
+    fits = [local_fits(f.x, n, at, seg_lo, seg_hi, np.minimum(hw, cap), polyorder, f.h, f.r, sig)
+            for hw in halves]
+    est = np.stack([x[2] for x in fits])  # (J, n, k)
+    sd = np.sqrt(np.stack([x[3] for x in fits]))
+    lo_c = np.maximum.accumulate(est - ICI_SIGMAS * sd, axis=0)
+    hi_c = np.minimum.accumulate(est + ICI_SIGMAS * sd, axis=0)
+    pick = np.maximum(np.cumprod(lo_c <= hi_c, axis=0).sum(axis=0) - 1, 0)  # (n, k)
+    q, qd, qdd = (np.array(v) for v in (f.q, f.qd, f.qdd))
+    var = np.broadcast_to(full_var(f)[:, None], q.shape).copy()
+    for d, dst in enumerate((q, qd, qdd, var)):
+        dst[:, at] = np.take_along_axis(np.stack([x[d] for x in fits]), pick[None], axis=0)[0]
+    # the F/T samples whose grid interval touches a changed node
+    node = np.zeros(g, dtype=bool)
+    node[at] = True
+    i0 = _grid_index(f.grid, np.clip(al.t_ns, f.grid[0], f.grid[-1]))
+    changed = node[i0] | node[np.minimum(i0 + 1, g - 1)]
+    idx = np.flatnonzero(changed)
+    q_ft, qd_ft, qdd_ft = (np.array(v) for v in (al.q, al.qd, al.qdd))
+    a, bb, c = _hermite(f.grid, al.t_ns[idx], q, qd, qdd)
+    q_ft[idx], qd_ft[idx], qdd_ft[idx] = a, bb, c
+    sd_ft = np.broadcast_to(np.sqrt(full_var(f)), q_ft.shape).copy()
+    sd_ft[idx] = np.sqrt(_interp_linear(f.grid, np.ascontiguousarray(var.T), al.t_ns[idx]))
+    return replace(al, q=q_ft, qd=qd_ft, qdd=qdd_ft, qdd_sigma=sd_ft), changed
+
+
+def full_var(f: JointFit) -> Array:
+    """Variance (n,) of the first pass's q̈ (centred full windows) from the joints' noise."""
+    cq, cd = fit_coeffs(-f.half, f.half, f.polyorder, f.h, f.r)
+    return np.asarray(f.sigma_q**2 * (cq[2] ** 2).sum() + f.sigma_qd**2 * (cd[2] ** 2).sum())

@@ -11,7 +11,7 @@ except the final backward refinement, which only looks at raw samples.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -232,6 +232,40 @@ def detect(
         free = new_free
     contact = _spans(n, events, 0)
     return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact)
+
+
+def rebase(det: Detection, t_ns: np.ndarray, residual: Array, valid: np.ndarray, *,
+           noise_floor: Array | None = None, noise_cov: Array | None = None,
+           baseline_window_s: float = 0.2, baseline_gap_s: float = 0.01,
+           offset_window_s: float = 5.0) -> Detection:
+    """The contacts of `det` (found on another residual of the same log) with the offset, noise
+    covariance and pre-onset baselines measured again on `residual` (T, C), each as `detect` does
+    it: the baseline over the W samples ending `gap` before the trigger, leaving out
+    unanalysable samples and earlier contacts."""
+    n, n_c = residual.shape
+    dt_s = float(np.median(np.diff(t_ns))) * 1e-9 if n > 1 else 1e-3
+    W = max(5, round(baseline_window_s / dt_s))
+    gap = max(1, round(baseline_gap_s / dt_s))
+    k = max(1, round(0.002 / dt_s))
+    free = valid & ~_spans(n, det.events, gap + k)
+    offset = block_offset(t_ns, residual, free, offset_window_s)
+    e = residual - offset
+    floor = noise_floor if noise_cov is None else np.diag(noise_cov)
+    rows = np.flatnonzero(free)
+    ef = _subsample(e, rows, COV_ROWS) if rows.size > 10 else e
+    cov = robust_cov(ef - np.median(ef, axis=0), floor)
+    use = valid & ~det.contact
+    cs = np.concatenate([np.zeros((1, n_c)), np.cumsum(np.where(use[:, None], e, 0.0), axis=0)])
+    cn = np.concatenate([[0], np.cumsum(use)])
+    hi = np.maximum(0, det.trigger - gap)
+    lo = np.maximum(0, det.trigger - gap - W)
+    cnt = cn[hi] - cn[lo]
+    base = (cs[hi] - cs[lo]) / np.maximum(cnt, 1)[:, None]
+    # too little left (a contact right after another): the old baseline, offset-corrected
+    old = det.baseline - det.offset[np.maximum(0, det.events[:, 0] - 1)]
+    base = np.where((cnt >= max(3, W // 4))[:, None], base, old)
+    baseline = base + offset[np.maximum(0, det.events[:, 0] - 1)]
+    return replace(det, offset=offset, baseline=baseline, cov=cov)
 
 
 def _spans(n: int, events: np.ndarray, pad: int) -> np.ndarray:

@@ -15,8 +15,8 @@ import numpy as np
 
 from ..errors import DataError
 from ._detect_kernel import prefix as prefix_sums
-from .align import Aligned, align
-from .detect import Detection, detect
+from .align import Aligned, align, causal, rederive
+from .detect import Detection, detect, rebase
 from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
@@ -142,7 +142,8 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
     al = align(rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj,
                current_t_ns=rec.current_t_ns, current=cur, wrench_sign=s.wrench_sign,
                derivative_window_s=s.derivative_window_s,
-               derivative_polyorder=s.derivative_polyorder, max_joint_gap_s=s.max_joint_gap_s)
+               derivative_polyorder=s.derivative_polyorder, max_joint_gap_s=s.max_joint_gap_s,
+               fuse_velocity=s.fuse_joint_velocity)
     notes += al.notes
     timings["align"] = time.perf_counter() - t0
 
@@ -155,12 +156,41 @@ def run(rec: Recording, arm: Arm, settings: Settings | None = None,
 
     say("detect")
     t1 = time.perf_counter()
-    det = detect(al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
-                 detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
-                 baseline_gap_s=s.baseline_gap_s, false_alarm_per_sample=s.false_alarm_per_sample,
-                 release_probability=s.release_probability, min_duration_s=s.min_duration_s,
-                 merge_gap_s=s.merge_gap_s, onset_search_s=s.onset_search_s,
-                 offset_window_s=s.offset_window_s)
+
+    def detect_on(res: Array) -> Detection:
+        return detect(al.t_ns, res, al.valid, noise_cov=noise_cov(s),
+                      detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
+                      baseline_gap_s=s.baseline_gap_s,
+                      false_alarm_per_sample=s.false_alarm_per_sample,
+                      release_probability=s.release_probability,
+                      min_duration_s=s.min_duration_s, merge_gap_s=s.merge_gap_s,
+                      onset_search_s=s.onset_search_s, offset_window_s=s.offset_window_s)
+
+    # The arm reacts to a contact: q̈ bursts at its onset and end. A centred fit smears that burst
+    # into the samples before the onset (the compensated wrench would rise early and the
+    # detection lead its contact). So: detect on joints fitted causally (nothing from after a
+    # sample: no detection can lead), then fit them again centred with breakpoints at the
+    # contacts found (no fit crosses one) for the compensated wrench the contacts are localised
+    # from, with offset, noise and pre-onset levels measured on it (METHOD.md section 5).
+    if s.breakpoints and al.fit is not None:
+        al_c = causal(al)
+        model_c = sensor_wrench(arm, al_c.q, al_c.qd, al_c.qdd, g)
+        det = detect_on(al.wrench - model_c)
+        del model_c
+        if det.events.shape[0]:
+            al, changed = rederive(al, al.t_ns[det.events[:, 0]],
+                                   al.t_ns[np.maximum(det.events[:, 1] - 1, 0)],
+                                   min_half_s=s.derivative_min_half_s,
+                                   growth=s.derivative_growth)
+            idx = np.flatnonzero(changed)
+            if idx.size:
+                model[idx] = sensor_wrench(arm, al.q[idx], al.qd[idx], al.qdd[idx], g)
+            residual = al.wrench - model
+            det = rebase(det, al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
+                         baseline_window_s=s.baseline_window_s, baseline_gap_s=s.baseline_gap_s,
+                         offset_window_s=s.offset_window_s)
+    else:
+        det = detect_on(residual)
     external = residual - det.offset
     timings["detect"] = time.perf_counter() - t1
 

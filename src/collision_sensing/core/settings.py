@@ -27,6 +27,13 @@ class Settings:
     derivative_window_s: float = 0.161
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
+    # near contact onsets and ends (breakpoints), fits no wider than growth × the distance to
+    # the breakpoint, at least derivative_min_half_s; detection on causal fits first
+    derivative_min_half_s: float = 0.01
+    derivative_growth: float = 1.0
+    breakpoints: bool = True
+    # fit logged q̇ together with q, each weighted by its measured noise (else q̈ from q̇ alone)
+    fuse_joint_velocity: bool = True
     # offset: robust per-block medians of contact-free residual, interpolated
     offset_window_s: float = 5.0
     # detection: causal, against a local baseline
