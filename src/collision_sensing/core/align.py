@@ -36,7 +36,7 @@ class Aligned:
     t_ns (T,) int64; wrench (T, 6) raw (sign applied); q, qd, qdd (T, n) rad, rad/s, rad/s²;
     valid (T,) bool: joint data cover the sample (no gap, no extrapolation); current (T, m) A or None.
     notes: what was dropped or repaired, for the user. fit: what `rederive` needs; qdd_sigma
-    (T, n): the 1-sigma of q̈ from the joints' noise where `rederive` changed the fits (None
+    (T, n): the 1-sigma of q̈ from the joints' noise once `rederive` has chosen the fits (None
     before).
     """
 

@@ -520,6 +520,14 @@ def _summarise(arm: Arm, al: Aligned, p: _Prepared, blk: _Block, est: ContactEst
     gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
+    # Where the arm reacts, the joint fits are short and their q̈ noisy: that error is not in
+    # the sensor-noise sigmas, so the spread of the blocks' own points about their mean bounds
+    # the point's uncertainty from below (the standard error of a weighted mean).
+    if near.size > 2:
+        w1 = wts / wts.sum()
+        e2 = ((pt_l[near] - pt) ** 2).sum(axis=1) / 3.0 * 1e6
+        point_std = max(point_std, float(np.sqrt((w1**2 * e2).sum() * near.size
+                                                 / (near.size - 1))))
     return _Summary(p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std,
                     dir_std)
 

@@ -24,7 +24,7 @@ class Settings:
     noise_torque_nm: float | None = None
     noise_current_a: float | None = None
     # alignment: Savitzky-Golay differentiation of q
-    derivative_window_s: float = 0.161
+    derivative_window_s: float = 0.321
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
     # near contact onsets and ends (breakpoints), fits no wider than growth × the distance to
