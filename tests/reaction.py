@@ -48,8 +48,12 @@ class Reacting:
         t = np.asarray(t_s, float)
         for g, (a, b, c, d) in zip(self.gains, self.knots, strict=True):
             y = np.zeros((3, t.size))
-            for tk, slope in ((a, 1 / (b - a)), (b, -1 / (b - a)), (c, -1 / (d - c)),
-                              (d, 1 / (d - c))):
+            for tk, slope in (
+                (a, 1 / (b - a)),
+                (b, -1 / (b - a)),
+                (c, -1 / (d - c)),
+                (d, 1 / (d - c)),
+            ):
                 y += slope * _ramp_response(t - tk, self.omega)
             q += y[0][:, None] * g
             qd += y[1][:, None] * g
@@ -57,9 +61,16 @@ class Reacting:
         return q, qd, qdd
 
 
-def reacting_simulation(scenario: str, seed: int, urdf: str, sensor_link: str, *,
-                        peak_qdd: float = 5.0, omega: float = 60.0,
-                        duration_s: float | None = None) -> Simulation:
+def reacting_simulation(
+    scenario: str,
+    seed: int,
+    urdf: str,
+    sensor_link: str,
+    *,
+    peak_qdd: float = 5.0,
+    omega: float = 60.0,
+    duration_s: float | None = None,
+) -> Simulation:
     """The named kinematic scenario with the servo reaction added to its trajectory."""
     arm = build_arm(load_urdf(urdf), sensor_link)
     rng = np.random.default_rng(seed)
@@ -71,8 +82,9 @@ def reacting_simulation(scenario: str, seed: int, urdf: str, sensor_link: str, *
         z = np.zeros_like(q)
         con = Contact(c.link, c.point_start[None], (c.direction * c.force_n)[None])
         dtau = phys.compute(q, z, z, (con,)).tau[0] - phys.compute(q, z, z).tau[0]
-        kn = (np.array([c.t_start_ns, c.t_hold_start_ns, c.t_hold_end_ns, c.t_stop_ns])
-              - scen.t0_ns) * 1e-9
+        kn = (
+            np.array([c.t_start_ns, c.t_hold_start_ns, c.t_hold_end_ns, c.t_stop_ns]) - scen.t0_ns
+        ) * 1e-9
         unit = Reacting(lambda t: (np.zeros((t.size, 1)),) * 3, np.ones((1, 1)), kn[None], omega)
         tt = np.linspace(kn[0], kn[3] + 0.3, 4000)
         peak = np.abs(unit(tt)[2]).max()

@@ -36,8 +36,10 @@ def _run(sim, **settings):
 
 @pytest.fixture(scope="module")
 def reacting():
-    return [reacting_simulation("static", 11, URDF, "ft_sensor", duration_s=4.0),
-            reacting_simulation("moving", 21, URDF, "ft_sensor", duration_s=4.0)]
+    return [
+        reacting_simulation("static", 11, URDF, "ft_sensor", duration_s=4.0),
+        reacting_simulation("moving", 21, URDF, "ft_sensor", duration_s=4.0),
+    ]
 
 
 def test_the_reaction_is_as_issue_14_measured(reacting):
@@ -72,8 +74,9 @@ def test_detections_never_lead_and_summaries_hold_through_the_reaction(reacting)
 def test_the_centred_fit_alone_leads_the_contacts(reacting):
     """Without the causal detection and the breakpoints (the method before issue 14), the same
     logs give detections tens of milliseconds early: the test above can fail."""
-    _, ev = _run(reacting[0], breakpoints=False, fuse_joint_velocity=False,
-                 derivative_window_s=0.161)
+    _, ev = _run(
+        reacting[0], breakpoints=False, fuse_joint_velocity=False, derivative_window_s=0.161
+    )
     assert min(m.onset_ms for m in ev.matches) < -20.0
 
 
@@ -109,7 +112,9 @@ def test_free_motion_compensation_near_the_sensor_noise(robot):
         return np.sqrt((e**2).mean(axis=0))
 
     ours = rms(res.external)
-    true = rms(sim.recording.wrench - sensor_wrench(sim.arm, sim.q, sim.qd, sim.qdd,
-                                                    np.array(Settings().gravity)))
+    true = rms(
+        sim.recording.wrench
+        - sensor_wrench(sim.arm, sim.q, sim.qd, sim.qdd, np.array(Settings().gravity))
+    )
     assert ours[:3].max() <= 0.10 and ours[3:].max() <= 0.010, (ours, true)
     assert true[3:].max() < 0.003  # the reference: sensor noise only

@@ -19,7 +19,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import DataError
 from . import _align_kernel
-from .transforms import Array
+from .types import Array
 
 #: Confidence intervals of q̈ in the window choice near contacts, in sigmas (`rederive`).
 ICI_SIGMAS = 2.5
@@ -48,6 +48,8 @@ class Aligned:
     valid: np.ndarray
     current: Array | None
     notes: tuple[str, ...]
+    #: the joint data's own (median) rate, Hz (NaN when not known)
+    joint_rate_hz: float = float("nan")
     fit: JointFit | None = None
     qdd_sigma: Array | None = None
 
@@ -252,8 +254,9 @@ def fit_coeffs(lo: int, hi: int, polyorder: int, h: float, r: float) -> tuple[Ar
     return cq, cd
 
 
-def conv_fits(x: Array, n: int, lo: int, hi: int, polyorder: int, h: float, r: float
-              ) -> tuple[Array, Array, Array]:
+def conv_fits(
+    x: Array, n: int, lo: int, hi: int, polyorder: int, h: float, r: float
+) -> tuple[Array, Array, Array]:
     """q, q̇, q̈ (n, G) at every grid sample from the fit (`fit_coeffs`) over the samples at offsets
     lo..hi from it (centred: -half..half; causal: -2 half..0), of q rows x[:n] and, when r > 0,
     logged q̇ rows x[n:2n], as FFT convolutions in overlapping frames (one forward transform of
@@ -283,17 +286,34 @@ def conv_fits(x: Array, n: int, lo: int, hi: int, polyorder: int, h: float, r: f
         outs.append(np.ascontiguousarray(y))
     ends = np.unique(np.concatenate([np.arange(min(-lo, g)), np.arange(max(0, g - hi), g)]))
     if ends.size:
-        fits = local_fits(x, n, ends, np.zeros(ends.size, np.int64),
-                          np.full(ends.size, g, np.int64), np.full(ends.size, win // 2, np.int64),
-                          polyorder, h, r)
+        fits = local_fits(
+            x,
+            n,
+            ends,
+            np.zeros(ends.size, np.int64),
+            np.full(ends.size, g, np.int64),
+            np.full(ends.size, win // 2, np.int64),
+            polyorder,
+            h,
+            r,
+        )
         for o, f in zip(outs, fits, strict=True):
             o[:, ends] = f
     return outs[0], outs[1], outs[2]
 
 
-def local_fits(x: Array, n: int, at: np.ndarray, seg_lo: np.ndarray, seg_hi: np.ndarray,
-               half: np.ndarray, polyorder: int, h: float, r: float,
-               sigma: tuple[Array, Array] | None = None) -> tuple[Array, ...]:
+def local_fits(
+    x: Array,
+    n: int,
+    at: np.ndarray,
+    seg_lo: np.ndarray,
+    seg_hi: np.ndarray,
+    half: np.ndarray,
+    polyorder: int,
+    h: float,
+    r: float,
+    sigma: tuple[Array, Array] | None = None,
+) -> tuple[Array, ...]:
     """q, q̇, q̈ (n, k) at grid samples `at` (k,), each from a fit (`fit_coeffs`) over 2 half + 1
     samples centred on it where its segment [seg_lo, seg_hi) allows, else the segment's first or
     last 2 half + 1 samples (all of it if shorter): fits that never cross a segment's bounds.
@@ -504,9 +524,20 @@ def align(
             cur = _interp_linear(tc, cv, t)
         else:
             notes.append("currents: fewer than two usable samples; currents not used")
-    fit = JointFit(grid, h, on_grid, q_s, qd_s, qdd_s, win // 2, derivative_polyorder, r,
-                   sig_q, sig_qd if r > 0 else np.zeros(cols))
-    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes), fit)
+    fit = JointFit(
+        grid,
+        h,
+        on_grid,
+        q_s,
+        qd_s,
+        qdd_s,
+        win // 2,
+        derivative_polyorder,
+        r,
+        sig_q,
+        sig_qd if r > 0 else np.zeros(cols),
+    )
+    return Aligned(t, wrench_sign * w, q_ft, qd_ft, qdd_ft, valid, cur, tuple(notes), 1.0 / h, fit)
 
 
 def causal(al: Aligned, polyorder: int = 3) -> Aligned:
@@ -522,16 +553,23 @@ def causal(al: Aligned, polyorder: int = 3) -> Aligned:
     return replace(al, q=a, qd=b, qdd=c)
 
 
-def rederive(al: Aligned, onsets_ns: np.ndarray, ends_ns: np.ndarray, *,
-             min_half_s: float = 0.01, growth: float = 1.0, polyorder: int = 3
-             ) -> tuple[Aligned, np.ndarray]:
+def rederive(
+    al: Aligned,
+    onsets_ns: np.ndarray,
+    ends_ns: np.ndarray,
+    *,
+    min_half_s: float = 0.01,
+    growth: float = 1.0,
+    polyorder: int = 3,
+) -> tuple[Aligned, np.ndarray]:
     """q, q̇, q̈ of the first pass fitted again with breakpoints at contact onsets and ends, where
-    the arm's reaction bursts: no fit crosses a breakpoint. Within a contact the windows are
-    short (half-width min_half_s, a polynomial of order polyorder), so that the reaction's bursts
-    of q̈ are neither smeared nor averaged away (their noise averages out in an event's summary,
-    their bias would not); after an end they grow as growth × the distance to it. Before an onset
-    the arm moved smoothly: full-length windows, ending at the breakpoint. Beyond the first
-    pass's half window from every breakpoint nothing changes.
+    the arm's reaction bursts: no fit crosses a breakpoint. Near them (polynomials of order
+    polyorder) each sample and joint takes the widest of windows of half-width min_half_s × 2^k
+    up to the first pass's whose q̈ agrees with every narrower one's (intersection of confidence
+    intervals): a reaction's bursts are followed where they would bias a wide window, and where
+    the arm does not react the wide windows' low noise is kept. After an end the half-width is at
+    most growth × the distance to it. Beyond the first pass's half window from every breakpoint
+    (and outside contacts) nothing changes.
 
     Returns the new Aligned and the F/T samples (T,) bool whose q, q̇, q̈ changed.
     """
@@ -575,8 +613,10 @@ def rederive(al: Aligned, onsets_ns: np.ndarray, ends_ns: np.ndarray, *,
     # low noise is kept.
     halves = sorted({*(hmin * 2 ** np.arange(8)[hmin * 2 ** np.arange(8) < H]), H})
     sig = (f.sigma_q, f.sigma_qd)
-    fits = [local_fits(f.x, n, at, seg_lo, seg_hi, np.minimum(hw, cap), polyorder, f.h, f.r, sig)
-            for hw in halves]
+    fits = [
+        local_fits(f.x, n, at, seg_lo, seg_hi, np.minimum(hw, cap), polyorder, f.h, f.r, sig)
+        for hw in halves
+    ]
     est = np.stack([x[2] for x in fits])  # (J, n, k)
     sd = np.sqrt(np.stack([x[3] for x in fits]))
     lo_c = np.maximum.accumulate(est - ICI_SIGMAS * sd, axis=0)

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import _detect_kernel as _k
 from .stats import chi2_isf
-from .transforms import Array
+from .types import Array
 
 #: Rows further than this many robust sigmas from the median are left out of a noise estimate.
 TRIM_SIGMAS = 5.0
@@ -234,10 +234,18 @@ def detect(
     return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact)
 
 
-def rebase(det: Detection, t_ns: np.ndarray, residual: Array, valid: np.ndarray, *,
-           noise_floor: Array | None = None, noise_cov: Array | None = None,
-           baseline_window_s: float = 0.2, baseline_gap_s: float = 0.01,
-           offset_window_s: float = 5.0) -> Detection:
+def rebase(
+    det: Detection,
+    t_ns: np.ndarray,
+    residual: Array,
+    valid: np.ndarray,
+    *,
+    noise_floor: Array | None = None,
+    noise_cov: Array | None = None,
+    baseline_window_s: float = 0.2,
+    baseline_gap_s: float = 0.01,
+    offset_window_s: float = 5.0,
+) -> Detection:
     """The contacts of `det` (found on another residual of the same log) with the offset, noise
     covariance and pre-onset baselines measured again on `residual` (T, C), each as `detect` does
     it: the baseline over the W samples ending `gap` before the trigger, leaving out
