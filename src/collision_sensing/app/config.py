@@ -41,7 +41,7 @@ SECTION_KEYS = {
               "current_a": "noise_current_a",
               # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
               "joint_position_rad": "", "joint_velocity_rad_s": ""},
-    "joints": {"fixed": "joints_fixed"},  # [joints.fixed] name = position
+    "joints": {"fixed": "joints_fixed", "effort": "joint_effort"},  # [joints.fixed] name = position
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
 INFORMATION_ONLY = ("simulation",)

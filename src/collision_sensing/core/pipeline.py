@@ -152,6 +152,23 @@ def run(
     current_t_ns = rec.current_t_ns
     if current_t_ns is not None and len(offsets) > 1:
         current_t_ns = current_t_ns - np.int64(round(offsets[1].offset_s * 1e9))
+    # /joint_states effort, the joint torque in N m, when logged: the joint-torque evidence of
+    # isolation (in place of the currents; scale known). Link-side by default; motor-side effort
+    # also holds the rotor inertia and friction, which are not removed (a least-squares fit of
+    # them on contact-free motion was tried: on a static arm it fitted noise and picked a wrong
+    # link), as with the currents.
+    eff = None
+    if rec.joint_effort is not None and s.joint_effort != "off":
+        eff = take_columns(rec.joint_effort, joint_columns(arm, rec.joint_names, "joints")[0])
+    if eff is not None and eff.size and np.isfinite(eff).mean() > 0.99:
+        cur = np.where(np.isfinite(eff), eff, 0.0)
+        current_t_ns = joint_t_ns
+        kt = np.where(arm.mimic_leader >= 0, np.nan, 1.0)
+        notes.append(
+            f"joints: isolation from the logged effort ({s.joint_effort}-side, N m)"
+            + ("; rotor inertia and friction in it are not removed" if s.joint_effort == "motor"
+               else "")
+        )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     al = align(

@@ -23,6 +23,9 @@ class Settings:
     torque_constants: dict[str, float] = field(default_factory=dict)  # joint -> N m per A
     # joints the log lacks that hold still: joint -> position, rad or m ([joints.fixed])
     joints_fixed: dict[str, float] = field(default_factory=dict)
+    # /joint_states effort in N m: "link" (link-side joint torque), "motor" (rotor inertia and
+    # friction in it), "off" (not used)
+    joint_effort: str = "link"
     # noise: 1-sigma per F/T sample (N, N m) and per current sample (A); None = estimate
     noise_force_n: float | None = None
     noise_torque_nm: float | None = None
@@ -91,6 +94,10 @@ class Settings:
                 elif key == "solver":
                     if val not in ("wls", "paper"):
                         raise ValueError("must be 'wls' or 'paper'")
+                    clean[key] = str(val)
+                elif key == "joint_effort":
+                    if val not in ("link", "motor", "off"):
+                        raise ValueError("must be 'link', 'motor' or 'off'")
                     clean[key] = str(val)
                 elif isinstance(default, int) and not isinstance(default, bool):
                     clean[key] = int(val)
