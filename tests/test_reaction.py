@@ -118,3 +118,99 @@ def test_free_motion_compensation_near_the_sensor_noise(robot):
     )
     assert ours[:3].max() <= 0.10 and ours[3:].max() <= 0.010, (ours, true)
     assert true[3:].max() < 0.003  # the reference: sensor noise only
+
+
+# --- On the closed-loop simulator (sim/closedloop.py): the arm reacts through its controller. ---
+
+#: The joint stream's time offset is fixed at its true 0 here: the automatic estimate
+#: (core/offsets.py) is 4.6 ms off on the static impedance log (see the xfail test below).
+FIXED_OFFSETS = {"joint_time_offset_s": 0.0, "current_time_offset_s": 0.0}
+
+
+@pytest.fixture(scope="module")
+def closed_loop():
+    out = {}
+    for ctrl, scen, seed in (
+        ("servo", "static", 11),
+        ("servo", "moving", 21),
+        ("impedance", "static", 12),
+        ("servo", "ambiguous", 41),
+        ("impedance", "ambiguous", 42),
+    ):
+        out[(ctrl, scen)] = simulate(
+            scen, urdf=URDF, sensor_link="ft_sensor", seed=seed, duration_s=4.0, control=ctrl
+        )
+    return out
+
+
+@pytest.mark.parametrize(
+    ("ctrl", "bounds"), [("servo", (0.3, 0.15, 0.3)), ("impedance", (0.5, 0.3, 0.5))]
+)
+def test_closed_loop_collisions_found_exactly(closed_loop, ctrl, bounds):
+    onset, pos, ang, size = [], [], [], []
+    for (c, scen), sim in closed_loop.items():
+        if c != ctrl or scen == "ambiguous":
+            continue
+        assert np.abs(sim.qdd).max() > 5.0  # the arm reacts
+        _, ev = _run(sim, **FIXED_OFFSETS)
+        assert not ev.missed and not ev.invented
+        assert all(m.truth.link == m.found.link for m in ev.matches)
+        onset += [m.onset_ms for m in ev.matches]
+        pos += [m.position_mm for m in ev.matches]
+        ang += [m.direction_deg for m in ev.matches]
+        size += [abs(m.size_pct) for m in ev.matches]
+    assert np.abs(onset).max() <= 3.0 and min(onset) >= -2.0, onset
+    assert np.median(pos) <= bounds[0], pos
+    assert np.median(ang) <= bounds[1], ang
+    assert np.median(size) <= bounds[2], size
+
+
+def test_closed_loop_old_method_leads_and_errs(closed_loop):
+    """The method before issue 14 (centred 161 ms fit of q̇ alone) on the same servo log: early."""
+    _, ev = _run(
+        closed_loop[("servo", "static")],
+        breakpoints=False,
+        fuse_joint_velocity=False,
+        derivative_window_s=0.161,
+        **FIXED_OFFSETS,
+    )
+    assert min(m.onset_ms for m in ev.matches) < -20.0
+
+
+@pytest.mark.parametrize("ctrl", ["servo", "impedance"])
+@pytest.mark.parametrize("evidence", ["effort", "currents and torque constants", "currents"])
+def test_closed_loop_two_candidate_lines_isolated(closed_loop, ctrl, evidence):
+    """Lines of action through two links: the right link from the logged effort, from currents
+    with torque constants, and from currents alone (scale unknown: ambiguity allowed, a wrong
+    unambiguous pick not)."""
+    import dataclasses
+
+    sim = closed_loop[(ctrl, "ambiguous")]
+    rec = sim.recording
+    assert rec.joint_effort is not None
+    if evidence != "effort":
+        rec = dataclasses.replace(rec, joint_effort=None)
+    kt = sim.torque_constants if evidence == "currents and torque constants" else {}
+    s = Settings().with_values({**NOISE, **FIXED_OFFSETS, "torque_constants": kt})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run(rec, sim.arm, s)
+    ev = evaluate(res.events, [te.event for te in sim.truth])
+    assert not ev.missed and not ev.invented
+    assert any(m.truth.candidates for m in ev.matches)  # really two-candidate lines
+    for m in ev.matches:
+        if evidence == "currents" and m.found.ambiguous:
+            assert m.truth.link in (m.found.link, *m.found.candidates)
+        else:
+            assert m.truth.link == m.found.link and not m.found.ambiguous
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="core/offsets.py estimates the joint stream 4.6 ms late on a "
+    "static impedance log (true offset 0): the reaction after a contact is taken "
+    "as contact-free motion",
+)
+def test_closed_loop_impedance_with_estimated_offsets(closed_loop):
+    _, ev = _run(closed_loop[("impedance", "static")])
+    assert np.median([m.position_mm for m in ev.matches]) <= 0.5
