@@ -28,7 +28,9 @@ def test_readme_settings_example_is_valid_and_complete(tmp_path):
     for key in ("false_alarm_per_sample", "release_probability", "detect_window_s",
                 "baseline_window_s", "baseline_gap_s", "min_duration_s", "merge_gap_s",
                 "offset_window_s", "derivative_window_s", "derivative_polyorder", "max_joint_gap_s",
-                "contact_lowpass_hz", "central_fraction", "min_force_n", "solver", "wrench_sign"):
+                "contact_lowpass_hz", "central_fraction", "min_force_n", "solver", "wrench_sign",
+                "fuse_joint_velocity", "breakpoints", "derivative_min_half_s", "derivative_growth",
+                "joint_effort"):
         assert getattr(s, key) == getattr(d, key), key
 
 
@@ -39,6 +41,7 @@ def test_readme_settings_example_is_valid_and_complete(tmp_path):
     ("gravity = [0, 1]", r"setting 'gravity' = \[0, 1\] is invalid: needs 3 numbers"),
     ("[torque_constants]\njoint1 = 'x'", r"setting 'torque_constants'"),
     ("wrench_sign = = 1", r"not valid TOML"),
+    ("[joints]\neffort = 'amps'", r"setting 'joint_effort' = 'amps' is invalid: must be 'link'"),
 ])
 def test_bad_settings_name_the_file_and_key(tmp_path, text, match):
     p = tmp_path / "bad.toml"
