@@ -15,9 +15,9 @@ import numpy as np
 
 from ..errors import DataError
 from ._detect_kernel import prefix as prefix_sums
-from .align import Aligned, align
+from .align import Aligned, align, causal, rederive
 from .columns import joint_columns, joint_positions, noise_cov, take_columns
-from .detect import Detection, detect
+from .detect import Detection, detect, rebase
 from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
@@ -95,6 +95,23 @@ def run(
     current_t_ns = rec.current_t_ns
     if current_t_ns is not None and len(offsets) > 1:
         current_t_ns = current_t_ns - np.int64(round(offsets[1].offset_s * 1e9))
+    # /joint_states effort, the joint torque in N m, when logged: the joint-torque evidence of
+    # isolation (in place of the currents; scale known). Link-side by default; motor-side effort
+    # also holds the rotor inertia and friction, which are not removed (a least-squares fit of
+    # them on contact-free motion was tried: on a static arm it fitted noise and picked a wrong
+    # link), as with the currents.
+    eff = None
+    if rec.joint_effort is not None and s.joint_effort != "off":
+        eff = take_columns(rec.joint_effort, joint_columns(arm, rec.joint_names, "joints")[0])
+    if eff is not None and eff.size and np.isfinite(eff).mean() > 0.99:
+        cur = np.where(np.isfinite(eff), eff, 0.0)
+        current_t_ns = joint_t_ns
+        kt = np.where(arm.mimic_leader >= 0, np.nan, 1.0)
+        notes.append(
+            f"joints: isolation from the logged effort ({s.joint_effort}-side, N m)"
+            + ("; rotor inertia and friction in it are not removed" if s.joint_effort == "motor"
+               else "")
+        )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     al = align(
@@ -109,6 +126,7 @@ def run(
         derivative_window_s=s.derivative_window_s,
         derivative_polyorder=s.derivative_polyorder,
         max_joint_gap_s=s.max_joint_gap_s,
+        fuse_velocity=s.fuse_joint_velocity,
     )
     notes += al.notes
     timings["align"] += time.perf_counter() - t1
@@ -122,21 +140,41 @@ def run(
 
     say("detect")
     t1 = time.perf_counter()
-    det = detect(
-        al.t_ns,
-        residual,
-        al.valid,
-        noise_cov=noise_cov(s),
-        detect_window_s=s.detect_window_s,
-        baseline_window_s=s.baseline_window_s,
-        baseline_gap_s=s.baseline_gap_s,
-        false_alarm_per_sample=s.false_alarm_per_sample,
-        release_probability=s.release_probability,
-        min_duration_s=s.min_duration_s,
-        merge_gap_s=s.merge_gap_s,
-        onset_search_s=s.onset_search_s,
-        offset_window_s=s.offset_window_s,
-    )
+
+    def detect_on(res: Array) -> Detection:
+        return detect(al.t_ns, res, al.valid, noise_cov=noise_cov(s),
+                      detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
+                      baseline_gap_s=s.baseline_gap_s,
+                      false_alarm_per_sample=s.false_alarm_per_sample,
+                      release_probability=s.release_probability,
+                      min_duration_s=s.min_duration_s, merge_gap_s=s.merge_gap_s,
+                      onset_search_s=s.onset_search_s, offset_window_s=s.offset_window_s)
+
+    # The arm reacts to a contact: q̈ bursts at its onset and end. A centred fit smears that burst
+    # into the samples before the onset (the compensated wrench would rise early and the
+    # detection lead its contact). So: detect on joints fitted causally (nothing from after a
+    # sample: no detection can lead), then fit them again centred with breakpoints at the
+    # contacts found (no fit crosses one) for the compensated wrench the contacts are localised
+    # from, with offset, noise and pre-onset levels measured on it (METHOD.md section 5).
+    if s.breakpoints and al.fit is not None:
+        al_c = causal(al)
+        model_c = sensor_wrench(arm, al_c.q, al_c.qd, al_c.qdd, g)
+        det = detect_on(al.wrench - model_c)
+        del model_c
+        if det.events.shape[0]:
+            al, changed = rederive(al, al.t_ns[det.events[:, 0]],
+                                   al.t_ns[np.maximum(det.events[:, 1] - 1, 0)],
+                                   min_half_s=s.derivative_min_half_s,
+                                   growth=s.derivative_growth)
+            idx = np.flatnonzero(changed)
+            if idx.size:
+                model[idx] = sensor_wrench(arm, al.q[idx], al.qd[idx], al.qdd[idx], g)
+            residual = al.wrench - model
+            det = rebase(det, al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
+                         baseline_window_s=s.baseline_window_s, baseline_gap_s=s.baseline_gap_s,
+                         offset_window_s=s.offset_window_s)
+    else:
+        det = detect_on(residual)
     external = residual - det.offset
     timings["detect"] = time.perf_counter() - t1
 
@@ -607,6 +645,15 @@ def _summarise(
     gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
+    # Where the arm reacts, the joint fits are short and their q̈ noisy: that error is not in
+    # the sensor-noise sigmas, so the spread of the blocks' own points about their mean bounds
+    # the point's uncertainty from below (the standard error of a weighted mean).
+    if near.size > 2:
+        w1 = wts / wts.sum()
+        e2 = ((pt_l[near] - pt) ** 2).sum(axis=1) / 3.0 * 1e6
+        point_std = max(
+            point_std, float(np.sqrt((w1**2 * e2).sum() * near.size / (near.size - 1)))
+        )
     return _Summary(
         p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std, dir_std
     )
