@@ -4,46 +4,20 @@ write the annotated MCAP and the CSVs. The CLI commands and the batch runner cal
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from ..core.pipeline import Progress, run
-from ..core.settings import Settings
+from ..core.tftree import TfSource
 from ..core.types import Recording, Result
 from ..errors import OutputError
 from ..io.open import open_log
 from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
-from .config import load_arm, settings_from_toml
-
-
-@dataclass(frozen=True)
-class Options:
-    """What the user chose on the command line (None: the default / what the log says)."""
-
-    urdf: str | None = None
-    robot: str | None = None
-    config: str | None = None
-    ft_topic: str | None = None
-    joint_topic: str | None = None
-    current_topic: str | None = None
-    solver: str | None = None
-    wrench_sign: float | None = None
-    gravity: tuple[float, float, float] | None = None
-    calibration: str | None = None
-    auto_calibrate: bool = False
-
-
-def settings_for(opts: Options) -> Settings:
-    """Settings from the file, then the command-line flags on top."""
-    s = settings_from_toml(opts.config) if opts.config else Settings()
-    if opts.solver is not None:
-        s = s.with_values({"solver": opts.solver}, origin="--solver")
-    if opts.wrench_sign is not None:
-        s = replace(s, wrench_sign=float(opts.wrench_sign))
-    if opts.gravity is not None:
-        s = replace(s, gravity=tuple(float(g) for g in opts.gravity))  # type: ignore[arg-type]
-    return s
+from .config import load_arm
+from .options import Options
 
 
 def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | None = None, *,
@@ -52,18 +26,18 @@ def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | No
     the per-sample CSV)."""
     say = progress or (lambda _p: None)
     say("read")
-    s = settings_for(opts)
+    s = opts.settings()
     rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
                    current_topic=opts.current_topic)
     arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
                    sensor_frame=rec.ft_frame, origin=str(path))
     notes: list[str] = []
     if opts.calibration is not None:
-        from .calibrate import load_calibration
+        from ..io.calibration import load_calibration
 
         arm = load_calibration(opts.calibration, arm)
     elif opts.auto_calibrate:
-        from .calibrate import auto_calibrate, auto_calibrate_message
+        from ..core.calibration import auto_calibrate, auto_calibrate_message
 
         say("calibrate")
         arm, cal = auto_calibrate(rec, arm, s)
@@ -72,6 +46,46 @@ def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | No
     if notes:
         res = replace(res, notes=(*res.notes, *notes))
     return rec, res
+
+
+#: Name of the annotated MCAP's Metadata record with the stream time offsets.
+OFFSETS_METADATA = "collision_sensing/stream_offsets"
+
+
+def offsets_metadata(res: Result) -> dict[str, dict[str, str]]:
+    """The annotated MCAP's Metadata record of the stream offsets: per stream `<stream>_offset_s`,
+    `<stream>_offset_std_s` (repr floats) and `<stream>_offset_how`; seconds, positive = the
+    stream's stamps late against the F/T stamps."""
+    data: dict[str, str] = {}
+    for o in res.offsets:
+        data[f"{o.stream}_offset_s"] = repr(float(o.offset_s))
+        data[f"{o.stream}_offset_std_s"] = repr(float(o.std_s))
+        data[f"{o.stream}_offset_how"] = o.how if not o.note else f"{o.how}: {o.note}"
+    return {OFFSETS_METADATA: data} if data else {}
+
+
+def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ignore[no-untyped-def]
+    """The joint (and current) stream offsets of a log as `cs localize` would estimate them
+    (for `cs info --check`): (offsets, None) or ((), why) when they cannot be estimated."""
+    from .. import errors
+    from ..core.columns import joint_columns, joint_positions, take_columns
+    from ..core.pipeline import stream_offsets
+
+    s = opts.settings()
+    rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
+                   current_topic=opts.current_topic)
+    try:
+        arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
+                       sensor_frame=rec.ft_frame, origin=str(path))
+    except errors.ModelError as err:
+        return (), str(err)
+    q, qd, _ = joint_positions(rec, arm, s)
+    if qd is not None and not np.isfinite(qd).all():
+        qd = None
+    cur = None
+    if rec.current is not None and rec.current_t_ns is not None:
+        cur = take_columns(rec.current, joint_columns(arm, rec.current_names, "currents")[0])
+    return stream_offsets(rec, arm, s, q, qd, cur), None
 
 
 def default_output(path: str | os.PathLike[str]) -> Path:
@@ -110,8 +124,10 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
         if any(t.resolve() == u.resolve() for u in targets[:k]):
             raise OutputError(f"{t} is given for two outputs; choose a path for each.")
     written: list[Path] = []
+    tf_rate = (opts or Options()).settings().tf_rate_hz
     try:
-        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv)
+        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv,
+                   tf_rate)
     except BaseException:
         for p in written:
             p.unlink(missing_ok=True)
@@ -120,11 +136,13 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
 
 
 def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], out: Path | None,
-               events_csv: Path | None, samples_csv: Path | None) -> None:
+               events_csv: Path | None, samples_csv: Path | None,
+               tf_rate_hz: float = 100.0) -> None:
     if out is not None:
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), tf_rate_hz)
         written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
                                        ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events))
+                                       events=res.events, tf=tf, metadata=offsets_metadata(res)))
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:
@@ -133,3 +151,34 @@ def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], o
                                          wrench=res.aligned.wrench, ext_wrench=res.external,
                                          contact=res.detection.contact, link=names,
                                          point=res.track.point, force=res.track.force))
+
+
+#: How core.align words the note on F/T samples outside the joint data's span (the derivative
+#: window's ends included); tests/test_cli_localize.py pins the wording.
+_EDGE_NOTE = "F/T samples lie outside the joint data's time span"
+
+
+def notes_for_user(rec: Recording, res: Result, verbose: bool = False) -> list[str]:
+    """The pipeline's notes worth printing (the reader's own were shown as warnings already).
+
+    The note on unanalysed samples at the ends is only printed with `verbose` when the joint
+    data span the F/T data to within a joint period: then it names just the derivative window's
+    ends, which every log loses; when the joint data start late or end early, it matters and is
+    always printed.
+    """
+    out = []
+    for note in res.notes:
+        if note in rec.notes:
+            continue
+        if _EDGE_NOTE in note and not verbose and _joints_span_ft(rec):
+            continue
+        out.append(note)
+    return out
+
+
+def _joints_span_ft(rec: Recording) -> bool:
+    tj, tf = np.asarray(rec.joint_t_ns), np.asarray(rec.ft_t_ns)
+    if tj.size < 2 or tf.size == 0:
+        return False
+    period = float(np.median(np.diff(np.sort(tj))))
+    return bool(tj.min() <= tf.min() + period and tj.max() >= tf.max() - period)

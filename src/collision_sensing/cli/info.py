@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
-from .app import app
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -36,7 +35,6 @@ def _fmt_rate(hz: float | None) -> str:
     return "" if hz is None else f"{hz:.1f}" if hz < 1000 else f"{hz:.0f}"
 
 
-@app.command()
 def info(
     log: Annotated[
         Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
@@ -55,9 +53,19 @@ def info(
         bool,
         typer.Option(
             "--check",
-            help="Exit 1 unless the log has the F/T and joint channels cs localize needs.",
+            help="Exit 1 unless the log has the F/T and joint channels cs localize needs; also "
+            "estimate the joint and current streams' time offsets against the F/T stamps.",
         ),
     ] = False,
+    urdf: Annotated[
+        str | None, typer.Option("--urdf", help="Robot model for --check's offsets (URDF file).")
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", help="Built-in robot model for --check's offsets.")
+    ] = None,
+    config: Annotated[
+        str | None, typer.Option("--config", help="Settings file (TOML) for --check's offsets.")
+    ] = None,
 ) -> None:
     """List the channels of LOG (type, encoding, count, rate, span) and the roles found."""
     from ..io.open import FORMAT_NAMES, inspect_log
@@ -87,6 +95,10 @@ def info(
                          ("messages", "right"), ("rate [Hz]", "right"), ("span s", "right"),
                          ("role", "left")):  # fmt: skip
         table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    ann, ann_error = _annotation(log)
+    if ann is not None:
+        for t in ann.channels:
+            role_of.setdefault(t, []).append("written by cs")
     for c in li.channels:
         table.add_row(
             c.topic, c.ros_type or c.msgtype or "?", c.encoding, str(c.count), _fmt_rate(c.rate_hz),
@@ -117,9 +129,47 @@ def info(
             )
         else:
             console.print(f"{label}: none (optional; no {kind} channel; pass {flag})", markup=False)
+    _print_annotation(console, ann, ann_error)
     for note in li.notes:
         console.print(f"warning: {note}", markup=False)
     if check and missing:
         from ..io.open import role_error
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
+    if check:
+        from ..app.options import Options
+        from ..app.process import stream_offsets_of
+
+        opts = Options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+                       joint_topic=joint_topic, current_topic=current_topic)
+        offsets, why = stream_offsets_of(log, opts)
+        if why is not None:
+            console.print(f"time offsets: not estimated ({why})", markup=False)
+        for o in offsets:
+            console.print(f"time offset of {o.text()}", markup=False)
+
+
+def _annotation(log: Path) -> tuple[Any, str]:
+    """The annotation of an MCAP written by cs (None if it is not one), and a read error."""
+    from ..io.annotated import read_annotation
+
+    try:
+        return read_annotation(log), ""
+    except Exception as err:  # the events could not be decoded: say so, the rest stands
+        return None, brief(err)
+
+
+def _print_annotation(console: Console, ann: Any, error: str) -> None:
+    """For an annotated MCAP written by cs: its own channels, and the events it holds."""
+    from .localize import MAX_ROWS, events_table
+
+    if error:
+        console.print(f"warning: cs's /collision/events could not be read: {error}", markup=False)
+    if ann is None:
+        return
+    chans = ", ".join(f"{t} ({n})" for t, n in ann.channels.items())
+    console.print(f"annotated by cs: {chans}", markup=False)
+    n = len(ann.events)
+    shown = f" (the first {MAX_ROWS})" if n > MAX_ROWS else ""
+    console.print(events_table(ann.events, f"{n} collision{'s' if n != 1 else ''}{shown}",
+                               MAX_ROWS))  # fmt: skip

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import DataError
 from . import _ne_kernel
-from .model import Arm
+from .model import Arm, fold_mimic, follow_mimic
 from .transforms import cross, skew
 from .types import Array, BoolArray
 
@@ -119,7 +119,7 @@ def kernel_links(arm: Arm) -> _ne_kernel.ArmConsts:
 
 def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     """Pose of every link above the sensor, in S, for joint positions q (T, n) rad or m."""
-    q = check_q(arm, q)
+    q = follow_mimic(arm, check_q(arm, q))[0]  # mimic joints follow their leaders
     n_t, n_l = q.shape[0], len(arm.link_names)
     R = np.empty((n_t, n_l, 3, 3))
     p = np.empty((n_t, n_l, 3))
@@ -160,7 +160,7 @@ def support_mask(arm: Arm) -> BoolArray:
     mask = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
     for i in range(len(arm.link_names)):
         mask[i, arm.joints_supporting(i)] = True
-    return mask
+    return fold_mimic(arm, mask)  # a mimic joint's links load its leader
 
 
 def joint_wrench_map(arm: Arm, z: Array, o: Array) -> Array:
@@ -177,7 +177,7 @@ def joint_wrench_map(arm: Arm, z: Array, o: Array) -> Array:
         if arm.joint_type[li] == "prismatic":
             G[:, k, :3] = z[:, k]
             G[:, k, 3:] = 0.0
-    return G
+    return fold_mimic(arm, G, axis=-2)  # the leader drives a mimic pair (virtual work)
 
 
 def wrench_joint_torques(G: Array, wrench: Array) -> Array:

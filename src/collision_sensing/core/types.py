@@ -192,13 +192,39 @@ class SampleTrack:
     force: Array
 
 
+@dataclass(frozen=True)
+class StreamOffset:
+    """How late a stream's stamps are against the F/T stamps, s (positive: stamped late).
+
+    stream: "joints" or "currents"; std_s: 1-sigma uncertainty (0 when given by the settings);
+    how: "estimated", "settings", "too little motion", "not estimated" (the reason in `note`).
+    """
+
+    stream: str
+    offset_s: float
+    std_s: float
+    how: str
+    note: str = ""
+
+    def text(self) -> str:
+        """One line for the notes: 'joints: stamps +8.013 ± 0.041 ms late against F/T (...)'."""
+        if self.how == "estimated":
+            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ± {self.std_s * 1e3:.3f} ms "
+                    "late against the F/T stamps (estimated from the log; corrected)")
+        if self.how == "settings":
+            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ms late against the F/T "
+                    "stamps (from the settings; corrected)")
+        return f"{self.stream}: time offset not estimated ({self.note}); taken as 0"
+
+
 @dataclass(frozen=True, eq=False)
 class Result:
     """Everything the pipeline computed for one recording.
 
     aligned: the arrays on the F/T stamps; model_wrench (T, 6) w_gravity + w_dynamics; external
     (T, 6) the compensated external wrench (offset removed); detection; events; track (per sample);
-    timings: seconds per phase; notes: warnings for the user.
+    timings: seconds per phase; notes: warnings for the user; offsets: the joint (and current)
+    stream's time offset against the F/T stamps, as applied.
     """
 
     arm: Arm
@@ -210,3 +236,4 @@ class Result:
     track: SampleTrack
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    offsets: tuple[StreamOffset, ...] = ()
