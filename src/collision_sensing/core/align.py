@@ -248,7 +248,7 @@ def fit_coeffs(lo: int, hi: int, polyorder: int, h: float, r: float) -> tuple[Ar
         cq[:nr] = pinv[:nr, :m] * sc[:nr, None]
         cd[:nr] = pinv[:nr, m:] * (r * sc[:nr, None])
     else:
-        pinv = np.linalg.pinv(aq)
+        pinv = np.asarray(np.linalg.pinv(aq), dtype=float)
         nr = min(3, p + 1)
         cq[:nr] = pinv[:nr] * sc[:nr, None]
     return cq, cd

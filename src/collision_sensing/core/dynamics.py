@@ -233,8 +233,9 @@ def joint_torques(
     `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
     wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
-    q, qd_, qdd_ = follow_mimic(arm, check_q(arm, q), check_q(arm, qd, "qd"),
-                                check_q(arm, qdd, "qdd"))
+    q, qd_, qdd_ = follow_mimic(
+        arm, check_q(arm, q), check_q(arm, qd, "qd"), check_q(arm, qdd, "qdd")
+    )
     assert qd_ is not None and qdd_ is not None
     qd, qdd = qd_, qdd_
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)

@@ -310,7 +310,7 @@ def build_arm(model: RobotModel, sensor_link: str) -> Arm:
     )
 
 
-def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, Array]:
+def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Arm's mimic fields for the columns jnames: each mimic joint's leader column (followed to
     the root of a chain), multiplier and offset; ModelError naming a leader that is not there."""
     by_name = {j.name: j for j in model.joints}
@@ -336,8 +336,9 @@ def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, Arra
     return {"mimic_leader": leader, "mimic_multiplier": mult, "mimic_offset": off}
 
 
-def follow_mimic(arm: Arm, q: Array, qd: Array | None = None, qdd: Array | None = None
-                 ) -> tuple[Array, Array | None, Array | None]:
+def follow_mimic(
+    arm: Arm, q: Array, qd: Array | None = None, qdd: Array | None = None
+) -> tuple[Array, Array | None, Array | None]:
     """q, qd, qdd (T, n) with every mimic joint's column set from its leader's (copies; the
     inputs unchanged): q = multiplier q_leader + offset, its rates the multiplier times the
     leader's."""

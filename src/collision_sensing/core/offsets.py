@@ -29,14 +29,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .align import align, clean_stamps
 from .dynamics import joint_torques, sensor_wrench
 from .model import Arm
-from .transforms import Array
-from .types import StreamOffset
+from .types import Array, StreamOffset
 
 #: Shifts searched, s (either sign).
 SEARCH_S = 0.05
@@ -73,8 +73,9 @@ class ModelGrid:
     deriv: Array
     ok: np.ndarray
 
-    def at(self, t: Array, shift: float, deriv: bool = True
-           ) -> tuple[Array, Array | None, np.ndarray]:
+    def at(
+        self, t: Array, shift: float, deriv: bool = True
+    ) -> tuple[Array, Array | None, np.ndarray]:
         """Value and derivative (N, c) (derivative None unless `deriv`) at times t + shift (s
         after t0_ns), by cubic Hermite interpolation between nodes (values and derivatives), and
         (N,) whether both neighbouring nodes are valid."""
@@ -120,8 +121,9 @@ def make_grid(t_ns: np.ndarray, value: Array, ok: np.ndarray) -> ModelGrid:
     return ModelGrid(int(t_ns[0]), h, value, np.gradient(value, h, axis=0), np.asarray(ok, bool))
 
 
-def bin_means(t_ns: np.ndarray, x: Array, use: np.ndarray, t0_ns: int
-              ) -> tuple[Array, Array, np.ndarray]:
+def bin_means(
+    t_ns: np.ndarray, x: Array, use: np.ndarray, t0_ns: int
+) -> tuple[Array, Array, np.ndarray]:
     """Means of the used samples x (N, c) at stamps t_ns in bins of BIN_S from t0_ns: the bins'
     mean times (s after t0_ns) (B,), mean values (B, c) and their bin numbers (B,), occupied bins
     only."""
@@ -134,8 +136,13 @@ def bin_means(t_ns: np.ndarray, x: Array, use: np.ndarray, t0_ns: int
     n = np.bincount(k)
     occ = n > 0
     ts = np.bincount(k, weights=(t_ns[use] - t0_ns) * 1e-9)[occ] / n[occ]
-    xs = np.stack([np.bincount(k, weights=x[use, c], minlength=n.size)[occ]
-                   for c in range(x.shape[1])], axis=1) / n[occ, None]
+    xs = (
+        np.stack(
+            [np.bincount(k, weights=x[use, c], minlength=n.size)[occ] for c in range(x.shape[1])],
+            axis=1,
+        )
+        / n[occ, None]
+    )
     return ts, xs, np.flatnonzero(occ) + k0
 
 
@@ -238,8 +245,9 @@ class WrenchFit:
     free_bins: np.ndarray
 
 
-def estimate_wrench_shift(t: Array, w: Array, bins: np.ndarray, model: ModelGrid,
-                          stream: str = "joints") -> WrenchFit:
+def estimate_wrench_shift(
+    t: Array, w: Array, bins: np.ndarray, model: ModelGrid, stream: str = "joints"
+) -> WrenchFit:
     """The shift τ (s) with w(t) ≈ model(t + τ) + bias line per block, on the bins' mean times t
     (B,) (s after model.t0_ns), mean wrenches w (B, 6) and bin numbers bins (B,)."""
     none = np.zeros(0, np.int64)
@@ -285,8 +293,9 @@ def estimate_wrench_shift(t: Array, w: Array, bins: np.ndarray, model: ModelGrid
         return float(shifts[int(np.argmin(costs))]), least
 
     # Every other bin over the whole range, then every bin near the best shift.
-    tau, _ = search(np.arange(-SEARCH_S, SEARCH_S + 1e-12, COARSE_STEP_S), s, free,
-                    slice(None, None, 2))
+    tau, _ = search(
+        np.arange(-SEARCH_S, SEARCH_S + 1e-12, COARSE_STEP_S), s, free, slice(None, None, 2)
+    )
     near = tau + np.arange(-2, 3) * COARSE_STEP_S
     tau, least = search(near[np.abs(near) <= SEARCH_S], s, free, slice(None))
     free = ~_dilate(least > CAP, bins, dil)
@@ -326,29 +335,41 @@ def estimate_wrench_shift(t: Array, w: Array, bins: np.ndarray, model: ModelGrid
     chi = float((rw * rw).sum()) / max(1, rw.size - 1)
     formal = float(np.sqrt(chi / den * span))
     tf = t[free]
-    chunk = np.minimum(((tf - tf[0]) / max(tf[-1] - tf[0], 1e-9) * JACKKNIFE_CHUNKS).astype(
-        np.int64), JACKKNIFE_CHUNKS - 1)
+    chunk = np.minimum(
+        ((tf - tf[0]) / max(tf[-1] - tf[0], 1e-9) * JACKKNIFE_CHUNKS).astype(np.int64),
+        JACKKNIFE_CHUNKS - 1,
+    )
     num = (rw * jw).sum(axis=1)
     jk = _jackknife(num, (jw * jw).sum(axis=1), chunk, JACKKNIFE_CHUNKS)
     std = max(formal, jk)
     if not np.isfinite(std) or std > MAX_STD_S:
         return fail(f"uncertainty {std * 1e3:.1f} ms")
     if abs(tau) >= SEARCH_S - 1e-9:
-        return WrenchFit(StreamOffset(stream, 0.0, 0.0, "not estimated",
-                                      f"beyond the ±{SEARCH_S * 1e3:.0f} ms searched"), none)
+        return WrenchFit(
+            StreamOffset(
+                stream, 0.0, 0.0, "not estimated", f"beyond the ±{SEARCH_S * 1e3:.0f} ms searched"
+            ),
+            none,
+        )
     return WrenchFit(StreamOffset(stream, tau, std, "estimated"), bins[free])
 
 
 FRICTION_SCALE = 0.05  # rad/s: the Coulomb friction regressor is tanh(q̇ / FRICTION_SCALE)
 
 
-def estimate_current_shift(t: Array, cur: Array, bins: np.ndarray, free_bins: np.ndarray,
-                           regress: Callable[[Array, float], tuple[Array, np.ndarray]],
-                           stream: str = "currents") -> StreamOffset:
+def estimate_current_shift(
+    t: Array,
+    cur: Array,
+    bins: np.ndarray,
+    free_bins: np.ndarray,
+    regress: Callable[[Array, float], tuple[Array, np.ndarray]],
+    stream: str = "currents",
+) -> StreamOffset:
     """The shift τ (s) with cur(t) ≈ per joint a linear combination of regress(t, -τ) (the
     model's joint torques and friction/inertia terms at t - τ): bins' mean times t (B,), mean
     currents cur (B, m), bin numbers bins (B,); free_bins: the contact-free bin numbers (from
     the F/T match). regress(t, shift) -> X (B, m, p), ok (B,)."""
+
     def fail(why: str) -> StreamOffset:
         return StreamOffset(stream, 0.0, 0.0, "too little motion", why)
 
@@ -360,8 +381,10 @@ def estimate_current_shift(t: Array, cur: Array, bins: np.ndarray, free_bins: np
     t, cur, bins = t[ok], cur[ok], bins[ok]
     if t.size < MIN_BINS:
         return fail("too little joint data overlaps the currents")
-    chunk = np.minimum(((t - t[0]) / max(t[-1] - t[0], 1e-9) * JACKKNIFE_CHUNKS).astype(
-        np.int64), JACKKNIFE_CHUNKS - 1)
+    chunk = np.minimum(
+        ((t - t[0]) / max(t[-1] - t[0], 1e-9) * JACKKNIFE_CHUNKS).astype(np.int64),
+        JACKKNIFE_CHUNKS - 1,
+    )
     # Both sides low-passed alike, as for the wrench (the gaps left by contacts are not filled).
     span = max(1, round(SMOOTH_S / BIN_S))
     cur, full = _smooth(cur, bins, np.ones(t.size), span)
@@ -378,9 +401,13 @@ def estimate_current_shift(t: Array, cur: Array, bins: np.ndarray, free_bins: np
         ridge = 1e-9 * np.trace(xtx, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[2])
         beta = np.linalg.solve(xtx + ridge, xty[..., None])[..., 0]
         e = y - np.einsum("bmp,mp->bm", X, beta)
-        return np.stack([np.bincount(chunk[sub], weights=e[:, k] ** 2,
-                                     minlength=JACKKNIFE_CHUNKS) for k in range(cur.shape[1])],
-                        axis=1)
+        return np.stack(
+            [
+                np.bincount(chunk[sub], weights=e[:, k] ** 2, minlength=JACKKNIFE_CHUNKS)
+                for k in range(cur.shape[1])
+            ],
+            axis=1,
+        )
 
     shifts = np.arange(-SEARCH_S, SEARCH_S + 1e-12, COARSE_STEP_S)
     per = np.stack([rss(float(x), slice(None, None, 2)) for x in shifts])  # (S, K, m)
@@ -416,8 +443,9 @@ def estimate_current_shift(t: Array, cur: Array, bins: np.ndarray, free_bins: np
     if not np.isfinite(std) or std > MAX_STD_S:
         return fail(f"uncertainty {std * 1e3:.1f} ms")
     if abs(tau) >= SEARCH_S - 1e-9:
-        return StreamOffset(stream, 0.0, 0.0, "not estimated",
-                            f"beyond the ±{SEARCH_S * 1e3:.0f} ms searched")
+        return StreamOffset(
+            stream, 0.0, 0.0, "not estimated", f"beyond the ±{SEARCH_S * 1e3:.0f} ms searched"
+        )
     return StreamOffset(stream, tau, std, "estimated")
 
 
@@ -438,11 +466,21 @@ def _model_nodes(n_grid: int) -> tuple[np.ndarray, np.ndarray]:
     return use, inner
 
 
-def estimate_offsets(arm: Arm, ft_t_ns: np.ndarray, wrench: Array, joint_t_ns: np.ndarray,
-                     q: Array, qd: Array | None, current_t_ns: np.ndarray | None,
-                     current: Array | None, *, gravity: Array, joint_setting: float | str = "auto",
-                     current_setting: float | str = "auto", align_kw: dict[str, float] | None = None
-                     ) -> tuple[StreamOffset, StreamOffset | None]:
+def estimate_offsets(
+    arm: Arm,
+    ft_t_ns: np.ndarray,
+    wrench: Array,
+    joint_t_ns: np.ndarray,
+    q: Array,
+    qd: Array | None,
+    current_t_ns: np.ndarray | None,
+    current: Array | None,
+    *,
+    gravity: Array,
+    joint_setting: float | str = "auto",
+    current_setting: float | str = "auto",
+    align_kw: dict[str, Any] | None = None,
+) -> tuple[StreamOffset, StreamOffset | None]:
     """The joint and current streams' offsets against the F/T stream (see the module docstring):
     a number in the settings is taken as it is, "auto" is estimated. wrench (T, 6) with the
     settings' sign applied; q, qd (T_j, n) the arm's joint columns (mimic and fixed joints
@@ -461,8 +499,9 @@ def estimate_offsets(arm: Arm, ft_t_ns: np.ndarray, wrench: Array, joint_t_ns: n
     tj, _, _ = clean_stamps(joint_t_ns, q, "joints")
     if tj.size < 8 or tf.size < 8:
         why = StreamOffset("joints", 0.0, 0.0, "too little motion", "too few samples")
-        return why, (cur_fixed or StreamOffset("currents", 0.0, 0.0, "too little motion",
-                                                "too few samples")) if has_cur else None
+        return why, (
+            cur_fixed or StreamOffset("currents", 0.0, 0.0, "too little motion", "too few samples")
+        ) if has_cur else None
     grid = grid_stamps(max(int(tf[0]), int(tj[0])), min(int(tf[-1]), int(tj[-1])))
     use, inner = _model_nodes(grid.size)
     al = align(grid[use], np.zeros((int(use.sum()), 6)), joint_t_ns, q, qd=qd, **kw)
@@ -495,10 +534,13 @@ def estimate_offsets(arm: Arm, ft_t_ns: np.ndarray, wrench: Array, joint_t_ns: n
     cols = np.flatnonzero(np.nanmax(np.abs(current), axis=0) > 0)
     if cols.size == 0:
         return j_off, StreamOffset("currents", 0.0, 0.0, "not estimated", "no current data")
-    feats = np.stack([tau[:, cols], qdd_g[:, cols], qd_g[:, cols],
-                      np.tanh(qd_g[:, cols] / FRICTION_SCALE)], axis=2)  # (G, m, 4)
-    g_feat = smoothed(make_grid(grid, feats.reshape(grid.size, -1), ok),
-                      max(1, round(SMOOTH_S / BIN_S)))
+    feats = np.stack(
+        [tau[:, cols], qdd_g[:, cols], qd_g[:, cols], np.tanh(qd_g[:, cols] / FRICTION_SCALE)],
+        axis=2,
+    )  # (G, m, 4)
+    g_feat = smoothed(
+        make_grid(grid, feats.reshape(grid.size, -1), ok), max(1, round(SMOOTH_S / BIN_S))
+    )
     m = cols.size
 
     def regress(t: Array, shift: float) -> tuple[Array, np.ndarray]:

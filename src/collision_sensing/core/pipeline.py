@@ -109,8 +109,11 @@ def run(
         kt = np.where(arm.mimic_leader >= 0, np.nan, 1.0)
         notes.append(
             f"joints: isolation from the logged effort ({s.joint_effort}-side, N m)"
-            + ("; rotor inertia and friction in it are not removed" if s.joint_effort == "motor"
-               else "")
+            + (
+                "; rotor inertia and friction in it are not removed"
+                if s.joint_effort == "motor"
+                else ""
+            )
         )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
@@ -142,13 +145,21 @@ def run(
     t1 = time.perf_counter()
 
     def detect_on(res: Array) -> Detection:
-        return detect(al.t_ns, res, al.valid, noise_cov=noise_cov(s),
-                      detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
-                      baseline_gap_s=s.baseline_gap_s,
-                      false_alarm_per_sample=s.false_alarm_per_sample,
-                      release_probability=s.release_probability,
-                      min_duration_s=s.min_duration_s, merge_gap_s=s.merge_gap_s,
-                      onset_search_s=s.onset_search_s, offset_window_s=s.offset_window_s)
+        return detect(
+            al.t_ns,
+            res,
+            al.valid,
+            noise_cov=noise_cov(s),
+            detect_window_s=s.detect_window_s,
+            baseline_window_s=s.baseline_window_s,
+            baseline_gap_s=s.baseline_gap_s,
+            false_alarm_per_sample=s.false_alarm_per_sample,
+            release_probability=s.release_probability,
+            min_duration_s=s.min_duration_s,
+            merge_gap_s=s.merge_gap_s,
+            onset_search_s=s.onset_search_s,
+            offset_window_s=s.offset_window_s,
+        )
 
     # The arm reacts to a contact: q̈ bursts at its onset and end. A centred fit smears that burst
     # into the samples before the onset (the compensated wrench would rise early and the
@@ -162,17 +173,27 @@ def run(
         det = detect_on(al.wrench - model_c)
         del model_c
         if det.events.shape[0]:
-            al, changed = rederive(al, al.t_ns[det.events[:, 0]],
-                                   al.t_ns[np.maximum(det.events[:, 1] - 1, 0)],
-                                   min_half_s=s.derivative_min_half_s,
-                                   growth=s.derivative_growth)
+            al, changed = rederive(
+                al,
+                al.t_ns[det.events[:, 0]],
+                al.t_ns[np.maximum(det.events[:, 1] - 1, 0)],
+                min_half_s=s.derivative_min_half_s,
+                growth=s.derivative_growth,
+            )
             idx = np.flatnonzero(changed)
             if idx.size:
                 model[idx] = sensor_wrench(arm, al.q[idx], al.qd[idx], al.qdd[idx], g)
             residual = al.wrench - model
-            det = rebase(det, al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
-                         baseline_window_s=s.baseline_window_s, baseline_gap_s=s.baseline_gap_s,
-                         offset_window_s=s.offset_window_s)
+            det = rebase(
+                det,
+                al.t_ns,
+                residual,
+                al.valid,
+                noise_cov=noise_cov(s),
+                baseline_window_s=s.baseline_window_s,
+                baseline_gap_s=s.baseline_gap_s,
+                offset_window_s=s.offset_window_s,
+            )
     else:
         det = detect_on(residual)
     external = residual - det.offset
@@ -255,18 +276,29 @@ def run(
     return Result(arm, al, model, external, det, events, track, timings, tuple(notes), offsets)
 
 
-def stream_offsets(rec: Recording, arm: Arm, s: Settings, q: Array, qd: Array | None,
-                   current: Array | None) -> tuple[StreamOffset, ...]:
+def stream_offsets(
+    rec: Recording, arm: Arm, s: Settings, q: Array, qd: Array | None, current: Array | None
+) -> tuple[StreamOffset, ...]:
     """The joint stream's offset against the F/T stamps, and the current stream's when the log
     has currents (core/offsets.py; settings [alignment] *_time_offset_s)."""
     j, c = estimate_offsets(
-        arm, rec.ft_t_ns, s.wrench_sign * rec.wrench, rec.joint_t_ns, q, qd,
-        rec.current_t_ns if current is not None else None, current,
-        gravity=np.asarray(s.gravity, dtype=float), joint_setting=s.joint_time_offset_s,
+        arm,
+        rec.ft_t_ns,
+        s.wrench_sign * rec.wrench,
+        rec.joint_t_ns,
+        q,
+        qd,
+        rec.current_t_ns if current is not None else None,
+        current,
+        gravity=np.asarray(s.gravity, dtype=float),
+        joint_setting=s.joint_time_offset_s,
         current_setting=s.current_time_offset_s,
-        align_kw={"derivative_window_s": s.derivative_window_s,
-                  "derivative_polyorder": s.derivative_polyorder,
-                  "max_joint_gap_s": s.max_joint_gap_s})
+        align_kw={
+            "derivative_window_s": s.derivative_window_s,
+            "derivative_polyorder": s.derivative_polyorder,
+            "max_joint_gap_s": s.max_joint_gap_s,
+        },
+    )
     return (j,) if c is None else (j, c)
 
 
@@ -347,8 +379,9 @@ class _Block:
     q: Array
 
 
-def bias_under_contacts(al: Aligned, residual: Array, det: Detection, s: Settings,
-                        idx: np.ndarray, eid: np.ndarray) -> Array:
+def bias_under_contacts(
+    al: Aligned, residual: Array, det: Detection, s: Settings, idx: np.ndarray, eid: np.ndarray
+) -> Array:
     """The residual's level without the contact at samples idx (K,) of events eid (K,), (K, C):
     the pre-onset level (det.baseline, the mean of the baseline window ending baseline_gap_s
     before the onset) and the residual's mean over the same window starting baseline_gap_s after
@@ -651,9 +684,7 @@ def _summarise(
     if near.size > 2:
         w1 = wts / wts.sum()
         e2 = ((pt_l[near] - pt) ** 2).sum(axis=1) / 3.0 * 1e6
-        point_std = max(
-            point_std, float(np.sqrt((w1**2 * e2).sum() * near.size / (near.size - 1)))
-        )
+        point_std = max(point_std, float(np.sqrt((w1**2 * e2).sum() * near.size / (near.size - 1))))
     return _Summary(
         p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std, dir_std
     )

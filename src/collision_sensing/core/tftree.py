@@ -18,8 +18,7 @@ from . import _tf_kernel
 from .align import Aligned
 from .kinematics import forward_kinematics
 from .model import MOVABLE, Arm, RobotModel, build_arm
-from .transforms import Array
-from .types import Event
+from .types import Array, Event
 
 
 @dataclass(frozen=True, eq=False)

@@ -209,11 +209,15 @@ class StreamOffset:
     def text(self) -> str:
         """One line for the notes: 'joints: stamps +8.013 ± 0.041 ms late against F/T (...)'."""
         if self.how == "estimated":
-            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ± {self.std_s * 1e3:.3f} ms "
-                    "late against the F/T stamps (estimated from the log; corrected)")
+            return (
+                f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ± {self.std_s * 1e3:.3f} ms "
+                "late against the F/T stamps (estimated from the log; corrected)"
+            )
         if self.how == "settings":
-            return (f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ms late against the F/T "
-                    "stamps (from the settings; corrected)")
+            return (
+                f"{self.stream}: stamps {self.offset_s * 1e3:+.3f} ms late against the F/T "
+                "stamps (from the settings; corrected)"
+            )
         return f"{self.stream}: time offset not estimated ({self.note}); taken as 0"
 
 

@@ -328,8 +328,21 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
                 raise ModelError(f"{where} <mimic> has no joint attribute.")
             mult = _float(mim, "multiplier", f"{where} <mimic>", default=1.0)
             off = _float(mim, "offset", f"{where} <mimic>", default=0.0)
-        joints.append(Joint(jname, cast(JointType, jtype), parent, child, T, axis, lower, upper,
-                            mimic, mult, off))
+        joints.append(
+            Joint(
+                jname,
+                cast(JointType, jtype),
+                parent,
+                child,
+                T,
+                axis,
+                lower,
+                upper,
+                mimic,
+                mult,
+                off,
+            )
+        )
 
     roots = [ln for ln in links if ln not in child_of]
     if not roots:

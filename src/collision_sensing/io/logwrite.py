@@ -215,5 +215,3 @@ def _write_ros2(
                 for i, r, t in rows:
                     p = payloads[i][r]
                     writer.write(conns[i], t, p if isinstance(p, bytes) else p.tobytes())
-
-

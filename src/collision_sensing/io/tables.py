@@ -182,13 +182,19 @@ def write_samples_csv(
         yield ",".join(SAMPLE_COLUMNS) + "\n"
         for a in range(0, n, SAMPLE_ROWS_PER_PIECE):
             b = min(n, a + SAMPLE_ROWS_PER_PIECE)
-            cols = [sec[a:b].tolist(), nsec[a:b].tolist(), *num[a:b].T.tolist(),
-                    on[a:b].astype(int).tolist(), links[a:b], *loc[a:b].T.tolist()]
-            lines = [(fmt_on % row if row[14] else fmt_off % row[:15])
-                     for row in zip(*cols, strict=True)]
+            cols = [
+                sec[a:b].tolist(),
+                nsec[a:b].tolist(),
+                *num[a:b].T.tolist(),
+                on[a:b].astype(int).tolist(),
+                links[a:b],
+                *loc[a:b].T.tolist(),
+            ]
+            lines = [
+                (fmt_on % row if row[14] else fmt_off % row[:15]) for row in zip(*cols, strict=True)
+            ]
             for i in (np.nonzero(slow[a:b])[0] + a).tolist():
-                parts = [seconds_str(int(t[i])), *(_num(v) for v in num[i]),
-                         "1" if on[i] else "0"]
+                parts = [seconds_str(int(t[i])), *(_num(v) for v in num[i]), "1" if on[i] else "0"]
                 if on[i]:
                     parts.append(links[i])
                     parts.extend(_num(v) for v in loc[i])

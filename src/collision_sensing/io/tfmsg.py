@@ -116,7 +116,7 @@ def _children(msgs: list[Any]) -> set[str]:
     return out
 
 
-def input_tf_frames(fmt: str, sources: list[tuple[str, Any]]) -> tuple[bool, set[str]]:
+def input_tf_frames(fmt: str, sources: list[tuple[Storage, Any]]) -> tuple[bool, set[str]]:
     """Whether the input has its own /tf or /tf_static, and the child frames they carry: all of
     /tf_static, and /tf over its first INPUT_TF_SPAN_NS (every publisher of a moving frame
     sends it at its rate, so each shows up there)."""
@@ -169,12 +169,14 @@ def _decode(data: bytes, encoding: str) -> Any:
         return None
 
 
-def _rosbags_tf_frames(fmt: str, sources: list[tuple[str, Any]]) -> tuple[bool, set[str]]:
+def _rosbags_tf_frames(fmt: str, sources: list[tuple[Storage, Any]]) -> tuple[bool, set[str]]:
     from pathlib import Path
 
     from rosbags.highlevel import AnyReader
 
-    paths = sorted({Path(p) if kind is not Storage.SQLITE else Path(p).parent for kind, p in sources})
+    paths = sorted(
+        {Path(p) if kind is not Storage.SQLITE else Path(p).parent for kind, p in sources}
+    )
     msgs: list[Any] = []
     try:
         with AnyReader(paths) as r:

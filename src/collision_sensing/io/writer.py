@@ -223,7 +223,7 @@ def _event_markers(
     """Each event's MarkerArray ADD (at onset) and DELETE (after the hold), time-sorted.
     geometry: per event (frame, point (3,), force (3,)) in that frame (the contact link's);
     None: the event's own sensor-frame point and force."""
-    items = []
+    items: list[tuple[int, bytes]] = []
     for k, ev in enumerate(events):
         fr, p, f = geometry[k] if geometry is not None else (ev.frame or frame, ev.point, ev.force)
         items += event_markers(ev, fr, np.asarray(p, float), np.asarray(f, float), encoding)
@@ -705,7 +705,7 @@ def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> N
 
 
 def _missing_frames(
-    robot: set[str], fmt: str, sources: list[tuple[str, Path]], notes: list[str]
+    robot: set[str], fmt: str, sources: list[tuple[Storage, Path]], notes: list[str]
 ) -> set[str] | None:
     """Which of the robot's frames to add: None for all (the input has no /tf of its own), else
     those its own /tf and /tf_static lack (a note says which)."""
