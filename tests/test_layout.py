@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from typer.testing import CliRunner
+
 import collision_sensing
 
 PKG = Path(collision_sensing.__file__).parent
@@ -119,3 +121,49 @@ def test_architecture_map_names_every_module_and_only_those():
     assert sorted(rows - modules) == [], "docs/architecture.md names modules that do not exist"
     readme = (repo / "README.md").read_text(encoding="utf-8")
     assert "(docs/architecture.md)" in readme
+
+
+#: Options several commands share: each must mean the same everywhere (one declaration in
+#: cli/options.py). `cs simulate`'s --urdf/--robot name the robot to simulate, not the model of a
+#: log, and are its own.
+SHARED = ("--urdf", "--robot", "--config", "--ft-topic", "--joint-topic", "--current-topic",
+          "--solver", "--wrench-sign", "--gravity", "--calibration", "--auto-calibrate", "--quiet")  # fmt: skip
+
+
+def test_shared_options_are_the_same_in_every_command():
+    import typer.main
+
+    from collision_sensing.cli.app import app
+
+    group = typer.main.get_command(app)  # a click group (typer may carry its own click)
+    seen: dict[str, dict[str, tuple[object, ...]]] = {}
+    for name, cmd in group.commands.items():
+        if name == "simulate":
+            continue
+        for p in cmd.params:
+            if p.param_type_name != "option":
+                continue
+            for opt in p.opts:
+                if opt in SHARED:
+                    spec = (tuple(sorted(p.opts + p.secondary_opts)), str(p.display_type), p.default,
+                            p.help, p.is_flag)  # fmt: skip
+                    seen.setdefault(opt, {})[name] = spec
+    for opt, by_cmd in seen.items():
+        assert len(set(by_cmd.values())) == 1, (opt, by_cmd)
+    assert {"localize", "export", "batch", "calibrate"} <= set(seen["--urdf"])
+    assert {"info", "localize", "batch", "calibrate"} <= set(seen["--ft-topic"])
+    # and the help each command prints says so, word for word
+    sign_help = seen["--wrench-sign"]["localize"][3]
+    for c in ("localize", "batch", "calibrate"):
+        text = CliRunner().invoke(app, [c, "--help"], terminal_width=200).output
+        assert " ".join(str(sign_help).split()) in " ".join(text.replace("│", " ").split()), c
+
+
+def test_localise_is_an_alias_of_localize():
+    from collision_sensing.cli.app import app
+
+    a = CliRunner().invoke(app, ["localise", "--help"], terminal_width=120).output
+    b = CliRunner().invoke(app, ["localize", "--help"], terminal_width=120).output
+    assert a.replace("cs localise", "cs localize") == b
+    top = CliRunner().invoke(app, ["--help"], terminal_width=120).output
+    assert "│ localise" not in top and "│ localize" in top  # listed once

@@ -64,6 +64,8 @@ for _command in (
     batch.batch,
 ):
     app.command()(_command)
+# The spelling the prose uses, accepted too (not listed twice in --help).
+app.command("localise", hidden=True)(localize.localize)
 
 
 def main(argv: list[str] | None = None) -> None:

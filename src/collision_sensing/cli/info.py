@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
+from .options import CurrentOpt, FtOpt, JointOpt, LogArg
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -36,19 +37,10 @@ def _fmt_rate(hz: float | None) -> str:
 
 
 def info(
-    log: Annotated[
-        Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
-    ],
-    ft_topic: Annotated[
-        str | None, typer.Option("--ft-topic", help="Topic of the F/T sensor (WrenchStamped).")
-    ] = None,
-    joint_topic: Annotated[
-        str | None, typer.Option("--joint-topic", help="Topic of the joint states (JointState).")
-    ] = None,
-    current_topic: Annotated[
-        str | None,
-        typer.Option("--current-topic", help="Topic of the motor currents (JointState effort, A)."),
-    ] = None,
+    log: LogArg,
+    ft_topic: FtOpt = None,
+    joint_topic: JointOpt = None,
+    current_topic: CurrentOpt = None,
     check: Annotated[
         bool,
         typer.Option(

@@ -30,11 +30,25 @@ ConfigOpt = Annotated[
         "gravity, wrench sign. See the README's 'Settings' section for a documented example.",
     ),
 ]
-FtOpt = Annotated[str | None, typer.Option("--ft-topic", help="F/T topic (WrenchStamped).")]
-JointOpt = Annotated[str | None, typer.Option("--joint-topic", help="Joint-state topic.")]
+FtOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--ft-topic",
+        help="Topic of the F/T sensor (WrenchStamped); default: found in the log (see cs info).",
+    ),
+]
+JointOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--joint-topic", help="Topic of the joint states (JointState); default: found in the log."
+    ),
+]
 CurrentOpt = Annotated[
     str | None,
-    typer.Option("--current-topic", help="Motor-current topic (JointState, current in effort)."),
+    typer.Option(
+        "--current-topic",
+        help="Topic of the motor currents (JointState, A in effort); default: found in the log.",
+    ),
 ]
 SolverOpt = Annotated[
     str | None,
