@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 import collision_sensing
@@ -167,3 +168,22 @@ def test_localise_is_an_alias_of_localize():
     assert a.replace("cs localise", "cs localize") == b
     top = CliRunner().invoke(app, ["--help"], terminal_width=120).output
     assert "│ localise" not in top and "│ localize" in top  # listed once
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["localize", "LOG", "--plots", "-q"], ["localize", "LOG", "--csv", "-"],
+     ["localize", "LOG", "-o", "--no-mcap"], ["export", "LOG", "--csv", "-v"],
+     ["batch", "LOG", "--out-dir", "-q"], ["calibrate", "LOG", "-o", "-q"],
+     ["localize", "LOG", "--config", "-q"], ["localize", "LOG", "--ft-topic", "-q"]],
+)  # fmt: skip
+def test_option_values_that_look_like_options_are_refused(args, tmp_path, monkeypatch):
+    from collision_sensing.cli.app import app
+
+    monkeypatch.chdir(tmp_path)
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "paper_static.mcap"
+    res = CliRunner().invoke(app, [str(log) if a == "LOG" else a for a in args],
+                             terminal_width=200)  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "looks like an option" in res.output or "standard output" in res.output
+    assert list(tmp_path.iterdir()) == []  # nothing made under the option's name

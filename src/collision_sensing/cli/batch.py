@@ -38,6 +38,7 @@ from .options import (
     SolverOpt,
     UrdfOpt,
     build_options,
+    value_not_option,
 )
 
 
@@ -164,6 +165,7 @@ def batch(
         typer.Option(
             "--out-dir",
             "-d",
+            callback=value_not_option,
             help="Folder for the outputs: per log NAME.annotated.mcap and "
             "NAME.events.csv (NAME: the log's stem, made unique), then events.csv (all events, with "
             "the log column) and summary.csv (one row per log).",

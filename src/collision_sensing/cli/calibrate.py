@@ -20,6 +20,7 @@ from .options import (
     SignOpt,
     UrdfOpt,
     build_options,
+    value_not_option,
 )
 
 _AXES = ("fx N", "fy N", "fz N", "tx N m", "ty N m", "tz N m")
@@ -34,7 +35,12 @@ def calibrate(
         list[Path],
         typer.Argument(help="Logs with contact-free motion of every joint (MCAP, ROS 1, ROS 2)."),
     ],
-    out: Annotated[Path, typer.Option("-o", "--out", help="Calibration file to write (TOML).")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o", "--out", callback=value_not_option, help="Calibration file to write (TOML)."
+        ),
+    ],
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,

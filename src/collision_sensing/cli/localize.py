@@ -29,6 +29,7 @@ from .options import (
     SolverOpt,
     UrdfOpt,
     build_options,
+    value_not_option,
 )
 
 
@@ -38,8 +39,13 @@ def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore
     if quiet or not sys.stderr.isatty():
         yield lambda _phase: None
         return
-    with Progress(SpinnerColumn(), TextColumn("[bold]{task.description}"), TimeElapsedColumn(),
-                  console=Console(stderr=True), transient=True) as prog:
+    with Progress(
+        SpinnerColumn(),
+        TextColumn("[bold]{task.description}"),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as prog:
         task = prog.add_task(label, total=None)
         yield lambda phase: prog.update(task, description=f"{label}: {phase}")
 
@@ -60,18 +66,30 @@ def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0,
     if t0_ns is None and isinstance(res, Result) and res.aligned.t_ns.size:
         t0_ns = int(res.aligned.t_ns[0])
     t = Table(title=title, title_justify="left")
-    for col, just in (("#", "right"), ("onset [s]", "right"), ("dur [ms]", "right"),
-                      ("link", "left"), ("point in sensor frame [mm]", "right"),
-                      ("force [N]", "right"), ("|F| [N]", "right"), ("±mm", "right"),
-                      ("ambiguous", "left")):
+    for col, just in (
+        ("#", "right"),
+        ("onset [s]", "right"),
+        ("dur [ms]", "right"),
+        ("link", "left"),
+        ("point in sensor frame [mm]", "right"),
+        ("force [N]", "right"),
+        ("|F| [N]", "right"),
+        ("±mm", "right"),
+        ("ambiguous", "left"),
+    ):
         t.add_column(col, justify=just)  # type: ignore[arg-type]
     for e in events[: max_rows or None]:
-        t.add_row(str(e.event), f"{(e.t_onset_ns - (t0_ns or 0)) * 1e-9:.3f}",
-                  f"{(e.t_end_ns - e.t_onset_ns) * 1e-6:.0f}", e.link,
-                  " ".join(f"{v * 1e3:7.1f}" for v in e.point),
-                  " ".join(f"{v:6.1f}" for v in e.force), f"{e.force_norm:.1f}",
-                  f"{e.point_std_mm:.2f}",
-                  _ambiguous(e))
+        t.add_row(
+            str(e.event),
+            f"{(e.t_onset_ns - (t0_ns or 0)) * 1e-9:.3f}",
+            f"{(e.t_end_ns - e.t_onset_ns) * 1e-6:.0f}",
+            e.link,
+            " ".join(f"{v * 1e3:7.1f}" for v in e.point),
+            " ".join(f"{v:6.1f}" for v in e.force),
+            f"{e.force_norm:.1f}",
+            f"{e.point_std_mm:.2f}",
+            _ambiguous(e),
+        )
     return t
 
 
@@ -83,9 +101,19 @@ def _ambiguous(e: Event) -> str:
 
 def localize(
     log: LogArg,
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="Annotated MCAP to write "
-                                                "(default: LOG_STEM.annotated.mcap beside LOG).")] = None,
-    csv: Annotated[Path | None, typer.Option("--csv", help="Also write the events CSV here.")] = None,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--output",
+            callback=value_not_option,
+            help="Annotated MCAP to write (default: LOG_STEM.annotated.mcap beside LOG).",
+        ),
+    ] = None,
+    csv: Annotated[
+        Path | None,
+        typer.Option("--csv", callback=value_not_option, help="Also write the events CSV here."),
+    ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -97,16 +125,37 @@ def localize(
     gravity: GravityOpt = None,
     calibration: CalibrationOpt = None,
     auto_calibrate: AutoCalOpt = False,
-    no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")] = False,
+    no_mcap: Annotated[
+        bool, typer.Option("--no-mcap", help="Do not write the annotated MCAP.")
+    ] = False,
     quiet: QuietOpt = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Also print the time taken "
-                                          "by each phase, and notes on samples every log loses "
-                                          "(the derivative window's ends).")] = False,
-    plots: Annotated[Path | None, typer.Option(
-        "--plots", help="Write pictures into this folder: LOG_STEM.timeline.png and "
-        "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').")] = None,
-    rows: Annotated[int, typer.Option("--rows", min=0, help="Print at most this many events "
-                                      "(0: all); the CSV and the MCAP hold them all.")] = MAX_ROWS,
+    verbose: Annotated[
+        bool,
+        typer.Option(
+            "--verbose",
+            "-v",
+            help="Also print the time taken "
+            "by each phase, and notes on samples every log loses "
+            "(the derivative window's ends).",
+        ),
+    ] = False,
+    plots: Annotated[
+        Path | None,
+        typer.Option(
+            "--plots",
+            callback=value_not_option,
+            help="Write pictures into this folder: LOG_STEM.timeline.png and "
+            "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').",
+        ),
+    ] = None,
+    rows: Annotated[
+        int,
+        typer.Option(
+            "--rows",
+            min=0,
+            help="Print at most this many events (0: all); the CSV and the MCAP hold them all.",
+        ),
+    ] = MAX_ROWS,
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
@@ -125,8 +174,7 @@ def localize(
     with phase_progress(f"{log.name}", quiet) as say:
         rec, res = analyse(log, opts, say)
         say("write")
-        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap,
-                                opts=opts)
+        written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap, opts=opts)
         if plots is not None:
             from ..app.batch import log_stem
             from ..app.plots import write_plots
@@ -144,19 +192,25 @@ def localize(
                                f"({t.size} F/T samples, {(t[-1] - t[0]) * 1e-9:.1f} s from "
                                f"t = {t[0] * 1e-9:.3f} s)", rows))  # fmt: skip
     if rows and n > rows:
-        console.print(f"... and {n - rows} more (--rows 0 prints them all; every event is in "
-                      f"{'the --csv file and ' if csv else ''}the annotated MCAP"
-                      f"{'' if not no_mcap else ' (not written: --no-mcap)'}).", markup=False)
+        console.print(
+            f"... and {n - rows} more (--rows 0 prints them all; every event is in "
+            f"{'the --csv file and ' if csv else ''}the annotated MCAP"
+            f"{'' if not no_mcap else ' (not written: --no-mcap)'}).",
+            markup=False,
+        )
     if verbose:
-        console.print("time: " + ", ".join(f"{k} {v:.2f} s" for k, v in res.timings.items()),
-                      markup=False)
+        console.print(
+            "time: " + ", ".join(f"{k} {v:.2f} s" for k, v in res.timings.items()), markup=False
+        )
     for p in written:
         console.print(f"wrote {p}", markup=False)
 
 
 def export(
     log: LogArg,
-    csv: Annotated[Path, typer.Option("--csv", help="Per-sample CSV to write.")],
+    csv: Annotated[
+        Path, typer.Option("--csv", callback=value_not_option, help="Per-sample CSV to write.")
+    ],
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,

@@ -4,7 +4,7 @@ turns them into the application's `Options` (whose `validate` holds every rule b
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -12,20 +12,45 @@ from ..app.options import Options, parse_gravity
 from ..errors import ConfigError
 from ..robots import BUILTIN
 
+
+def value_not_option(value: Any) -> Any:
+    """Refuse a value that looks like an option (`--plots -q` would make a folder named '-q',
+    `--csv -` a file named '-')."""
+    text = str(value) if isinstance(value, str | Path) else ""
+    if text == "-":
+        raise typer.BadParameter("'-' (standard output) is not supported here; give a file name.")
+    if text.startswith("-"):
+        raise typer.BadParameter(
+            f"'{text}' looks like an option, not a value (a file named so: give it with its "
+            f"folder, e.g. ./{text} as {Path.cwd() / text})."
+        )
+    return value
+
+
 LogArg = Annotated[
     Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
 ]
 UrdfOpt = Annotated[
     Path | None,
-    typer.Option("--urdf", help="Robot model (URDF file); default: the log's /robot_description."),
+    typer.Option(
+        "--urdf",
+        callback=value_not_option,
+        help="Robot model (URDF file); default: the log's /robot_description.",
+    ),
 ]
 RobotOpt = Annotated[
-    str | None, typer.Option("--robot", help="A built-in robot model: " + ", ".join(BUILTIN) + ".")
+    str | None,
+    typer.Option(
+        "--robot",
+        callback=value_not_option,
+        help="A built-in robot model: " + ", ".join(BUILTIN) + ".",
+    ),
 ]
 ConfigOpt = Annotated[
     Path | None,
     typer.Option(
         "--config",
+        callback=value_not_option,
         help="Settings file (TOML): torque constants, noise levels, filters, thresholds, "
         "gravity, wrench sign. See the README's 'Settings' section for a documented example.",
     ),
@@ -34,19 +59,23 @@ FtOpt = Annotated[
     str | None,
     typer.Option(
         "--ft-topic",
+        callback=value_not_option,
         help="Topic of the F/T sensor (WrenchStamped); default: found in the log (see cs info).",
     ),
 ]
 JointOpt = Annotated[
     str | None,
     typer.Option(
-        "--joint-topic", help="Topic of the joint states (JointState); default: found in the log."
+        "--joint-topic",
+        callback=value_not_option,
+        help="Topic of the joint states (JointState); default: found in the log.",
     ),
 ]
 CurrentOpt = Annotated[
     str | None,
     typer.Option(
         "--current-topic",
+        callback=value_not_option,
         help="Topic of the motor currents (JointState, A in effort); default: found in the log.",
     ),
 ]
@@ -54,6 +83,7 @@ SolverOpt = Annotated[
     str | None,
     typer.Option(
         "--solver",
+        callback=value_not_option,
         help="Localisation solver: wls (weighted least squares, default) or paper (the "
         "paper's compatibility solution).",
     ),
@@ -68,7 +98,9 @@ SignOpt = Annotated[
 CalibrationOpt = Annotated[
     Path | None,
     typer.Option(
-        "--calibration", help="Inertial calibration from `cs calibrate` (refused for another URDF)."
+        "--calibration",
+        callback=value_not_option,
+        help="Inertial calibration from `cs calibrate` (refused for another URDF).",
     ),
 ]
 AutoCalOpt = Annotated[

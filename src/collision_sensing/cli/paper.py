@@ -7,12 +7,15 @@ from typing import Annotated
 
 import typer
 
+from .options import value_not_option
+
 
 def paper(
     out_dir: Annotated[
         Path,
         typer.Option(
             "--out-dir",
+            callback=value_not_option,
             help="Folder for experiment1.csv, experiment2.csv, "
             "figure8.png, figure9.png and report.md.",
         ),
