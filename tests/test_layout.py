@@ -187,3 +187,19 @@ def test_option_values_that_look_like_options_are_refused(args, tmp_path, monkey
     assert res.exit_code == 2, res.output
     assert "looks like an option" in res.output or "standard output" in res.output
     assert list(tmp_path.iterdir()) == []  # nothing made under the option's name
+
+
+def test_calibrate_output_is_dash_o_output_and_the_old_out_still_works(tmp_path):
+    from collision_sensing.cli.app import app
+
+    log = str(Path(__file__).resolve().parents[1] / "sample_logs" / "paper_static.mcap")
+    out = str(tmp_path / "c.toml")
+    for flag in ("-o", "--output", "--out"):  # --show is checked after the output
+        res = CliRunner().invoke(app, ["calibrate", log, flag, out, "--show", "x"])
+        assert res.exit_code == 2 and "--show must be" in res.output, (flag, res.output)
+    res = CliRunner().invoke(app, ["calibrate", log, "-o", out, "--out", out])
+    assert res.exit_code == 2 and "once" in res.output
+    res = CliRunner().invoke(app, ["calibrate", log])
+    assert res.exit_code == 2 and "-o/--output" in res.output
+    helptext = CliRunner().invoke(app, ["calibrate", "--help"], terminal_width=200).output
+    assert "--output" in helptext and "--out " not in helptext

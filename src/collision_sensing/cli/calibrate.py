@@ -36,11 +36,18 @@ def calibrate(
         typer.Argument(help="Logs with contact-free motion of every joint (MCAP, ROS 1, ROS 2)."),
     ],
     out: Annotated[
-        Path,
+        Path | None,
         typer.Option(
-            "-o", "--out", callback=value_not_option, help="Calibration file to write (TOML)."
+            "-o",
+            "--output",
+            callback=value_not_option,
+            help="Calibration file to write (TOML); required.",
+            show_default=False,
         ),
-    ],
+    ] = None,
+    out_old: Annotated[
+        Path | None, typer.Option("--out", callback=value_not_option, hidden=True)
+    ] = None,  # the earlier spelling, still accepted
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -73,6 +80,11 @@ def calibrate(
     from ..app.calibrate import calibrate_logs
     from ..core.calibration import parameter_rows
 
+    if out is not None and out_old is not None:
+        raise typer.BadParameter("give -o/--output once (--out is its old spelling).")
+    out = out or out_old
+    if out is None:
+        raise typer.BadParameter("missing the calibration file to write: -o/--output CALIB.toml.")
     if show not in ("moved", "all"):
         raise typer.BadParameter("--show must be 'moved' or 'all'.")
     opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
