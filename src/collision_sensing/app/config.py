@@ -31,11 +31,16 @@ from ..io.tomlfile import read_toml
 from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
 
 SECTION_KEYS = {
-    "noise": {"force_n": "noise_force_n", "ft_force_n": "noise_force_n",
-              "torque_nm": "noise_torque_nm", "ft_torque_nm": "noise_torque_nm",
-              "current_a": "noise_current_a",
-              # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
-              "joint_position_rad": "", "joint_velocity_rad_s": ""},
+    "noise": {
+        "force_n": "noise_force_n",
+        "ft_force_n": "noise_force_n",
+        "torque_nm": "noise_torque_nm",
+        "ft_torque_nm": "noise_torque_nm",
+        "current_a": "noise_current_a",
+        # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
+        "joint_position_rad": "",
+        "joint_velocity_rad_s": "",
+    },
     "joints": {"fixed": "joints_fixed"},  # [joints.fixed] name = position
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
@@ -48,8 +53,9 @@ def settings_from_toml(path: str | Path, base: Settings | None = None) -> Settin
     return settings_from_dict(data, base, origin=str(path))
 
 
-def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
-                       origin: str = "settings") -> Settings:
+def settings_from_dict(
+    data: dict[str, Any], base: Settings | None = None, origin: str = "settings"
+) -> Settings:
     """Flatten the TOML sections onto Settings fields and apply them."""
     flat: dict[str, Any] = {}
     for key, val in data.items():
@@ -58,8 +64,10 @@ def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
         if key in SECTION_KEYS and isinstance(val, dict):
             for k, v in val.items():
                 if k not in SECTION_KEYS[key]:
-                    raise ConfigError(f"{origin}: unknown key '{k}' in [{key}] "
-                                      f"(known: {', '.join(SECTION_KEYS[key])}).")
+                    raise ConfigError(
+                        f"{origin}: unknown key '{k}' in [{key}] "
+                        f"(known: {', '.join(SECTION_KEYS[key])})."
+                    )
                 if SECTION_KEYS[key][k]:
                     flat[SECTION_KEYS[key][k]] = v
         elif key == "torque_constants":
@@ -73,8 +81,14 @@ def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
     return (base or Settings()).with_values(flat, origin=origin)
 
 
-def load_arm(*, urdf_path: str | None, robot: str | None, urdf_text: str | None,
-             sensor_frame: str | None, origin: str) -> Arm:
+def load_arm(
+    *,
+    urdf_path: str | None,
+    robot: str | None,
+    urdf_text: str | None,
+    sensor_frame: str | None,
+    origin: str,
+) -> Arm:
     """The arm above the sensor: --urdf FILE, else --robot NAME, else the log's robot description.
 
     sensor_frame is the WrenchStamped frame_id (the sensor link); for a built-in robot an empty one
@@ -94,14 +108,18 @@ def load_arm(*, urdf_path: str | None, robot: str | None, urdf_text: str | None,
             model = load_urdf(urdf_text, origin=f"{origin} /robot_description")
             default_sensor = None
         else:
-            raise ModelError(f"{origin}: the log has no /robot_description; pass --urdf FILE or "
-                             f"--robot NAME ({', '.join(BUILTIN)}).")
+            raise ModelError(
+                f"{origin}: the log has no /robot_description; pass --urdf FILE or "
+                f"--robot NAME ({', '.join(BUILTIN)})."
+            )
     for w in caught:
         warnings.warn(str(w.message), w.category, stacklevel=2)
     sensor = sensor_frame or default_sensor
     if not sensor:
-        raise ModelError(f"{origin}: the WrenchStamped frame_id is empty; cannot tell which URDF link "
-                         "is the sensor.")
+        raise ModelError(
+            f"{origin}: the WrenchStamped frame_id is empty; cannot tell which URDF link "
+            "is the sensor."
+        )
     if sensor not in model.links and default_sensor and sensor_frame:
         sensor = default_sensor  # a built-in model under another frame name
     return build_arm(model, sensor)

@@ -20,17 +20,28 @@ from .config import load_arm
 from .options import Options
 
 
-def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | None = None, *,
-            track_samples: bool = False) -> tuple[Recording, Result]:
+def analyse(
+    path: str | os.PathLike[str],
+    opts: Options,
+    progress: Progress | None = None,
+    *,
+    track_samples: bool = False,
+) -> tuple[Recording, Result]:
     """Read a log and run the pipeline on it (track_samples: localise every contact sample, for
     the per-sample CSV)."""
     say = progress or (lambda _p: None)
     say("read")
     s = opts.settings()
-    rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
-                   current_topic=opts.current_topic)
-    arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
-                   sensor_frame=rec.ft_frame, origin=str(path))
+    rec = open_log(
+        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
+    )
+    arm = load_arm(
+        urdf_path=opts.urdf,
+        robot=opts.robot,
+        urdf_text=rec.urdf,
+        sensor_frame=rec.ft_frame,
+        origin=str(path),
+    )
     notes: list[str] = []
     if opts.calibration is not None:
         from ..io.calibration import load_calibration
@@ -61,15 +72,24 @@ def check_output(out: Path, inputs: list[Path]) -> None:
     for i in inputs:
         r = i.resolve()
         if o == r or (r.is_dir() and r in o.parents):
-            raise OutputError(f"refusing to write {out}: it is (inside) the input {i}; "
-                              "choose another output path.")
+            raise OutputError(
+                f"refusing to write {out}: it is (inside) the input {i}; "
+                "choose another output path."
+            )
     if not o.parent.is_dir():
         raise OutputError(f"cannot write {out}: the folder {o.parent} does not exist.")
 
 
-def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None,
-                  events_csv: Path | None = None, samples_csv: Path | None = None,
-                  annotate: bool = True, opts: Options | None = None) -> list[Path]:
+def write_outputs(
+    path: str | os.PathLike[str],
+    res: Result,
+    *,
+    out: Path | None,
+    events_csv: Path | None = None,
+    samples_csv: Path | None = None,
+    annotate: bool = True,
+    opts: Options | None = None,
+) -> list[Path]:
     """Write the annotated MCAP (unless annotate is False) and the requested CSVs, atomically.
 
     Every output is refused if it is an input (the log, and the --urdf and --config files in
@@ -86,8 +106,7 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
     written: list[Path] = []
     tf_rate = (opts or Options()).settings().tf_rate_hz
     try:
-        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv,
-                   tf_rate)
+        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv, tf_rate)
     except BaseException:
         for p in written:
             p.unlink(missing_ok=True)
@@ -95,22 +114,45 @@ def write_outputs(path: str | os.PathLike[str], res: Result, *, out: Path | None
     return written
 
 
-def _write_all(path: str | os.PathLike[str], res: Result, written: list[Path], out: Path | None,
-               events_csv: Path | None, samples_csv: Path | None,
-               tf_rate_hz: float = 100.0) -> None:
+def _write_all(
+    path: str | os.PathLike[str],
+    res: Result,
+    written: list[Path],
+    out: Path | None,
+    events_csv: Path | None,
+    samples_csv: Path | None,
+    tf_rate_hz: float = 100.0,
+) -> None:
     if out is not None:
         tf, geometry = annotation_tf(res.arm, res.aligned, res.events, tf_rate_hz)
-        written.append(write_annotated(path, out, ext_t_ns=res.aligned.t_ns,
-                                       ext_wrench=res.external, frame=res.arm.sensor_link,
-                                       events=res.events, tf=tf, marker_geometry=geometry))
+        written.append(
+            write_annotated(
+                path,
+                out,
+                ext_t_ns=res.aligned.t_ns,
+                ext_wrench=res.external,
+                frame=res.arm.sensor_link,
+                events=res.events,
+                tf=tf,
+                marker_geometry=geometry,
+            )
+        )
     if events_csv is not None:
         written.append(write_events_csv(events_csv, res.events))
     if samples_csv is not None:
         names = [res.arm.link_names[i] if i >= 0 else "" for i in res.track.link]
-        written.append(write_samples_csv(samples_csv, t_ns=res.aligned.t_ns,
-                                         wrench=res.aligned.wrench, ext_wrench=res.external,
-                                         contact=res.detection.contact, link=names,
-                                         point=res.track.point, force=res.track.force))
+        written.append(
+            write_samples_csv(
+                samples_csv,
+                t_ns=res.aligned.t_ns,
+                wrench=res.aligned.wrench,
+                ext_wrench=res.external,
+                contact=res.detection.contact,
+                link=names,
+                point=res.track.point,
+                force=res.track.force,
+            )
+        )
 
 
 #: How core.align words the note on F/T samples outside the joint data's span (the derivative

@@ -48,8 +48,14 @@ def _root(
     STATE["debug"] = debug
 
 
-def _show_warning(message: warnings.WarningMessage | Warning | str, category: type[Warning],
-                  filename: str, lineno: int, file: object = None, line: str | None = None) -> None:
+def _show_warning(
+    message: warnings.WarningMessage | Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: object = None,
+    line: str | None = None,
+) -> None:
     err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
 
 
@@ -85,6 +91,9 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as err:  # a bug, not bad input: still one line, and how to learn more
         if debug:
             raise
-        err_console.print(f"internal error: {type(err).__name__}: {err} (rerun with --debug for "
-                          "the traceback, and please report it)", markup=False)
+        err_console.print(
+            f"internal error: {type(err).__name__}: {err} (rerun with --debug for "
+            "the traceback, and please report it)",
+            markup=False,
+        )
         sys.exit(1)
