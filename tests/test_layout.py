@@ -203,3 +203,30 @@ def test_calibrate_output_is_dash_o_output_and_the_old_out_still_works(tmp_path)
     assert res.exit_code == 2 and "-o/--output" in res.output
     helptext = CliRunner().invoke(app, ["calibrate", "--help"], terminal_width=200).output
     assert "--output" in helptext and "--out " not in helptext
+
+
+@pytest.mark.parametrize("command", ["localize", "export", "batch", "calibrate"])
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [(["--urdf", "URDF", "--robot", "paper-arm"], "give --urdf or --robot, not both"),
+     (["--wrench-sign", "2"], "--wrench-sign must be 1 or -1, not 2")],
+)  # fmt: skip
+def test_option_rules_are_the_same_for_every_command(command, args, says, tmp_path):
+    """One place for the rules (app.options.Options.validate), so every command refuses alike."""
+    from collision_sensing.cli.app import app
+    from collision_sensing.robots import builtin_urdf
+
+    urdf = tmp_path / "a.urdf"
+    urdf.write_text(builtin_urdf("paper-arm"))
+    log = str(Path(__file__).resolve().parents[1] / "sample_logs" / "paper_static.mcap")
+    out = {
+        "localize": ["-o", str(tmp_path / "o.mcap")],
+        "export": ["--csv", str(tmp_path / "s.csv")],
+        "batch": ["--out-dir", str(tmp_path / "b")],
+        "calibrate": ["-o", str(tmp_path / "c.toml")],
+    }
+    argv = [command, log, *out[command], *(str(urdf) if a == "URDF" else a for a in args)]
+    res = CliRunner().invoke(app, argv, terminal_width=200)
+    assert res.exit_code == 2, res.output
+    assert says in " ".join(res.output.replace("│", " ").split())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.urdf"]  # nothing written
