@@ -103,3 +103,31 @@ def joint_force(R: Array, f_s: Array, pt: Array) -> Array:  # pragma: no cover -
     out[4] = pt[2] * out[0] - pt[0] * out[2]
     out[5] = pt[0] * out[1] - pt[1] * out[0]
     return out
+
+
+@jit
+def stage_into(
+    q: Array, v: Array, dq: Array, dv: Array, s: float, tau: Array, fp: Array, out: Array
+) -> None:  # pragma: no cover - compiled
+    """`stage` written into out (3, n): rows q + s·dq, v + s·dv, tau − friction there. dq may be
+    out[1] (each element is read before it is overwritten)."""
+    n = q.shape[0]
+    vs, cyc = fp[4, 0], fp[4, 1]
+    for i in range(n):
+        qi = q[i] + s * dq[i]
+        vi = v[i] + s * dv[i]
+        out[0, i] = qi
+        out[1, i] = vi
+        out[2, i] = tau[i] - (
+            fp[0, i] * math.tanh(vi / vs) + fp[1, i] * vi + fp[2, i] * math.sin(cyc * qi + fp[3, i])
+        )
+
+
+@jit
+def rk4_into(
+    q: Array, v: Array, a1: Array, a2: Array, a3: Array, a4: Array, h: float, out: Array
+) -> None:  # pragma: no cover - compiled
+    """`rk4_end` written into out (2, n): rows q, v at the step's end."""
+    for i in range(q.shape[0]):
+        out[0, i] = q[i] + h * v[i] + (h * h / 6.0) * (a1[i] + a2[i] + a3[i])
+        out[1, i] = v[i] + (h / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])

@@ -172,6 +172,7 @@ class ClosedLoop:
         fp[0], fp[1], fp[2], fp[3] = drive.coulomb, drive.viscous, drive.ripple, drive.ripple_phase
         fp[4, 0], fp[4, 1] = drive.settings.stribeck_rad_s, drive.settings.ripple_cycles
         self.fp = fp
+        self._W = np.zeros((3, n))
         self._zero = pin.Force.Zero()
         self._fext = pin.StdVec_Force()
         for _ in range(model.njoints):
@@ -255,7 +256,11 @@ class ClosedLoop:
         """Motor torque for measured (q_m, v_m) and desired (q_d, v_d, a_d)."""
         pin, model, data, dr = self.pin, self.model, self.data, self.drive
         s = dr.settings
-        ff = s.friction_compensation * dr.friction(q_m, v_d) if s.friction_compensation else 0.0
+        ff = (
+            s.friction_compensation * kern.friction(q_m, v_d, self.fp)
+            if s.friction_compensation
+            else 0.0
+        )
         if s.mode == "servo":
             w = s.bandwidth_rad_s
             a_cmd = a_d + 2.0 * w * (v_d - v_m) + w * w * (q_d - q_m)
@@ -270,17 +275,31 @@ class ClosedLoop:
     ) -> tuple[Array, Array, Array, Array]:
         """One RK4 step of length dt from (t, q, v) under tau: (q, v) at t + dt, and q̈ and the net
         joint torque (tau − friction) at the start."""
-        fp = self.fp
-        _, _, net1 = kern.stage(q, v, v, v, 0.0, tau, fp)
-        a1 = self.accel(t, q, v, net1, act)
-        q2, v2, net = kern.stage(q, v, v, a1, 0.5 * dt, tau, fp)
-        a2 = self.accel(t + 0.5 * dt, q2, v2, net, act)
-        q3, v3, net = kern.stage(q, v, v2, a2, 0.5 * dt, tau, fp)
-        a3 = self.accel(t + 0.5 * dt, q3, v3, net, act)
-        q4, v4, net = kern.stage(q, v, v3, a3, dt, tau, fp)
-        a4 = self.accel(t + dt, q4, v4, net, act)
-        q1, v1 = kern.rk4_end(q, v, a1, a2, a3, a4, dt)
-        return q1, v1, a1, net1
+        fp, W = self.fp, self._W
+        st = kern.stage_into
+        st(q, v, v, v, 0.0, tau, fp, W)
+        net1 = W[2].copy()
+        if act:
+            acc = self.accel
+            a1 = acc(t, q, v, net1, act)
+            st(q, v, v, a1, 0.5 * dt, tau, fp, W)
+            a2 = acc(t + 0.5 * dt, W[0], W[1], W[2], act)
+            st(q, v, W[1], a2, 0.5 * dt, tau, fp, W)
+            a3 = acc(t + 0.5 * dt, W[0], W[1], W[2], act)
+            st(q, v, W[1], a3, dt, tau, fp, W)
+            a4 = acc(t + dt, W[0], W[1], W[2], act)
+        else:  # no loads: Pinocchio's ABA directly, no Python call in between
+            aba, model, data = self.pin.aba, self.model, self.data
+            a1 = aba(model, data, q, v, net1)
+            st(q, v, v, a1, 0.5 * dt, tau, fp, W)
+            a2 = aba(model, data, W[0], W[1], W[2])
+            st(q, v, W[1], a2, 0.5 * dt, tau, fp, W)
+            a3 = aba(model, data, W[0], W[1], W[2])
+            st(q, v, W[1], a3, dt, tau, fp, W)
+            a4 = aba(model, data, W[0], W[1], W[2])
+        out = np.empty((2, q.shape[0]))
+        kern.rk4_into(q, v, a1, a2, a3, a4, dt, out)
+        return out[0], out[1], a1, net1
 
     def _advance(
         self,
