@@ -221,3 +221,64 @@ def test_a_push_moves_the_servoed_arm_and_the_servo_pulls_it_back() -> None:
     assert np.abs(sim.q[i_end + 150] - kin.q[i_end + 150]).max() < 1e-3
     # the F/T feels the reaction: it differs from the kinematic arm's by more than the noise
     assert np.abs(sim.wrench_clean - kin.wrench_clean)[:, :3].max() > 0.5
+
+
+@pytest.mark.parametrize(
+    ("robot", "scenario", "seed", "link"),
+    [
+        ("ur5e-like", "ambiguous-moving", 3, "forearm_link"),
+        ("ur5e-like", "ambiguous-moving", 2, "base_link"),  # fixed to the sensor link
+        ("panda", "impedance", 2, "panda_link2"),
+    ],
+)
+def test_other_robots_obey_rnea_and_momentum_at_every_sample(
+    robot: str, scenario: str, seed: int, link: str
+) -> None:
+    """The UR5e-like arm under the servo and the Panda under impedance control: link torques are
+    RNEA − Jᵀf, the F/T is gravity + contact − momentum rate, at every third F/T sample; a push on
+    a moving link moves the arm off its reference."""
+    urdf = builtin_urdf(robot)
+    sim = simulate(scenario, urdf=urdf, sensor_link="ft_sensor", seed=seed, duration_s=1.8,
+                   with_noise=False)  # fmt: skip
+    assert sim.closed is not None and len(sim.scenario.contacts) == 1
+    assert sim.scenario.control.mode == ("impedance" if robot == "panda" else "servo")
+    model = pin.buildModelFromXML(subtree_urdf(urdf, "ft_sensor"))
+    model.gravity.linear = G
+    data = model.createData()
+    ff = pin.buildModelFromXML(subtree_urdf(urdf, "ft_sensor"), pin.JointModelFreeFlyer())
+    ffd = ff.createData()
+    mass = pin.computeTotalMass(ff)
+    c = sim.scenario.contacts[0]
+    assert c.link == link
+    pts, frc, i0 = sim.closed.points[0], sim.closed.forces[0], sim.closed.starts[0]
+    fid = model.getFrameId(c.link)
+    worst_tau = worst_w = 0.0
+    for i in range(0, sim.q.shape[0], 3):
+        q, v, a = sim.q[i], sim.qd[i], sim.qdd[i]
+        tau = pin.rnea(model, data, q, v, a)
+        ext = np.zeros(6)
+        if i0 <= i < i0 + len(pts):
+            p_s, f = pts[i - i0], frc[i - i0]
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            r = p_s - data.oMf[fid].translation
+            tau = tau - (J[:3].T @ f + J[3:].T @ np.cross(r, f))
+            ext = np.r_[f, np.cross(p_s, f)]
+        worst_tau = max(worst_tau, float(np.abs(tau - sim.tau_link[i]).max()))
+        qf = np.concatenate([[0, 0, 0, 0, 0, 0, 1], q])
+        dh = pin.computeCentroidalMomentumTimeVariation(
+            ff, ffd, qf, np.r_[np.zeros(6), v], np.r_[np.zeros(6), a]
+        )
+        com = np.array(ffd.com[0])
+        dl = np.array(dh.linear)
+        expect = np.r_[mass * G - dl, np.cross(com, mass * G) - np.array(dh.angular)
+                       - np.cross(com, dl)] + ext  # fmt: skip
+        worst_w = max(worst_w, float(np.abs(sim.wrench_clean[i] - expect).max()))
+    assert worst_tau < 1e-8, worst_tau
+    assert worst_w < 1e-8, worst_w
+    # a push on a moving link moves the arm off its reference: q̈ departs from the reference's
+    if model.frames[fid].parentJoint > 0:
+        t = (sim.recording.ft_t_ns[i0 : i0 + 60] - sim.scenario.t0_ns) * 1e-9
+        _, _, a_ref = sim.scenario.trajectory(t)
+        assert np.abs(sim.qdd[i0 : i0 + 60] - a_ref).max() > 0.5

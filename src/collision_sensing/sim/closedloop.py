@@ -458,6 +458,8 @@ class ClosedLoop:
                     w = self.w_fixed.copy()
                     for rj in roots:
                         w -= data.oMi[rj].act(data.f[rj]).vector
+                    if on:  # loads on links fixed to the sensor link press on it directly
+                        w += self._fext[0].vector
                     wrench[j] = w
                     for ld in act:
                         kk = ld.k
