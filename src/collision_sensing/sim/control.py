@@ -73,7 +73,11 @@ class ControlSettings:
     multiplies the Coulomb and viscous terms. ripple_nm (default: ripple_fraction × Coulomb),
     ripple_cycles: a torque ripple A·sin(cycles·q + phase) per joint (cogging-like, position
     dependent). stribeck_rad_s: the Coulomb term is Fc·tanh(q̇ / stribeck_rad_s). The controller
-    reads q and q̇ with Gaussian noise of feedback_*_sigma. effort: "link" (a joint torque
+    reads q and q̇ with Gaussian noise of feedback_*_sigma: a servo reads the motor-side encoder,
+    whose noise referred to the joint is the gear ratio times finer than the logged joint
+    position's (2e-5 rad); that noise moves the arm (the servo's q̈ jitter is about
+    ω²·σ_q ⊕ 2ω·σ_q̇, 0.005 rad/s² rms at these defaults, 0.08 rad/s² with 2e-5 rad and
+    2e-4 rad/s, which the F/T then feels as 0.2-0.3 N rms on a UR5- or Panda-sized arm). effort: "link" (a joint torque
     sensor's torque: motor torque minus rotor inertia and friction) or "motor"; effort_sigma_nm its
     noise. controller_hz: the zero-order-hold rate; substeps: RK4 steps per controller period.
     """
@@ -91,8 +95,8 @@ class ControlSettings:
     ripple_cycles: float = 6.0
     stribeck_rad_s: float = 0.03
     friction_compensation: float = 0.5
-    feedback_position_sigma_rad: float = 2e-5
-    feedback_velocity_sigma_rad_s: float = 2e-4
+    feedback_position_sigma_rad: float = 1e-6
+    feedback_velocity_sigma_rad_s: float = 2e-5
     effort: str = "link"
     effort_sigma_nm: float = 0.01
     controller_hz: float = 1000.0
