@@ -12,7 +12,6 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
-from .app import app
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -36,7 +35,6 @@ def _fmt_rate(hz: float | None) -> str:
     return "" if hz is None else f"{hz:.1f}" if hz < 1000 else f"{hz:.0f}"
 
 
-@app.command()
 def info(
     log: Annotated[
         Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
@@ -139,7 +137,8 @@ def info(
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
     if check:
-        from ..app.process import Options, stream_offsets_of
+        from ..app.options import Options
+        from ..app.process import stream_offsets_of
 
         opts = Options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
                        joint_topic=joint_topic, current_topic=current_topic)

@@ -13,15 +13,16 @@ from typing import cast
 
 import numpy as np
 
-from ..errors import DataError, MissingJointError
+from ..errors import DataError
 from ._detect_kernel import prefix as prefix_sums
-from .align import Aligned, align
-from .detect import Detection, detect
+from .align import Aligned, align, causal, rederive
+from .columns import joint_columns, joint_positions, noise_cov, take_columns
+from .detect import Detection, detect, rebase
 from .dynamics import joint_torques, sensor_wrench
 from .filters import butter2, filtfilt_spans, noise_gain
 from .kinematics import LinkPoses, forward_kinematics
 from .localize import Solver, localize
-from .model import Arm, follow_mimic
+from .model import Arm
 from .offsets import estimate_offsets
 from .settings import Settings
 from .stats import chi2_isf
@@ -41,64 +42,6 @@ INFLATION_ROWS = 4000
 PEAK_WINDOW_S = 0.005
 
 Progress = Callable[[str], None]
-
-
-def joint_columns(arm: Arm, names: tuple[str, ...], what: str) -> tuple[np.ndarray, list[str]]:
-    """Column of each arm joint in a channel's names (-1 where absent), and notes on what is missing."""
-    index = {n: i for i, n in enumerate(names)}
-    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
-    notes = []
-    missing = [n for n, c in zip(arm.joint_names, cols, strict=True) if c < 0]
-    if missing:
-        notes.append(f"{what}: no data for joint(s) {', '.join(missing)} of the model; taken as 0")
-    return cols, notes
-
-
-def take_columns(x: Array | None, cols: np.ndarray) -> Array | None:
-    """Columns `cols` of x (T, m) (-1: a joint the channel lacks, taken as 0), shape (T, len(cols))."""
-    if x is None:
-        return None
-    out = np.zeros((x.shape[0], cols.size))
-    ok = cols >= 0
-    out[:, ok] = x[:, cols[ok]]
-    return out
-
-
-def joint_positions(rec: Recording, arm: Arm, s: Settings) -> tuple[Array, Array | None, list[str]]:
-    """The arm's joint positions (T_j, n) and logged velocities (or None) from the log's joint
-    channel: mimic joints follow their leaders (URDF <mimic>), a joint the settings fix
-    ([joints.fixed]) holds its value; MissingJointError naming any other joint the log lacks."""
-    index = {n: i for i, n in enumerate(rec.joint_names)}
-    cols = np.array([index.get(n, -1) for n in arm.joint_names], dtype=np.int64)
-    mimic = arm.mimic_leader >= 0
-    fixed = np.array([n in s.joints_fixed for n in arm.joint_names], dtype=bool)
-    lacking = [n for k, n in enumerate(arm.joint_names)
-               if cols[k] < 0 and not mimic[k] and not fixed[k]]
-    if lacking:
-        raise MissingJointError(
-            f"{rec.source}: joint channel has no data for moving joint(s) {', '.join(lacking)} of "
-            f"the model; record them, or give each a constant position in the settings "
-            f"([joints.fixed] {lacking[0]} = POSITION).")
-    cols = np.where(mimic, -1, cols)  # a mimic joint follows its leader, whatever the log says
-    q = take_columns(rec.joint_position, cols)
-    assert q is not None
-    qd = take_columns(rec.joint_velocity, cols)
-    held = np.flatnonzero(fixed & (cols < 0))
-    for k in held:
-        q[:, k] = s.joints_fixed[arm.joint_names[k]]
-    notes = []
-    if held.size:
-        notes.append(f"joints: {', '.join(arm.joint_names[k] for k in held)} held at the settings' "
-                     "[joints.fixed] position(s)")
-    q, qd, _ = follow_mimic(arm, q, qd)
-    return q, qd, notes
-
-
-def noise_cov(settings: Settings) -> Array | None:
-    """The configured per-sample F/T noise covariance (6, 6), or None to estimate it."""
-    if settings.noise_force_n is None or settings.noise_torque_nm is None:
-        return None
-    return np.diag([settings.noise_force_n**2] * 3 + [settings.noise_torque_nm**2] * 3)
 
 
 def _lowpass(fc_hz: float, fs_hz: float) -> tuple[tuple[Array, Array] | None, float]:
@@ -152,6 +95,23 @@ def run(
     current_t_ns = rec.current_t_ns
     if current_t_ns is not None and len(offsets) > 1:
         current_t_ns = current_t_ns - np.int64(round(offsets[1].offset_s * 1e9))
+    # /joint_states effort, the joint torque in N m, when logged: the joint-torque evidence of
+    # isolation (in place of the currents; scale known). Link-side by default; motor-side effort
+    # also holds the rotor inertia and friction, which are not removed (a least-squares fit of
+    # them on contact-free motion was tried: on a static arm it fitted noise and picked a wrong
+    # link), as with the currents.
+    eff = None
+    if rec.joint_effort is not None and s.joint_effort != "off":
+        eff = take_columns(rec.joint_effort, joint_columns(arm, rec.joint_names, "joints")[0])
+    if eff is not None and eff.size and np.isfinite(eff).mean() > 0.99:
+        cur = np.where(np.isfinite(eff), eff, 0.0)
+        current_t_ns = joint_t_ns
+        kt = np.where(arm.mimic_leader >= 0, np.nan, 1.0)
+        notes.append(
+            f"joints: isolation from the logged effort ({s.joint_effort}-side, N m)"
+            + ("; rotor inertia and friction in it are not removed" if s.joint_effort == "motor"
+               else "")
+        )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     al = align(
@@ -166,6 +126,7 @@ def run(
         derivative_window_s=s.derivative_window_s,
         derivative_polyorder=s.derivative_polyorder,
         max_joint_gap_s=s.max_joint_gap_s,
+        fuse_velocity=s.fuse_joint_velocity,
     )
     notes += al.notes
     timings["align"] += time.perf_counter() - t1
@@ -179,21 +140,41 @@ def run(
 
     say("detect")
     t1 = time.perf_counter()
-    det = detect(
-        al.t_ns,
-        residual,
-        al.valid,
-        noise_cov=noise_cov(s),
-        detect_window_s=s.detect_window_s,
-        baseline_window_s=s.baseline_window_s,
-        baseline_gap_s=s.baseline_gap_s,
-        false_alarm_per_sample=s.false_alarm_per_sample,
-        release_probability=s.release_probability,
-        min_duration_s=s.min_duration_s,
-        merge_gap_s=s.merge_gap_s,
-        onset_search_s=s.onset_search_s,
-        offset_window_s=s.offset_window_s,
-    )
+
+    def detect_on(res: Array) -> Detection:
+        return detect(al.t_ns, res, al.valid, noise_cov=noise_cov(s),
+                      detect_window_s=s.detect_window_s, baseline_window_s=s.baseline_window_s,
+                      baseline_gap_s=s.baseline_gap_s,
+                      false_alarm_per_sample=s.false_alarm_per_sample,
+                      release_probability=s.release_probability,
+                      min_duration_s=s.min_duration_s, merge_gap_s=s.merge_gap_s,
+                      onset_search_s=s.onset_search_s, offset_window_s=s.offset_window_s)
+
+    # The arm reacts to a contact: q̈ bursts at its onset and end. A centred fit smears that burst
+    # into the samples before the onset (the compensated wrench would rise early and the
+    # detection lead its contact). So: detect on joints fitted causally (nothing from after a
+    # sample: no detection can lead), then fit them again centred with breakpoints at the
+    # contacts found (no fit crosses one) for the compensated wrench the contacts are localised
+    # from, with offset, noise and pre-onset levels measured on it (METHOD.md section 5).
+    if s.breakpoints and al.fit is not None:
+        al_c = causal(al)
+        model_c = sensor_wrench(arm, al_c.q, al_c.qd, al_c.qdd, g)
+        det = detect_on(al.wrench - model_c)
+        del model_c
+        if det.events.shape[0]:
+            al, changed = rederive(al, al.t_ns[det.events[:, 0]],
+                                   al.t_ns[np.maximum(det.events[:, 1] - 1, 0)],
+                                   min_half_s=s.derivative_min_half_s,
+                                   growth=s.derivative_growth)
+            idx = np.flatnonzero(changed)
+            if idx.size:
+                model[idx] = sensor_wrench(arm, al.q[idx], al.qd[idx], al.qdd[idx], g)
+            residual = al.wrench - model
+            det = rebase(det, al.t_ns, residual, al.valid, noise_cov=noise_cov(s),
+                         baseline_window_s=s.baseline_window_s, baseline_gap_s=s.baseline_gap_s,
+                         offset_window_s=s.offset_window_s)
+    else:
+        det = detect_on(residual)
     external = residual - det.offset
     timings["detect"] = time.perf_counter() - t1
 
@@ -220,7 +201,7 @@ def run(
     # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
     # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
     # per-sample track (cs export) localises every sample besides.
-    preps, blocks = _prepare(al, smooth, det, s, step)
+    preps, blocks = _prepare(al, smooth, det, s, step, residual)
     if preps:
         inflation = _noise_inflation(
             external,
@@ -366,8 +347,44 @@ class _Block:
     q: Array
 
 
+def bias_under_contacts(al: Aligned, residual: Array, det: Detection, s: Settings,
+                        idx: np.ndarray, eid: np.ndarray) -> Array:
+    """The residual's level without the contact at samples idx (K,) of events eid (K,), (K, C):
+    the pre-onset level (det.baseline, the mean of the baseline window ending baseline_gap_s
+    before the onset) and the residual's mean over the same window starting baseline_gap_s after
+    the end,
+    linearly interpolated in time between the two windows' middles. When the window after the
+    contact is not contact-free and analysable (another contact, a gap, the log's end), the
+    offset tracker's change over the contact (det.offset) stands in for it."""
+    ev = det.events
+    n = al.t_ns.size
+    i0, i1 = np.maximum(0, ev[:, 0] - 1), np.minimum(ev[:, 1], n - 1)
+    dt_s = (al.t_ns[i1] - al.t_ns[i0]) * 1e-9 / np.maximum(1, i1 - i0)
+    W = np.maximum(5, np.round(s.baseline_window_s / dt_s)).astype(np.int64)
+    gap = np.maximum(1, np.round(s.baseline_gap_s / dt_s)).astype(np.int64)
+    pre_lo, pre_hi = np.maximum(0, ev[:, 0] - gap - W), np.maximum(1, ev[:, 0] - gap)
+    post_lo = np.minimum(ev[:, 1] + gap, n)
+    post_hi = np.minimum(post_lo + W, n)
+    busy = np.concatenate([[0], np.cumsum(~al.valid | det.contact)])
+    ok = (post_hi - post_lo >= W) & (busy[post_hi] - busy[post_lo] == 0)
+    finite = np.where(np.isfinite(residual), residual, 0.0)  # unanalysable samples may be NaN
+    cs = np.concatenate([np.zeros((1, residual.shape[1])), np.cumsum(finite, axis=0)])
+    post = (cs[post_hi] - cs[post_lo]) / np.maximum(1, post_hi - post_lo)[:, None]
+    t = (al.t_ns - al.t_ns[0]).astype(float) * 1e-9
+    t_pre = 0.5 * (t[pre_lo] + t[pre_hi - 1])
+    t_post = 0.5 * (t[np.maximum(post_lo, 0) % n] + t[np.maximum(post_hi - 1, 0) % n])
+    drift = det.offset[np.maximum(ev[:, 1] - 1, 0)] - det.offset[ev[:, 0]]
+    t_on, t_end = t[ev[:, 0]], t[np.maximum(ev[:, 1] - 1, 0)]
+    pre = det.baseline
+    post = np.where(ok[:, None], post, pre + drift)
+    t_post = np.where(ok, t_post, t_end)
+    t_pre = np.where(ok, t_pre, t_on)
+    frac = (t[idx] - t_pre[eid]) / np.maximum(t_post - t_pre, 1e-9)[eid]
+    return pre[eid] + frac[:, None] * (post - pre)[eid]
+
+
 def _prepare(
-    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int
+    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int, residual: Array
 ) -> tuple[list[_Prepared], list[_Block]]:
     """The events worth localising (peak force at least min_force_n) and their blocks of `step`
     samples (means of the used ones, placed at their middle sample), all events at once."""
@@ -379,9 +396,10 @@ def _prepare(
     first = np.concatenate([[0], np.cumsum(lens)[:-1]])
     eid = np.repeat(np.arange(ev.shape[0]), lens)
     idx = np.arange(int(lens.sum())) - np.repeat(first - ev[:, 0], lens)
-    # The contact's own wrench: the (low-passed) residual against the level just before it,
-    # which also takes out slowly varying model error.
-    w = smooth[idx] - det.baseline[eid]
+    # The contact's own wrench: the (low-passed) residual against the level just before it and
+    # the level just after it, interpolated in time (a drifting sensor offset and slowly varying
+    # model error are not frozen at their pre-onset value under a long contact).
+    w = smooth[idx] - bias_under_contacts(al, residual, det, s, idx, eid)
     fn = np.linalg.norm(w[:, :3], axis=1)
     peak = np.maximum.reduceat(fn, first)
     use = (fn >= np.maximum(s.min_force_n, 0.2 * peak)[eid]) & (peak >= s.min_force_n)[eid]
@@ -627,6 +645,15 @@ def _summarise(
     gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
+    # Where the arm reacts, the joint fits are short and their q̈ noisy: that error is not in
+    # the sensor-noise sigmas, so the spread of the blocks' own points about their mean bounds
+    # the point's uncertainty from below (the standard error of a weighted mean).
+    if near.size > 2:
+        w1 = wts / wts.sum()
+        e2 = ((pt_l[near] - pt) ** 2).sum(axis=1) / 3.0 * 1e6
+        point_std = max(
+            point_std, float(np.sqrt((w1**2 * e2).sum() * near.size / (near.size - 1)))
+        )
     return _Summary(
         p.a, p.b, link, ambiguous, candidates, i_peak, pt, nrm, force_S, point_std, dir_std
     )
