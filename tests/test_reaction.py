@@ -101,7 +101,13 @@ def test_free_motion_compensation_near_the_sensor_noise(robot):
     if robot not in found:
         pytest.skip("example-robot-data is not installed")
     urdf, link = found[robot]
-    sim = simulate("no-collision", urdf=urdf, sensor_link=link, seed=5, duration_s=6.0)
+    # Kinematic mode: the motion exact, so that this measures the joint fits against the encoders'
+    # noise. Closed loop, the servo's answer to its own encoder noise shakes the arm above what
+    # the encoders resolve (UR5: 11 % of q̈'s power above 20 Hz; compensated 0.47 N, 0.33 N m
+    # RMS against 0.05 N, 0.002 N m with the true q̈): that needs q̈ from the joint torques.
+    sim = simulate(
+        "no-collision", urdf=urdf, sensor_link=link, seed=5, duration_s=6.0, control="kinematic"
+    )
     assert np.abs(sim.qd).max() > 0.3
     res, ev = _run(sim)
     assert not ev.invented
