@@ -27,6 +27,7 @@ from bench_read import floor
 from collision_sensing.app.config import load_arm, settings_from_toml
 from collision_sensing.app.evaluate import evaluate
 from collision_sensing.core.pipeline import run
+from collision_sensing.core.tftree import TfSource
 from collision_sensing.io.open import open_log
 from collision_sensing.io.tables import read_events_csv, write_events_csv
 from collision_sensing.io.writer import write_annotated
@@ -39,6 +40,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--keep", type=Path, default=None, help="write the log here and keep it")
     ap.add_argument("--scenario", default="moving", help="cs simulate scenario (default moving)")
+    ap.add_argument("--control", default="kinematic",
+                    help="simulator mode: kinematic (default: the fast generator the reference "
+                         "figures were measured with), servo or impedance (closed loop, slower)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     tmp = Path(args.keep or tempfile.mkdtemp())
@@ -47,7 +51,7 @@ def main() -> None:
     if not log.exists():
         t0 = time.perf_counter()
         sim = simulate(args.scenario, urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=9,
-                       duration_s=args.seconds)
+                       duration_s=args.seconds, control=args.control)
         write_simulation(sim, log)
         print(f"simulated {args.seconds:.0f} s in {time.perf_counter() - t0:.1f} s "
               f"({log.stat().st_size / 1e6:.1f} MB)")
@@ -66,7 +70,7 @@ def main() -> None:
         (tmp / "e2e.cli.mcap").unlink(missing_ok=True)  # as for the write row above
         t_cli = min(t_cli, _timed(lambda: subprocess.run(cmd, env=env, check=True,
                                                           capture_output=True))[0])
-    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
+    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing.app."
                                                "process"], env=env, check=True))[0]
                 for _ in range(2))
     t_read, rec = _timed(lambda: open_log(log))
@@ -77,9 +81,13 @@ def main() -> None:
     t_run, res = _timed(lambda: run(rec, arm, s))
     out = tmp / "e2e.annotated.mcap"
     out.unlink(missing_ok=True)  # else the rename also frees a previous run's 120 MB (~0.05 s)
-    t_write, _ = _timed(lambda: write_annotated(log, out, ext_t_ns=res.aligned.t_ns,
-                                                ext_wrench=res.external, frame=arm.sensor_link,
-                                                events=res.events))
+
+    def write() -> None:  # as `cs localize` does it: the robot's /tf and the markers' frames too
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), s.tf_rate_hz)
+        write_annotated(log, out, ext_t_ns=res.aligned.t_ns, ext_wrench=res.external,
+                        frame=arm.sensor_link, events=res.events, tf=tf)
+
+    t_write, _ = _timed(write)
     t_csv, _ = _timed(lambda: write_events_csv(tmp / "e2e.csv", res.events))
     n = rec.n_ft
     rows = [("floor: read + decompress", t_floor), ("read (open_log)", t_read)]
@@ -98,6 +106,7 @@ def main() -> None:
           f"{t_imp / t_floor:>9.2f}")
     ev = evaluate(res.events, read_events_csv(tmp / "e2e.truth.csv"))
     print(f"found {len(ev.matches)}, missed {len(ev.missed)}, invented {len(ev.invented)}")
+    print(f"annotated MCAP {out.stat().st_size / 1e6:.1f} MB (input {log.stat().st_size / 1e6:.1f} MB)")
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]

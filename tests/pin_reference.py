@@ -9,19 +9,11 @@ the sensor is its negative.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-ERD = Path(pin.__file__).resolve()
-for _up in ERD.parents:
-    cand = _up / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-    if cand.is_dir():
-        ERD_ROBOTS: Path | None = cand
-        break
-else:  # pragma: no cover - example-robot-data missing
-    ERD_ROBOTS = None
+from .fixtures import PANDA, UR5, erd_urdf
 
 
 def subtree_urdf(urdf: str, sensor_link: str) -> str:
@@ -99,16 +91,14 @@ def load_quiet(text: str):  # type: ignore[no-untyped-def]
 
 
 def reference_robots() -> list[tuple[str, str, str]]:
-    """(name, URDF text, sensor link): the paper arm, and Panda and UR5 when example-robot-data is there."""
+    """(name, URDF text, sensor link): the paper arm, Panda and UR5 (example-robot-data)."""
     from collision_sensing.robots import builtin_urdf
 
-    out = [("paper-arm", builtin_urdf("paper-arm"), "ft_sensor")]
-    if ERD_ROBOTS is not None:
-        out.append(("panda", (ERD_ROBOTS / "panda_description/urdf/panda.urdf").read_text(),
-                    "panda_link0"))
-        out.append(("ur5", (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text(),
-                    "world"))
-    return out
+    return [
+        ("paper-arm", builtin_urdf("paper-arm"), "ft_sensor"),
+        ("panda", erd_urdf(PANDA).read_text(), "panda_link0"),
+        ("ur5", erd_urdf(UR5).read_text(), "world"),
+    ]
 
 
 def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # type: ignore[no-untyped-def]
@@ -120,3 +110,28 @@ def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # 
     qd = rng.uniform(-speed, speed, size=(n, arm.n_joints))
     qdd = rng.uniform(-accel, accel, size=(n, arm.n_joints))
     return q, qd, qdd
+
+
+def base_wrench_rank(urdf: str, sensor_link: str, n_states: int = 300, seed: int = 0) -> int:
+    """How many combinations of the inertial parameters of the moving bodies the sensor wrench
+    determines, beside a constant sensor offset: the rank of Pinocchio's joint-torque regressor's
+    base rows (the free flyer's six, i.e. the support wrench) over random states, stacked with an
+    identity per sample for the offset, minus the offset's 6. The bodies rigidly on the sensor are
+    left out (their weight is a constant wrench: part of the offset)."""
+    m = pin.buildModelFromXML(subtree_urdf(urdf, sensor_link), pin.JointModelFreeFlyer())
+    d = m.createData()
+    m.gravity.linear = np.array([0.0, 0.0, -9.81])
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_states):
+        q, v, a = pin.neutral(m), np.zeros(m.nv), np.zeros(m.nv)
+        q[7:] = rng.uniform(-2.0, 2.0, m.nq - 7)
+        v[6:] = rng.uniform(-2.0, 2.0, m.nv - 6)
+        a[6:] = rng.uniform(-10.0, 10.0, m.nv - 6)
+        Y = pin.computeJointTorqueRegressor(m, d, q, v, a)
+        rows.append(np.hstack([Y[:6, 10:], np.eye(6)]))  # columns 0-9: the free flyer's body
+    A = np.vstack(rows)
+    norm = np.linalg.norm(A, axis=0)
+    A = A[:, norm > 0] / norm[norm > 0]
+    s = np.linalg.svd(A, compute_uv=False)
+    return int((s > 1e-9 * s[0]).sum()) - 6
