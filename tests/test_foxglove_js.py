@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from collision_sensing.app.process import Options, analyse, write_outputs
+from collision_sensing.app.options import Options
+from collision_sensing.app.process import analyse, write_outputs
 from collision_sensing.robots import builtin_urdf
 
 from .pin_reference import load_quiet

@@ -11,13 +11,14 @@ TOML layout (every key optional; see the README for the documented example):
     current_a = 0.01
     [torque_constants] # joint name -> N m per A
     joint1 = 0.5
+    [joints.fixed]     # model joints the log lacks that hold still: name = position (rad, m)
+    gripper_joint = 0.0
     [detection]        # any Settings field, e.g.
     false_alarm_per_sample = 1e-10
 """
 
 from __future__ import annotations
 
-import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,12 +27,8 @@ from ..core.model import Arm, build_arm
 from ..core.settings import Settings
 from ..core.urdf import load_urdf, load_urdf_file
 from ..errors import ConfigError, ModelError
+from ..io.tomlfile import read_toml
 from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 SECTION_KEYS = {
     "noise": {"force_n": "noise_force_n", "ft_force_n": "noise_force_n",
@@ -39,6 +36,7 @@ SECTION_KEYS = {
               "current_a": "noise_current_a",
               # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
               "joint_position_rad": "", "joint_velocity_rad_s": ""},
+    "joints": {"fixed": "joints_fixed"},  # [joints.fixed] name = position
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
 INFORMATION_ONLY = ("simulation",)
@@ -46,13 +44,7 @@ INFORMATION_ONLY = ("simulation",)
 
 def settings_from_toml(path: str | Path, base: Settings | None = None) -> Settings:
     """Read a settings file; ConfigError naming the file and key when it is malformed."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read the settings file: {err.strerror}.") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}.") from None
+    data = read_toml(path, "settings file")
     return settings_from_dict(data, base, origin=str(path))
 
 

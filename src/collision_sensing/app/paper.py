@@ -15,13 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.dynamics import contact_joint_torques
 from ..core.kinematics import LinkPoses, forward_kinematics, joint_axes
 from ..core.localize import localize
 from ..core.metrics import errors
 from ..core.model import Arm, build_arm
-from ..core.transforms import Array
+from ..core.types import Array
 from ..core.urdf import load_urdf
 from ..errors import OutputError
+from ..io.atomic import atomic_write, write_text
 from ..robots import builtin_sensor_link, builtin_urdf
 
 #: The pose of both experiments, rad (METHOD.md section 7's reconstruction of the lost signs).
@@ -126,12 +128,9 @@ def paper_arm() -> Arm:
 
 
 def _true_joint_torques(arm: Arm, poses: LinkPoses, c: Array, p: Array, link: int) -> Array:
-    """External joint torques of a contact (c, p) on link `link`, from the joint axes alone (n,)."""
+    """External joint torques (n,) of a contact (c, p) on link `link`, from the joint axes alone."""
     z, o = joint_axes(arm, poses)
-    tq = np.zeros(arm.n_joints)
-    for k in arm.joints_supporting(link):
-        tq[k] = float(z[0, k] @ np.cross(c - o[0, k], p))
-    return tq
+    return np.asarray(contact_joint_torques(arm, z, o, np.array([link]), c[None], p[None])[0])
 
 
 def run_trials(
@@ -297,7 +296,7 @@ _CSV_HEAD = [
 
 
 def _write_csv(path: Path, tables: dict[str, list[Trials]]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_write(path, "w") as fh:
         wr = csv.writer(fh)
         wr.writerow(_CSV_HEAD)
         for solver, trials in tables.items():
@@ -352,8 +351,11 @@ def _plot(
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def trend_report(res: PaperResult) -> list[str]:
@@ -486,7 +488,7 @@ def write_report(res: PaperResult, out_dir: Path) -> str:
         "",
     ]
     text = "\n".join(lines)
-    (out_dir / "report.md").write_text(text, encoding="utf-8")
+    write_text(out_dir / "report.md", text)
     return text
 
 

@@ -11,14 +11,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
 from . import _ne_kernel
-from .kinematics import _apply_const, _compose_const, check_q, joint_frame_rotations
-from .model import Arm
-from .transforms import Array, cross, skew
+from .kinematics import (
+    _apply_const,
+    _compose_const,
+    check_q,
+    joint_frame_rotations,
+    joint_wrench_map,
+    pack_frames,
+    support_mask,
+    wrench_joint_torques,
+)
+from .model import Arm, fold_mimic, follow_mimic
+from .transforms import cross
+from .types import Array
 
 #: Default gravity in the URDF root frame, m/s².
 GRAVITY_ROOT: Array = np.array([0.0, 0.0, -9.81])
@@ -29,19 +38,14 @@ USE_KERNEL = True
 
 
 @lru_cache(maxsize=32)
-def _packed(arm: Arm) -> tuple[Any, ...]:
-    """The arm's constants as flat arrays for the compiled kernel, fixed joints folded away.
+def kernel_nodes(arm: Arm) -> _ne_kernel.ArmConsts:
+    """The arm's constants for the compiled dynamics kernels, fixed joints folded away.
 
     Kernel nodes are S (node 0) and the links moved by a joint; a fixed link becomes part of the
     nearest such node (its transform pre-composed), and everything rigidly on S becomes one body at
     node 0, whose wrench is its weight alone.
     """
     n_l = len(arm.link_names)
-    code = {
-        "revolute": _ne_kernel.REVOLUTE,
-        "continuous": _ne_kernel.REVOLUTE,
-        "prismatic": _ne_kernel.PRISMATIC,
-    }
     node_of = [0] * n_l
     T_node_link = [np.eye(4)] * n_l
     nodes = [0]
@@ -53,20 +57,9 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
             node_of[i] = node_of[arm.parent[i]]
             T_node_link[i] = T_node_link[arm.parent[i]] @ arm.T_parent_link[i]
     n_n = len(nodes)
-    parent = np.zeros(n_n, dtype=np.int64)
-    jidx = -np.ones(n_n, dtype=np.int64)
-    jtype = np.zeros(n_n, dtype=np.int64)
-    Ro = np.zeros((n_n, 3, 3))
-    to = np.zeros((n_n, 3))
-    axis = np.zeros((n_n, 3))
-    K1 = np.zeros((n_n, 3, 3))
-    for k, i in enumerate(nodes[1:], start=1):
-        par = arm.parent[i]
-        T = T_node_link[par] @ arm.T_parent_link[i]
-        parent[k] = node_of[par]
-        jidx[k] = arm.joint_index[i]
-        jtype[k] = code[arm.joint_type[i]]
-        Ro[k], to[k], axis[k], K1[k] = T[:3, :3], T[:3, 3], arm.axis[i], skew(arm.axis[i])
+    parents = [0] + [node_of[arm.parent[i]] for i in nodes[1:]]
+    T_parent = [np.eye(4)] + [T_node_link[arm.parent[i]] @ arm.T_parent_link[i] for i in nodes[1:]]
+    frames = pack_frames(arm, nodes, parents, T_parent)
     # Bodies: one per moving node (as in Arm), plus the ground body merged into node 0.
     body = -np.ones(n_n, dtype=np.int64)
     mass: list[float] = []
@@ -90,20 +83,12 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
         mass.append(m0)
         com.append(first0 / m0)
         inertia.append(np.zeros((3, 3)))
-    RoK1 = np.einsum("lij,ljk->lik", Ro, K1)
-    return (
-        parent,
-        jidx,
-        jtype,
-        Ro,
-        to,
-        axis,
-        RoK1,
-        np.einsum("lij,ljk->lik", RoK1, K1),
-        body,
-        np.array(mass, dtype=float),
-        np.array(com, dtype=float).reshape(-1, 3),
-        np.array(inertia, dtype=float).reshape(-1, 3, 3),
+    return _ne_kernel.ArmConsts(
+        *frames,
+        body=body,
+        mass=np.array(mass, dtype=float),
+        com=np.array(com, dtype=float).reshape(-1, 3),
+        inertia=np.array(inertia, dtype=float).reshape(-1, 3, 3),
     )
 
 
@@ -240,20 +225,23 @@ def joint_torques(
 ) -> Array:
     """Inverse dynamics: the torque (force for a prismatic joint) every movable joint must supply,
     (T, n) N m or N, for the contact-free arm in state (q, qd, qdd) (T, n) with its base fixed.
+    Mimic joints follow their leaders (their columns of q are ignored) and the leader supplies
+    the pair's torque (`model.fold_mimic`); a mimic joint's own column is 0.
 
     tau_k = z_k . sum over the bodies b it carries of (N_b - o_k x F_b). A contact force p at c on a
     link adds -z_k . ((c - o_k) x p) to every joint k that carries that link (see
     `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
     wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
-    q = check_q(arm, q)
-    qd = check_q(arm, qd, "qd")
-    qdd = check_q(arm, qdd, "qdd")
+    q, qd_, qdd_ = follow_mimic(arm, check_q(arm, q), check_q(arm, qd, "qd"),
+                                check_q(arm, qdd, "qdd"))
+    assert qd_ is not None and qdd_ is not None
+    qd, qdd = qd_, qdd_
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.zeros((q.shape[0], arm.n_joints))
     if USE_KERNEL and _ne_kernel.torque_kernel is not None:
-        _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
-        return out
+        _ne_kernel.torque_kernel(kernel_nodes(arm), g_s, q, qd, qdd, out)
+        return fold_mimic(arm, out)
     carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
         e = min(s + chunk, q.shape[0])
@@ -267,7 +255,7 @@ def joint_torques(
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Fk)
             else:
                 out[s:e, k] = np.einsum("ti,ti->t", z[:, k], Nk - cross(o[:, k], Fk))
-    return out
+    return fold_mimic(arm, out)
 
 
 def _run(
@@ -278,12 +266,13 @@ def _run(
         qd = check_q(arm, qd, "qd")
     if qdd is not None:
         qdd = check_q(arm, qdd, "qdd")
+    q, qd, qdd = follow_mimic(arm, q, qd, qdd)
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.empty((q.shape[0], 6))
     if USE_KERNEL and _ne_kernel.kernel is not None:
         dyn = qd is not None and qdd is not None
         _ne_kernel.kernel(
-            *_packed(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
+            kernel_nodes(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
         )
         return out
     for s in range(0, q.shape[0], chunk):
@@ -336,22 +325,15 @@ def contact_wrench(point: Array, force: Array) -> Array:
 def contact_joint_torques(
     arm: Arm, z: Array, o: Array, link: Array, point: Array, force: Array
 ) -> Array:
-    """External joint torques of point contacts: tau_k = z_k . ((c - o_k) x p) for every joint k
-    that carries the contact's link, 0 for the others, shape (T, n).
+    """External joint torques of point contacts, J_kᵀ p for every joint k that carries the
+    contact's link (z_k · ((c − o_k) × p) for a revolute joint, z_k · p for a prismatic one), 0 for
+    the others, shape (T, n) N m (N for a prismatic joint).
 
     z, o (T, n, 3) joint axes and origins in S (from `kinematics.joint_axes`); link (T,) indices
-    into `arm.link_names`; point c and force p (T, 3) in S, m and N. The motors answer with the
-    opposite torque: a contact changes the measured joint torques by -tau.
+    into `arm.link_names` (-1: no contact); point c and force p (T, 3) in S, m and N. The motors
+    answer with the opposite torque: a contact changes the measured joint torques by -tau.
     """
     link = np.asarray(link, dtype=np.int64)
-    carries = np.zeros((len(arm.link_names), arm.n_joints), dtype=bool)
-    for i in range(len(arm.link_names)):
-        carries[i, arm.joints_supporting(i)] = True
-    lever = np.asarray(point)[:, None, :] - o
-    m = cross(lever, np.broadcast_to(np.asarray(force)[:, None, :], lever.shape))
-    tau = np.einsum("tki,tki->tk", z, m)
-    # prismatic joints carry the force along their axis, not a moment
-    for k, li in enumerate(arm.joint_link):
-        if arm.joint_type[li] == "prismatic":
-            tau[:, k] = np.einsum("ti,ti->t", z[:, k], force)
-    return np.where(carries[np.clip(link, 0, None)] & (link >= 0)[:, None], tau, 0.0)
+    tau = wrench_joint_torques(joint_wrench_map(arm, z, o), contact_wrench(point, force))
+    carries = support_mask(arm)[np.clip(link, 0, None)] & (link >= 0)[:, None]
+    return np.where(carries, tau, 0.0)

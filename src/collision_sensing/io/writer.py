@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -30,11 +29,12 @@ from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg, tfmsg
 from . import mcap_raw as raw
+from .atomic import atomic_write
 from .eventmsg import event_bytes
 from .markers import event_markers
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
-from .tables import publish
+from .scan import Storage
 
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
@@ -310,7 +310,7 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
         elif topic == tfmsg.TOPIC_TF:
             meta = {"offered_qos_profiles": tfmsg.TF_QOS, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
-    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]  # type: ignore[index]  # a structured dtype
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
     groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
     if new.events:
@@ -677,7 +677,7 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
         if count >= COPY_BATCH:
             flush()
 
-    scan, _conns = ros1_bulk.scan_ros1(path, None, on_messages)
+    scan = ros1_bulk.scan_ros1(path, None, on_messages)
     flush()
     notes.extend(scan.notes)
 
@@ -687,8 +687,8 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 
 def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
     """LogReadError when the input already has the tool's channels (they would be duplicated)."""
-    for kind, p in sources:
-        if kind != "mcap":
+    for storage, p in sources:
+        if storage is not Storage.MCAP:
             continue
         with open(p, "rb") as f:
             try:
@@ -736,8 +736,10 @@ def write_annotated(
     compression: str = "zstd",
     tf: RobotTf | TfSource | None = None,
     marker_geometry: Sequence[Any] | None = None,
+    metadata: dict[str, dict[str, str]] | None = None,
 ) -> Path:
-    """Write the annotated MCAP: every record of `input_path` plus the collision channels.
+    """Write the annotated MCAP: every record of `input_path` plus the collision channels, and a
+    Metadata record per entry of `metadata` (name -> string map), e.g. the stream time offsets.
 
     ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
     wrench, one message per F/T sample on /collision/external_wrench); events: one
@@ -767,11 +769,6 @@ def write_annotated(
         rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
         raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
     wr = wr.reshape(-1, 6)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    except OSError as err:
-        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
     notes: list[str] = []
     only: set[str] | None = None
     if tf is not None:
@@ -784,10 +781,10 @@ def write_annotated(
         if only is not None and not only:
             tf = None  # the input's tree has the whole robot
     try:
-        with os.fdopen(fd, "wb") as f:
+        with atomic_write(target, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
             profile = "ros1" if fmt == "ros1" else "ros2"
-            if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
+            if fmt in ("mcap", "ros2") and sources and sources[0][0] is Storage.MCAP:
                 with open(sources[0][1], "rb") as fh:
                     fh.read(8)
                     try:
@@ -821,10 +818,10 @@ def write_annotated(
                     prep = helper.submit(
                         _prepare, encoding, t, wr, frame, evs, tf, marker_geometry, only, part
                     )
-                for kind, p in sources:
-                    if kind == "mcap":
+                for storage, p in sources:
+                    if storage is Storage.MCAP:
                         _copy_mcap(p, w, notes)
-                    elif kind == "sqlite":
+                    elif storage is Storage.SQLITE:
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
@@ -836,23 +833,16 @@ def write_annotated(
                 if new.tf is not None:
                     notes.extend(new.tf.notes)
                 _add_new_channels(w, encoding, new)
+                for name, data in (metadata or {}).items():
+                    w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
                 w.finish()
             finally:
                 w.close()
                 if helper is not None:
                     helper.shutdown(wait=True, cancel_futures=True)
-        publish(tmp, target)
-    except CollisionSensingError:
-        Path(tmp).unlink(missing_ok=True)
+    except CollisionSensingError:  # atomic_write has removed the partial output
         raise
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise OutputError(f"Could not write {target}: {err.strerror or err}.") from err
-    except BaseException as err:
-        Path(tmp).unlink(missing_ok=True)
-        if not isinstance(err, Exception):  # KeyboardInterrupt, SystemExit: no partial output
-            raise
-        # sqlite3 / rosbags / struct errors while copying the input
+    except Exception as err:  # sqlite3 / rosbags / struct errors while copying the input
         raise LogReadError(
             f"Could not copy {input_path} into {target}: {type(err).__name__}: {brief(err)}."
         ) from err
