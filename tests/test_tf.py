@@ -368,3 +368,34 @@ def test_compiled_and_numpy_relative_transforms_agree() -> None:
     q = ref.as_quat()
     q *= np.sign(q[:, 3:4])
     np.testing.assert_allclose(qu[:, 1], q, atol=1e-12)
+
+
+def test_foxglove_layout_refers_to_what_the_annotated_mcap_has(tmp_path: Path) -> None:
+    import json
+
+    lay = json.loads((REPO / "docs" / "foxglove-layout.json").read_text())
+
+    def leaves(node: object) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        assert isinstance(node, dict) and node["direction"] in ("row", "column")
+        return leaves(node["first"]) + leaves(node["second"])
+
+    panels = leaves(lay["layout"])
+    assert sorted(panels) == sorted(lay["configById"])
+    assert {p.split("!")[0] for p in panels} == {"3D", "Plot", "RawMessages"}
+    out, rows = _localize(SAMPLES / "paper_static.mcap", SAMPLES / "paper_static.toml", tmp_path)
+    tree = read_tree(out)
+    three_d = next(v for k, v in lay["configById"].items() if k.startswith("3D!"))
+    assert three_d["followTf"] == load_quiet(builtin_urdf("paper-arm")).root
+    assert three_d["followTf"] in tree.frames
+    topics = set(tree.channels)
+    assert set(three_d["topics"]) <= topics
+    raw = next(v for k, v in lay["configById"].items() if k.startswith("RawMessages!"))
+    assert raw["topicPath"] == "/collision/events"
+    script = next(iter(lay["userNodes"].values()))["sourceCode"]
+    assert '"/collision/external_wrench"' in script and "/studio_script/cs_wrench_norms" in script
+    plot = next(v for k, v in lay["configById"].items() if k.startswith("Plot!"))
+    for p in plot["paths"]:
+        topic = p["value"].split(".")[0]
+        assert topic in topics or topic == "/studio_script/cs_wrench_norms", topic

@@ -60,7 +60,10 @@ def arrow_tail(point: np.ndarray, force: np.ndarray) -> np.ndarray:
 def label(ev: Event) -> str:
     """The text beside an event: number, link, |F| and the 1-sigma position uncertainty."""
     amb = " (ambiguous)" if ev.ambiguous else ""
-    return f"#{ev.event} {ev.link}{amb}\n|F| {ev.force_norm:.1f} N  ±{ev.point_std_mm:.1f} mm"
+    std = ev.point_std_mm
+    return (
+        f"#{ev.event} {ev.link}{amb}\n|F| {ev.force_norm:.1f} N  ±{std:.{2 if std < 10 else 0}f} mm"
+    )
 
 
 def _t(t_ns: int) -> dict[str, int]:
