@@ -122,7 +122,7 @@ def input_tf_frames(fmt: str, sources: list[tuple[Storage, Any]]) -> tuple[bool,
     sends it at its rate, so each shows up there)."""
     from pathlib import Path
 
-    mcaps = [Path(p) for kind, p in sources if kind is Storage.MCAP]
+    mcaps = [Path(p) for storage, p in sources if storage is Storage.MCAP]
     if mcaps and len(mcaps) == len(sources):
         return _mcap_tf_frames(mcaps)
     return _rosbags_tf_frames(fmt, sources)
@@ -175,7 +175,7 @@ def _rosbags_tf_frames(fmt: str, sources: list[tuple[Storage, Any]]) -> tuple[bo
     from rosbags.highlevel import AnyReader
 
     paths = sorted(
-        {Path(p) if kind is not Storage.SQLITE else Path(p).parent for kind, p in sources}
+        {Path(p) if storage is not Storage.SQLITE else Path(p).parent for storage, p in sources}
     )
     msgs: list[Any] = []
     try:

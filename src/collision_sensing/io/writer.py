@@ -687,8 +687,8 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 
 def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> None:
     """LogReadError when the input already has the tool's channels (they would be duplicated)."""
-    for kind, p in sources:
-        if kind is not Storage.MCAP:
+    for storage, p in sources:
+        if storage is not Storage.MCAP:
             continue
         with open(p, "rb") as f:
             try:
