@@ -23,7 +23,6 @@ class _Scenario(str, Enum):
     impedance = "impedance"
     friction = "friction"
     late_joints = "late-joints"
-    drifting = "drifting"
     field = "field"
 
 
@@ -58,8 +57,8 @@ def simulate(
             "(ambiguous-moving: while moving); sliding: contacts sliding along a link; impedance: "
             "moving under joint impedance control (e.g. --robot panda); friction: moving with "
             "strong uncompensated joint friction, motor-side effort; late-joints: moving, joint "
-            "stamps 8 ms late and currents 3 ms (0.2 ms jitter); drifting: moving, F/T offset "
-            "drifting 3 N/30 s plus a 1 N 12 s sinusoid; field: both (20 s each)."
+            "stamps 8 ms late and currents 3 ms (0.2 ms jitter); field: moving, joint stamps 8 ms "
+            "late and the F/T offset drifting 3 N/30 s plus a 1 N 12 s sinusoid (20 s each)."
         ),
     ] = _Scenario.static,
     robot: Annotated[

@@ -452,8 +452,6 @@ SCENARIOS: dict[str, tuple[Builder, float]] = {
                            "late, 0.2 ms jitter",
                            joint_latency=StreamLatency(0.008, 0.0002),
                            current_latency=StreamLatency(0.003, 0.0002)), 20.0),
-    "drifting": (_field("drifting", "moving; F/T offset drifting 3 N over 30 s plus a 1 N, 12 s "
-                        "sinusoid", ft_extra_drift=FtDrift(0.1, 1.0, 12.0)), 20.0),
     "field": (_field("field", "moving; joint stamps 8 ms late (0.2 ms jitter) and the F/T "
                      "offset drifting 3 N over 30 s plus a 1 N, 12 s sinusoid",
                      joint_latency=StreamLatency(0.008, 0.0002),
