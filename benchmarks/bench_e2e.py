@@ -66,7 +66,7 @@ def main() -> None:
         (tmp / "e2e.cli.mcap").unlink(missing_ok=True)  # as for the write row above
         t_cli = min(t_cli, _timed(lambda: subprocess.run(cmd, env=env, check=True,
                                                           capture_output=True))[0])
-    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing."
+    t_imp = min(_timed(lambda: subprocess.run([sys.executable, "-c", "import collision_sensing.app."
                                                "process"], env=env, check=True))[0]
                 for _ in range(2))
     t_read, rec = _timed(lambda: open_log(log))
