@@ -13,6 +13,8 @@ TOML layout (every key optional; see the README for the documented example):
     joint1 = 0.5
     [detection]        # any Settings field, e.g.
     false_alarm_per_sample = 1e-10
+    [robot]            # where package:// mesh URIs are looked for (after --package-path)
+    package_path = ["/opt/ros/humble/share", "~/ws/src"]
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ SECTION_KEYS = {
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
 INFORMATION_ONLY = ("simulation",)
+#: Tables about the robot model, read by `robot_from_toml`, not Settings fields.
+MODEL_SECTIONS = {"robot": ("package_path",)}
 
 
 def settings_from_toml(path: str | Path, base: Settings | None = None) -> Settings:
@@ -63,6 +67,9 @@ def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
     for key, val in data.items():
         if key in INFORMATION_ONLY:
             continue
+        if key in MODEL_SECTIONS:
+            _robot_section(val, origin)
+            continue
         if key in SECTION_KEYS and isinstance(val, dict):
             for k, v in val.items():
                 if k not in SECTION_KEYS[key]:
@@ -81,17 +88,62 @@ def settings_from_dict(data: dict[str, Any], base: Settings | None = None,
     return (base or Settings()).with_values(flat, origin=origin)
 
 
+def _is_xacro(path: str) -> bool:
+    return path.lower().endswith(".xacro")
+
+
+def _robot_section(val: Any, origin: str) -> tuple[str, ...]:
+    """The [robot] table's package_path (list of folders, ~ expanded); ConfigError when malformed."""
+    if not isinstance(val, dict):
+        raise ConfigError(f"{origin}: [robot] must be a table (package_path = [...]).")
+    for k in val:
+        if k not in MODEL_SECTIONS["robot"]:
+            raise ConfigError(f"{origin}: unknown key '{k}' in [robot] (known: package_path).")
+    pp = val.get("package_path", [])
+    if isinstance(pp, str):
+        pp = [pp]
+    if not isinstance(pp, list) or not all(isinstance(p, str) for p in pp):
+        raise ConfigError(f"{origin}: [robot] package_path must be a list of folder names.")
+    return tuple(str(Path(p).expanduser()) for p in pp)
+
+
+def package_paths_from_toml(path: str | Path | None) -> tuple[str, ...]:
+    """The settings file's [robot] package_path (empty without a file or the key)."""
+    if path is None:
+        return ()
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read the settings file: {err.strerror}.") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}.") from None
+    return _robot_section(data.get("robot", {}), str(path))
+
+
 def load_arm(*, urdf_path: str | None, robot: str | None, urdf_text: str | None,
-             sensor_frame: str | None, origin: str) -> Arm:
+             sensor_frame: str | None, origin: str, package_paths: tuple[str, ...] = (),
+             settings_package_paths: tuple[str, ...] = (),
+             xacro_args: tuple[str, ...] = ()) -> Arm:
     """The arm above the sensor: --urdf FILE, else --robot NAME, else the log's robot description.
 
     sensor_frame is the WrenchStamped frame_id (the sensor link); for a built-in robot an empty one
-    falls back to the robot's own sensor link.
+    falls back to the robot's own sensor link. Mesh collision geometry is resolved and loaded
+    (io.meshes) through --package-path, the settings' [robot] package_path, ROS_PACKAGE_PATH,
+    AMENT_PREFIX_PATH and the URDF's folder; a mesh that cannot be loaded is a ModelError.
     """
+    from .io.meshes import PackageLookup, resolve_meshes
+
+    lookup = PackageLookup.from_env(package_paths, settings_package_paths, urdf_path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if urdf_path is not None:
-            model = load_urdf_file(urdf_path)
+            if _is_xacro(urdf_path):
+                from .io.xacro import expand_xacro
+
+                model = load_urdf(expand_xacro(urdf_path, xacro_args, lookup), origin=urdf_path)
+            else:
+                model = load_urdf_file(urdf_path)
             default_sensor = None
         elif robot is not None:
             if robot not in BUILTIN:
@@ -106,6 +158,7 @@ def load_arm(*, urdf_path: str | None, robot: str | None, urdf_text: str | None,
                              f"--robot NAME ({', '.join(BUILTIN)}).")
     for w in caught:
         warnings.warn(str(w.message), w.category, stacklevel=2)
+    model = resolve_meshes(model, lookup, origin=urdf_path or f"{origin} /robot_description")
     sensor = sensor_frame or default_sensor
     if not sensor:
         raise ModelError(f"{origin}: the WrenchStamped frame_id is empty; cannot tell which URDF link "

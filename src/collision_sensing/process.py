@@ -7,7 +7,7 @@ import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from .config import load_arm, settings_from_toml
+from .config import load_arm, package_paths_from_toml, settings_from_toml
 from .core.pipeline import Progress, Result, run
 from .core.settings import Settings
 from .core.types import Recording
@@ -32,6 +32,8 @@ class Options:
     gravity: tuple[float, float, float] | None = None
     calibration: str | None = None
     auto_calibrate: bool = False
+    package_path: tuple[str, ...] = ()
+    xacro_args: tuple[str, ...] = ()
 
 
 def settings_for(opts: Options) -> Settings:
@@ -56,7 +58,9 @@ def analyse(path: str | os.PathLike[str], opts: Options, progress: Progress | No
     rec = open_log(path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic,
                    current_topic=opts.current_topic)
     arm = load_arm(urdf_path=opts.urdf, robot=opts.robot, urdf_text=rec.urdf,
-                   sensor_frame=rec.ft_frame, origin=str(path))
+                   sensor_frame=rec.ft_frame, origin=str(path), package_paths=opts.package_path,
+                   settings_package_paths=package_paths_from_toml(opts.config),
+                   xacro_args=opts.xacro_args)
     notes: list[str] = []
     if opts.calibration is not None:
         from .calibrate import load_calibration

@@ -6,7 +6,7 @@ distal to the sensor link), with every constant the vectorised kinematics and dy
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -15,7 +15,7 @@ from ..errors import ModelError
 from .transforms import Array, invert_transform, transform
 
 JointType = Literal["revolute", "continuous", "prismatic", "fixed"]
-PrimitiveKind = Literal["sphere", "cylinder", "box"]
+PrimitiveKind = Literal["sphere", "cylinder", "box", "mesh"]
 MOVABLE: tuple[str, ...] = ("revolute", "continuous", "prismatic")
 
 
@@ -33,6 +33,21 @@ class Inertial:
 
 
 @dataclass(frozen=True, eq=False)
+class MeshData:
+    """A triangle mesh as plain arrays: vertices (n, 3) m in the mesh's own frame (the URDF scale
+    applied), faces (m, 3) vertex indices. `source` names where it came from (for messages)."""
+
+    vertices: Array
+    faces: np.ndarray
+    source: str = ""
+
+    @property
+    def n_triangles(self) -> int:
+        """Number of triangles."""
+        return int(self.faces.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
 class Primitive:
     """One collision primitive of a link, in its own frame ``T_link_prim`` (4, 4).
 
@@ -40,6 +55,8 @@ class Primitive:
     cylinder: `radius`, `length` along z, centred at the origin; `caps` False leaves the flat ends out
     of the contact surface (the lateral surface only, as the paper's equations 29-31).
     box: full edge lengths `size` (3,), centred at the origin.
+    mesh: the URDF `<mesh filename>` as `uri` and its `scale` (3,); `mesh` holds the triangles once
+    they are loaded (None until then: core never reads files, io.meshes resolves and loads them).
     """
 
     kind: PrimitiveKind
@@ -51,6 +68,9 @@ class Primitive:
     size: Array = field(default_factory=lambda: np.zeros(3))
     caps: bool = True
     hemisphere: bool = False
+    uri: str = ""
+    scale: Array = field(default_factory=lambda: np.ones(3))
+    mesh: MeshData | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +105,28 @@ class RobotModel:
     joints: tuple[Joint, ...]
     root: str
     warnings: tuple[str, ...] = ()
+
+    def mesh_primitives(self) -> list[Primitive]:
+        """Every mesh collision element of the model, in link order."""
+        return [p for link in self.links.values() for p in link.collisions if p.kind == "mesh"]
+
+    def unloaded_meshes(self) -> list[Primitive]:
+        """Mesh collision elements whose triangles are not loaded yet."""
+        return [p for p in self.mesh_primitives() if p.mesh is None]
+
+    def with_meshes(self, meshes: dict[int, MeshData]) -> RobotModel:
+        """A copy with mesh data filled in, keyed by id() of the mesh primitives of this model."""
+        links = {
+            name: replace(
+                link,
+                collisions=tuple(
+                    replace(p, mesh=meshes[id(p)]) if id(p) in meshes else p
+                    for p in link.collisions
+                ),
+            )
+            for name, link in self.links.items()
+        }
+        return replace(self, links=links)
 
     def joint_to_child(self) -> dict[str, Joint]:
         """The joint whose child each non-root link is."""
@@ -299,6 +341,7 @@ __all__ = [
     "Inertial",
     "Joint",
     "Link",
+    "MeshData",
     "Primitive",
     "RobotModel",
     "build_arm",

@@ -9,6 +9,12 @@ caps) the plane pair of its two ends, a box is three plane pairs. A link's surfa
 of
 the union of its primitives: a patch point strictly inside another primitive of the same link is not
 surface. Everything is vectorised over samples T, patches K and links L.
+
+Meshes (core/mesh.py): a link's mesh collision elements are merged into one `LinkMesh` in the link
+frame, one patch of kind "mesh" (its patch frame is the link frame; ``patch_mesh[k]`` indexes
+``meshes``). The union rule joins them with the link's primitives: a mesh point strictly inside a
+primitive is not surface, nor a point (of a primitive or of another mesh element) inside a closed
+mesh element (by parity of the crossings along the line, or of rays for sampled points).
 """
 
 from __future__ import annotations
@@ -19,6 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kinematics import LinkPoses
+from .mesh import (
+    HIT_MERGE_M,
+    LinkMesh,
+    build_link_mesh,
+    closest_points,
+    line_mesh_hits,
+    nearest_to_lines,
+    sample_mesh,
+)
 from .model import Arm, Primitive
 from .transforms import Array
 
@@ -55,6 +70,9 @@ class ArmSurfaces:
     bounds.
     ``pairs``: (patch k, primitive m) of the same link with m not k's own primitive.
     ``links``: the arm link indices that carry at least one patch, ascending.
+    ``patch_mesh`` (K,): index into ``meshes`` for a mesh patch, -1 for a quadric one (whose a, lo,
+    hi, rad2 are then unused; its frame is the link frame). ``mesh_patch`` (L,): the mesh patch
+    of each arm link (-1: none).
     """
 
     arm: Arm
@@ -76,6 +94,13 @@ class ArmSurfaces:
     solid_hi: Array
     pairs: tuple[tuple[int, int], ...]
     links: tuple[int, ...]
+    patch_mesh: IntArray
+    meshes: tuple[LinkMesh, ...]
+    mesh_patch: IntArray
+
+    def is_mesh(self, k: int) -> bool:
+        """Whether patch k is a link's mesh."""
+        return bool(self.patch_mesh[k] >= 0)
 
     @property
     def n_patches(self) -> int:
@@ -162,20 +187,63 @@ def _solid(prim: Primitive) -> tuple[Array, Array, Array]:
 
 
 _CACHE: weakref.WeakKeyDictionary[Arm, ArmSurfaces] = weakref.WeakKeyDictionary()
+#: Link meshes by content (vertices, faces, pose): the same meshes serve every arm of a batch.
+_MESH_CACHE: dict[bytes, LinkMesh] = {}
+
+
+def _link_mesh(prims: list[Primitive]) -> LinkMesh:
+    """The merged LinkMesh of a link's mesh primitives (cached by content)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    parts = []
+    for prim in prims:
+        assert prim.mesh is not None
+        V = np.asarray(prim.mesh.vertices, dtype=float)
+        F = np.asarray(prim.mesh.faces, dtype=np.int64)
+        T = np.asarray(prim.T_link_prim, dtype=float)
+        for arr in (V, F, T):
+            h.update(np.ascontiguousarray(arr).tobytes())
+            h.update(str(arr.shape).encode())
+        parts.append((V @ T[:3, :3].T + T[:3, 3], F))
+    key = h.digest()
+    hit = _MESH_CACHE.get(key)
+    if hit is None:
+        hit = build_link_mesh(parts)
+        if len(_MESH_CACHE) > 512:
+            _MESH_CACHE.clear()
+        _MESH_CACHE[key] = hit
+    return hit
 
 
 def arm_surfaces(arm: Arm) -> ArmSurfaces:
-    """The contact surfaces of every link above the sensor (cached per Arm object)."""
+    """The contact surfaces of every link above the sensor (cached per Arm object).
+
+    ModelError when a mesh collision element has no triangles loaded (core never runs on a model
+    with geometry missing; io.meshes.resolve_meshes loads them).
+    """
     cached = _CACHE.get(arm)
     if cached is not None:
         return cached
+    from ..errors import ModelError
+
     prims: list[Primitive] = []
     prim_link: list[int] = []
+    mesh_prims: dict[int, list[Primitive]] = {}
     for i in range(1, len(arm.link_names)):
         for prim in arm.model.links[arm.link_names[i]].collisions:
+            if prim.kind == "mesh":
+                if prim.mesh is None:
+                    raise ModelError(
+                        f"URDF <link '{prim.link}'> <collision '{prim.name}'>: mesh "
+                        f"'{prim.uri}' is not loaded; cs does not run on a model with geometry "
+                        "missing (load the URDF through cs, which resolves its meshes)."
+                    )
+                mesh_prims.setdefault(i, []).append(prim)
+                continue
             prims.append(prim)
             prim_link.append(i)
-    pl, pp, R, t, a, lo, hi, rad2, area = [], [], [], [], [], [], [], [], []
+    pl, pp, R, t, a, lo, hi, rad2, area, pm = [], [], [], [], [], [], [], [], [], []
     for m, prim in enumerate(prims):
         for q in primitive_quadrics(prim):
             pl.append(prim_link[m])
@@ -187,6 +255,23 @@ def arm_surfaces(arm: Arm) -> ArmSurfaces:
             hi.append(q.hi)
             rad2.append(q.rad2)
             area.append(_patch_area(prim, q))
+            pm.append(-1)
+    meshes: list[LinkMesh] = []
+    mesh_patch = np.full(len(arm.link_names), -1, dtype=np.int64)
+    for li, mp in sorted(mesh_prims.items()):
+        lm = _link_mesh(mp)
+        mesh_patch[li] = len(pl)
+        pl.append(li)
+        pp.append(-1)
+        R.append(np.eye(3))
+        t.append(np.zeros(3))
+        a.append(np.zeros(3))
+        lo.append(np.full(3, -np.inf))
+        hi.append(np.full(3, np.inf))
+        rad2.append(np.inf)
+        area.append(float(lm.area.sum()))
+        pm.append(len(meshes))
+        meshes.append(lm)
     solids = [_solid(p) for p in prims]
     pairs = tuple(
         (k, m)
@@ -213,10 +298,35 @@ def arm_surfaces(arm: Arm) -> ArmSurfaces:
         solid_lo=np.array([s[1] for s in solids]).reshape(-1, 3),
         solid_hi=np.array([s[2] for s in solids]).reshape(-1, 3),
         pairs=pairs,
-        links=tuple(sorted(set(prim_link))),
+        links=tuple(sorted(set(pl))),
+        patch_mesh=np.array(pm, dtype=np.int64),
+        meshes=tuple(meshes),
+        mesh_patch=mesh_patch,
     )
     _CACHE[arm] = surf
     return surf
+
+
+def _mesh_of(surf: ArmSurfaces, k: int) -> LinkMesh:
+    return surf.meshes[int(surf.patch_mesh[k])]
+
+
+def inside_closed_parts(mesh: LinkMesh, x: Array) -> Array:
+    """(T, P) bool: points x (T, 3) (link frame) strictly inside each closed part of the mesh, by
+    ray parity (majority of three rays); False for open parts."""
+    n_p = mesh.closed.shape[0]
+    out = np.zeros((x.shape[0], n_p), dtype=bool)
+    if not mesh.closed.any() or x.shape[0] == 0:
+        return out
+    votes = np.zeros((x.shape[0], n_p), dtype=np.int64)
+    for d in ((0.5773, 0.5774, 0.5775), (-0.6, 0.48, 0.64), (0.28, -0.96, 0.0)):
+        dv = np.broadcast_to(np.asarray(d) / np.linalg.norm(d), x.shape)
+        h = line_mesh_hits(mesh, x, dv)
+        ahead = np.nan_to_num(h.lam, nan=-np.inf) > HIT_MERGE_M
+        part = mesh.part[np.where(h.tri >= 0, h.tri, 0)]
+        for q in np.flatnonzero(mesh.closed):
+            votes[:, q] += ((ahead & (part == q)).sum(axis=1) % 2).astype(np.int64)
+    return out | (votes >= 2)
 
 
 # --- geometry in patch frames --------------------------------------------------------------------
@@ -370,6 +480,10 @@ def _clamp3(lo: Array, hi: Array, rad2: float, x: Vec3) -> Vec3:
 
 
 def _project3(surf: ArmSurfaces, k: int, x: Vec3) -> Vec3:
+    """Onto the bounded patch k: quadric retract-clamp-retract, or a mesh's closest point."""
+    if surf.is_mesh(k):
+        y, _, _ = closest_points(_mesh_of(surf, k), np.stack(x, axis=-1))
+        return _split(y)
     a = surf.a[k]
     return _retract3(a, _clamp3(surf.lo[k], surf.hi[k], float(surf.rad2[k]), _retract3(a, x)))
 
@@ -437,12 +551,71 @@ class LineHits:
     """Where T lines c0 + λ d (d unit) enter each link's surface (normal constraint d·n < 0).
 
     lam (T, L) m, the first entry along d on each link (NaN: none); patch (T, L) the patch of that
-    entry (-1: none); count (T, L) the number of entry points on the link.
+    entry (-1: none); count (T, L) the number of entry points on the link; tri (T, L) the mesh
+    triangle of the first entry when it is on a mesh (-1 otherwise).
     """
 
     lam: Array
     patch: IntArray
     count: IntArray
+    tri: IntArray | None = None
+
+
+def _mesh_entries(
+    surf: ArmSurfaces, k: int, c: Vec3, d: Vec3, normal_tol: float
+) -> tuple[Array, IntArray, IntArray, Array | None]:
+    """Entries of the lines (link frame, SoA) on mesh patch k: the first λ (T,) (inf: none), its
+    triangle (T,), the number of entries (T,), and every crossing (for parity), union rule
+    applied."""
+    mesh = _mesh_of(surf, k)
+    c_a = np.stack(c, axis=1)
+    d_a = np.stack(d, axis=1)
+    h = line_mesh_hits(mesh, c_a, d_a)
+    ent = h.entry.copy()
+    if normal_tol:
+        nrm = mesh.normal[np.where(h.tri >= 0, h.tri, 0)]
+        ent &= (nrm * d_a[:, None, :]).sum(axis=2) < -normal_tol
+    part = mesh.part[np.where(h.tri >= 0, h.tri, 0)]
+    lam0 = np.nan_to_num(h.lam, nan=np.inf)
+    if mesh.closed.shape[0] > 1:  # inside another closed element of the link's meshes
+        for q in np.flatnonzero(mesh.closed):
+            isq = (part == q) & (h.tri >= 0)
+            before = np.cumsum(isq, axis=1) - isq  # crossings of q strictly before each hit
+            ent &= ~((part != q) & (before % 2 == 1))
+    if surf.pairs and ent.any():  # inside a primitive of the same link
+        rows, cols = np.nonzero(ent)
+        x = c_a[rows] + lam0[rows, cols, None] * d_a[rows]
+        bad = _inside_others(surf, k, _split(x))
+        ent[rows[bad], cols[bad]] = False
+    lam = np.where(ent, lam0, np.inf)
+    j = np.argmin(lam, axis=1)
+    r = np.arange(lam.shape[0])
+    first = lam[r, j]
+    return first, np.where(np.isfinite(first), h.tri[r, j], -1), ent.sum(axis=1), None
+
+
+def _inside_link_meshes(surf: ArmSurfaces, li: int, c: Vec3, d: Vec3, lam: Array) -> BoolArray:
+    """Points c + λ d (T,) of a primitive of link li strictly inside a closed mesh element of the
+    same link (parity of the mesh crossings along the line before λ)."""
+    k = int(surf.mesh_patch[li])
+    out = np.zeros(lam.shape, dtype=bool)
+    if k < 0:
+        return out
+    mesh = _mesh_of(surf, k)
+    if not mesh.closed.any():
+        return out
+    ok = np.isfinite(lam)
+    if not ok.any():
+        return out
+    h = line_mesh_hits(mesh, np.stack(c, axis=1)[ok], np.stack(d, axis=1)[ok])
+    part = mesh.part[np.where(h.tri >= 0, h.tri, 0)]
+    lam_ok = lam[ok]
+    before = np.nan_to_num(h.lam, nan=np.inf) < lam_ok[:, None] - HIT_MERGE_M
+    ins = np.zeros(lam_ok.shape, dtype=bool)
+    for q in np.flatnonzero(mesh.closed):
+        ins |= ((before & (part == q)).sum(axis=1) % 2) == 1
+    out[ok] = ins
+    return out
 
 
 def line_hits(
@@ -453,20 +626,30 @@ def line_hits(
     In each patch's frame the line meets the quadric where a quadratic in λ vanishes. A root is an
     entry when it lies within the patch's bounds, not strictly inside another primitive of the
     same link (the union rule), and the force direction points into the surface
-    (d·n < -normal_tol, the normal-vector constraint p·n < 0 of eq. 28).
+    (d·n < -normal_tol, the normal-vector constraint p·n < 0 of eq. 28). On a mesh patch every
+    crossing of the line with the mesh is found exactly (core/mesh.py) and the entries (d·n < 0
+    with the outward face normal) kept under the same union rule.
     """
     n_t, n_l = c0_S.shape[0], len(surf.arm.link_names)
     best_lam = np.full((n_t, n_l), np.nan)
     best_patch = np.full((n_t, n_l), -1, dtype=np.int64)
+    best_tri = np.full((n_t, n_l), -1, dtype=np.int64)
     count = np.zeros((n_t, n_l), dtype=np.int64)
     for li in surf.links:
         c_l, d_l = _in_link(poses, li, c0_S, d_S)
         assert d_l is not None
         ks = np.flatnonzero(surf.patch_link == li)
         lams = np.empty((ks.size, n_t))
+        tris = np.full((ks.size, n_t), -1, dtype=np.int64)
         for j, k in enumerate(ks):
             c, d = _into_patch(surf, int(k), c_l, d_l)
             assert d is not None
+            if surf.is_mesh(int(k)):
+                first, tri, n_ent, _ = _mesh_entries(surf, int(k), c, d, normal_tol)
+                count[:, li] += n_ent
+                lams[j] = first
+                tris[j] = tri
+                continue
             a = surf.a[k]
             # Every patch quadric bounds a convex set (ellipsoid, cylinder, slab): the line is
             # inside between its roots, so only the smaller root can be an entry (d·n < 0).
@@ -477,6 +660,8 @@ def line_hits(
             good &= (dn < -normal_tol * np.sqrt(_qsum(a * a, x, x))) if normal_tol else (dn < 0.0)
             if surf.pairs:
                 good &= ~_inside_others(surf, int(k), x)
+            if surf.mesh_patch[li] >= 0 and good.any():
+                good &= ~_inside_link_meshes(surf, li, c_l, d_l, np.where(good, lam, np.nan))
             count[:, li] += good
             lams[j] = np.where(good, lam, np.inf)
         jb = np.argmin(lams, axis=0) if ks.size > 1 else np.zeros(n_t, dtype=np.int64)
@@ -484,7 +669,8 @@ def line_hits(
         found = np.isfinite(lam_best)
         best_lam[:, li] = np.where(found, lam_best, np.nan)
         best_patch[:, li] = np.where(found, ks[jb], -1)
-    return LineHits(best_lam, best_patch, count)
+        best_tri[:, li] = np.where(found, tris[jb, np.arange(n_t)], -1)
+    return LineHits(best_lam, best_patch, count, best_tri)
 
 
 @dataclass(frozen=True, eq=False)
@@ -522,6 +708,16 @@ def nearest_to_line(
             kk = int(k)
             c, d = _into_patch(surf, kk, c_l, d_l)
             assert d is not None
+            if surf.is_mesh(kk):
+                y_m, _tri, dist = nearest_to_lines(
+                    _mesh_of(surf, kk), np.stack(c, axis=1), np.stack(d, axis=1), max_cos
+                )
+                dist = np.where(np.isfinite(y_m[:, 0]), dist, np.inf)
+                better = dist < best[:, li]
+                best[:, li] = np.where(better, dist, best[:, li])
+                patch[:, li] = np.where(better, kk, patch[:, li])
+                y_best = np.where(better[:, None], y_m, y_best)
+                continue
             a = surf.a[kk]
             lam1, lam2, ok, A, B = _roots3(a, c, d)
             vertex = -B / np.where(A > 1e-300, A, 1.0)
@@ -541,6 +737,23 @@ def nearest_to_line(
         point[:, li] = np.einsum("tij,tj->ti", poses.R[:, li], y_best) + poses.p[:, li]
     point = np.where((patch >= 0)[..., None], point, np.nan)
     return NearPoints(point, patch, np.where(np.isfinite(best), best, np.nan))
+
+
+def patch_normals(surf: ArmSurfaces, patch: IntArray, x_patch: Array) -> Array:
+    """Unit outward normals (T, 3), in the patch frames, at points x_patch (T, 3) on patches
+    patch (T,): eq. 11 for a quadric, the face normal of the nearest triangle for a mesh."""
+    patch = np.asarray(patch, dtype=np.int64)
+    quad = surf.patch_mesh[patch] < 0
+    out = np.zeros_like(x_patch, dtype=float)
+    if quad.any():
+        out[quad] = outward_normal(surf.a[patch[quad]], x_patch[quad])
+    for k in np.unique(patch):
+        if surf.is_mesh(int(k)):
+            sel = patch == k
+            mesh = _mesh_of(surf, int(k))
+            _, tri, _ = closest_points(mesh, x_patch[sel])
+            out[sel] = mesh.normal[np.where(tri >= 0, tri, 0)]
+    return np.asarray(out)
 
 
 def patch_poses(surf: ArmSurfaces, poses: LinkPoses, patch: IntArray) -> tuple[Array, Array]:
@@ -572,7 +785,13 @@ def nearest_on_link(
         for k in np.flatnonzero(surf.patch_link == li):
             kk = int(k)
             x, _ = _into_patch(surf, kk, x_l)
-            y = _project3(surf, kk, x)
+            if surf.is_mesh(kk):  # a BVH query for the rows of this link only
+                y = (x[0].copy(), x[1].copy(), x[2].copy())
+                yy = _project3(surf, kk, (x[0][mine], x[1][mine], x[2][mine]))
+                for i in range(3):
+                    y[i][mine] = yy[i]
+            else:
+                y = _project3(surf, kk, x)
             dist = np.sqrt((y[0] - x[0]) ** 2 + (y[1] - x[1]) ** 2 + (y[2] - x[2]) ** 2)
             better = mine & (dist < best)
             best = np.where(better, dist, best)
@@ -599,13 +818,31 @@ def sample_surface(
     w = surf.area[ks] / surf.area[ks].sum()
     out_k: list[IntArray] = []
     out_x: list[Array] = []
+    out_n: list[Array] = []
     need = n
     while need > 0:
         m = 2 * need + 16
         k = rng.choice(ks, size=m, p=w)
         x = _sample_patch_points(surf, k, rng)
+        nrm = np.zeros_like(x)
+        quad = surf.patch_mesh[k] < 0
+        nrm[quad] = outward_normal(surf.a[k[quad]], x[quad])
         x_l = np.einsum("kij,kj->ki", surf.R_lp[k], x) + surf.t_lp[k]
         bad = np.zeros(m, dtype=bool)
+        for kk in np.unique(k[~quad]):  # mesh points, and their redraw under the union rule
+            sel = np.flatnonzero(k == kk)
+            mesh = _mesh_of(surf, int(kk))
+            xm, tri = sample_mesh(mesh, sel.size, rng)
+            x[sel], x_l[sel], nrm[sel] = xm, xm, mesh.normal[tri]
+            if mesh.closed.shape[0] > 1:
+                ins = inside_closed_parts(mesh, xm)
+                ins[np.arange(sel.size), mesh.part[tri]] = False
+                bad[sel[ins.any(axis=1)]] = True
+        for li in np.unique(surf.patch_link[k[quad]]):  # primitive points inside a link mesh
+            if surf.mesh_patch[li] >= 0:
+                sel = np.flatnonzero(quad & (surf.patch_link[k] == li))
+                mesh = _mesh_of(surf, int(surf.mesh_patch[li]))
+                bad[sel[inside_closed_parts(mesh, x_l[sel]).any(axis=1)]] = True
         for kk, mm in surf.pairs:
             sel = k == kk
             if sel.any():
@@ -617,10 +854,11 @@ def sample_surface(
         good = np.flatnonzero(~bad)[:need]
         out_k.append(k[good])
         out_x.append(x[good])
+        out_n.append(nrm[good])
         need -= good.size
     k = np.concatenate(out_k)
     x = np.concatenate(out_x)
-    nrm = outward_normal(surf.a[k], x)
+    nrm = np.concatenate(out_n)
     x_l = np.einsum("kij,kj->ki", surf.R_lp[k], x) + surf.t_lp[k]
     n_l = np.einsum("kij,kj->ki", surf.R_lp[k], nrm)
     return surf.patch_link[k], k, x_l, n_l
@@ -675,12 +913,14 @@ __all__ = [
     "clamp",
     "cylinder_quadric",
     "in_bounds",
+    "inside_closed_parts",
     "inside_other",
     "line_hits",
     "line_quadric_roots",
     "nearest_on_link",
     "nearest_to_line",
     "outward_normal",
+    "patch_normals",
     "patch_poses",
     "plane_pair_quadric",
     "primitive_quadrics",

@@ -25,6 +25,8 @@ JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 UNSUPPORTED_JOINT_TYPES = ("floating", "planar")
 #: Largest URDF text accepted (a real model is a few hundred kB; meshes are separate files).
 MAX_URDF_BYTES = 20_000_000
+#: Longest mesh file name accepted (a real one is well under a kilobyte).
+MAX_URI_CHARS = 4096
 #: Relative tolerance on the inertia checks (eigenvalues, triangle inequality).
 INERTIA_TOL = 1e-9
 
@@ -236,8 +238,29 @@ def _parse_collision(el: ET.Element, link: str, k: int, where: str) -> list[Prim
             Tz[2, 3] = sign * length / 2
             prims.append(Primitive("sphere", link, f"{name}_end{int(sign):+d}", T @ Tz, radius=r))
         return prims
-    # Meshes are not contact surfaces yet; skipping them keeps real URDFs loadable.
-    return []
+    if g.tag == "mesh":
+        uri = (g.get("filename") or "").strip()
+        if not uri:
+            raise ModelError(f"{w} <mesh> has no filename.")
+        if len(uri) > MAX_URI_CHARS:
+            raise ModelError(
+                f"{w} <mesh filename> is {len(uri)} characters long, over the {MAX_URI_CHARS} "
+                "limit for a file name."
+            )
+        text = g.get("scale")
+        if text is not None and len(text.split()) == 1:
+            scale = np.full(3, _floats(text, 1, f"{w} <mesh scale>", None)[0])
+        else:
+            scale = _floats(text, 3, f"{w} <mesh scale>", (1.0, 1.0, 1.0))
+        if (scale <= 0).any():
+            raise ModelError(
+                f"{w} <mesh scale='{text}'> must be positive in every axis (a zero or negative "
+                "scale flattens or mirrors the mesh)."
+            )
+        return [Primitive("mesh", link, name, T, uri=uri, scale=scale)]
+    raise ModelError(
+        f"{w} has unknown geometry <{g.tag}> (expected sphere, cylinder, box, capsule or mesh)."
+    )
 
 
 def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
