@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from collision_sensing.config import load_arm, package_paths_from_toml
+from collision_sensing.app.config import load_arm, package_paths_from_toml
 from collision_sensing.core.kinematics import forward_kinematics
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surface

@@ -11,6 +11,8 @@ TOML layout (every key optional; see the README for the documented example):
     current_a = 0.01
     [torque_constants] # joint name -> N m per A
     joint1 = 0.5
+    [joints.fixed]     # model joints the log lacks that hold still: name = position (rad, m)
+    gripper_joint = 0.0
     [detection]        # any Settings field, e.g.
     false_alarm_per_sample = 1e-10
     [robot]            # where package:// mesh URIs are looked for (after --package-path)
@@ -24,11 +26,11 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .core.model import Arm, build_arm
-from .core.settings import Settings
-from .core.urdf import load_urdf, load_urdf_file
-from .errors import ConfigError, ModelError
-from .robots import BUILTIN, builtin_sensor_link, builtin_urdf
+from ..core.model import Arm, build_arm
+from ..core.settings import Settings
+from ..core.urdf import load_urdf, load_urdf_file
+from ..errors import ConfigError, ModelError
+from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -41,10 +43,11 @@ SECTION_KEYS = {
               "current_a": "noise_current_a",
               # joint-encoder noise: recorded by `cs simulate`, not used by the pipeline
               "joint_position_rad": "", "joint_velocity_rad_s": ""},
+    "joints": {"fixed": "joints_fixed"},  # [joints.fixed] name = position
 }
 #: Tables that describe a log rather than configure the pipeline (written by `cs simulate`).
 INFORMATION_ONLY = ("simulation",)
-#: Tables about the robot model, read by `robot_from_toml`, not Settings fields.
+#: Tables about the robot model (read by `package_paths_from_toml`), not Settings fields.
 MODEL_SECTIONS = {"robot": ("package_path",)}
 
 
@@ -130,16 +133,17 @@ def load_arm(*, urdf_path: str | None, robot: str | None, urdf_text: str | None,
     sensor_frame is the WrenchStamped frame_id (the sensor link); for a built-in robot an empty one
     falls back to the robot's own sensor link. Mesh collision geometry is resolved and loaded
     (io.meshes) through --package-path, the settings' [robot] package_path, ROS_PACKAGE_PATH,
-    AMENT_PREFIX_PATH and the URDF's folder; a mesh that cannot be loaded is a ModelError.
+    AMENT_PREFIX_PATH and the URDF's folder; a mesh that cannot be loaded is a ModelError. A
+    .xacro file is expanded first (io.xacro) with xacro_args (name:=value).
     """
-    from .io.meshes import PackageLookup, resolve_meshes
+    from ..io.meshes import PackageLookup, resolve_meshes
 
     lookup = PackageLookup.from_env(package_paths, settings_package_paths, urdf_path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if urdf_path is not None:
             if _is_xacro(urdf_path):
-                from .io.xacro import expand_xacro
+                from ..io.xacro import expand_xacro
 
                 model = load_urdf(expand_xacro(urdf_path, xacro_args, lookup), origin=urdf_path)
             else:
