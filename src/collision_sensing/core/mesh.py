@@ -174,30 +174,6 @@ def _build_bvh(
 
 
 @jit
-def _slab(o0, o1, o2, d0, d1, d2, lo, hi, k, tmin, tmax):  # type: ignore[no-untyped-def]
-    """Whether the line o + t d, t in [tmin, tmax], meets node k's box."""
-    for ax in range(3):
-        o = o0 if ax == 0 else (o1 if ax == 1 else o2)
-        d = d0 if ax == 0 else (d1 if ax == 1 else d2)
-        if d == 0.0:
-            if o < lo[k, ax] or o > hi[k, ax]:
-                return False
-        else:
-            inv = 1.0 / d
-            t1 = (lo[k, ax] - o) * inv
-            t2 = (hi[k, ax] - o) * inv
-            if t1 > t2:
-                t1, t2 = t2, t1
-            if t1 > tmin:
-                tmin = t1
-            if t2 < tmax:
-                tmax = t2
-            if tmin > tmax:
-                return False
-    return True
-
-
-@jit
 def _line_hits_kernel(  # type: ignore[no-untyped-def]
     orig,
     dirs,
@@ -229,6 +205,9 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
     for t in range(n_lines):
         o0, o1, o2 = orig[t, 0], orig[t, 1], orig[t, 2]
         d0, d1, d2 = dirs[t, 0], dirs[t, 1], dirs[t, 2]
+        i0 = 1.0 / d0 if d0 != 0.0 else 0.0
+        i1 = 1.0 / d1 if d1 != 0.0 else 0.0
+        i2 = 1.0 / d2 if d2 != 0.0 else 0.0
         nh = 0
         over = False
         sp = 0
@@ -237,7 +216,36 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
         while sp > 0:
             sp -= 1
             k = stack[sp]
-            if not _slab(o0, o1, o2, d0, d1, d2, lo, hi, k, tmin, tmax):
+            # slab test of the line against node k's box (inlined: the hot loop)
+            t0, t1 = tmin, tmax
+            if d0 != 0.0:
+                a = (lo[k, 0] - o0) * i0
+                b = (hi[k, 0] - o0) * i0
+                if a > b:
+                    a, b = b, a
+                t0 = max(t0, a)
+                t1 = min(t1, b)
+            elif o0 < lo[k, 0] or o0 > hi[k, 0]:
+                continue
+            if d1 != 0.0:
+                a = (lo[k, 1] - o1) * i1
+                b = (hi[k, 1] - o1) * i1
+                if a > b:
+                    a, b = b, a
+                t0 = max(t0, a)
+                t1 = min(t1, b)
+            elif o1 < lo[k, 1] or o1 > hi[k, 1]:
+                continue
+            if d2 != 0.0:
+                a = (lo[k, 2] - o2) * i2
+                b = (hi[k, 2] - o2) * i2
+                if a > b:
+                    a, b = b, a
+                t0 = max(t0, a)
+                t1 = min(t1, b)
+            elif o2 < lo[k, 2] or o2 > hi[k, 2]:
+                continue
+            if t0 > t1:
                 continue
             if left[k] >= 0:
                 stack[sp] = left[k]
