@@ -160,10 +160,10 @@ def test_rotated_fixed_heavy_body_matches_pinocchio(path, tilt):
 def test_tilted_offset_mount_end_to_end():
     """The simulator (Pinocchio, its own gravity transform) and the estimator on a sensor mounted
     at rpy (0.5, -0.4, 0.9), 0.3 m off the root: every collision found, located as upright."""
+    from collision_sensing.app.evaluate import evaluate
     from collision_sensing.core.pipeline import run
     from collision_sensing.core.settings import Settings
     from collision_sensing.core.urdf import load_urdf
-    from collision_sensing.app.evaluate import evaluate
     from collision_sensing.sim.simulate import simulate
 
     urdf = _mounted("0.5 -0.4 0.9", "0.3 -0.1 0.2")
