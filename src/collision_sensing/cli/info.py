@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
-from .app import app
+from .options import PackagePathOpt, XacroArgOpt
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -36,7 +36,6 @@ def _fmt_rate(hz: float | None) -> str:
     return "" if hz is None else f"{hz:.1f}" if hz < 1000 else f"{hz:.0f}"
 
 
-@app.command()
 def info(
     log: Annotated[
         Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
@@ -66,8 +65,12 @@ def info(
         str | None, typer.Option("--robot", help="Built-in robot model for --check's offsets.")
     ] = None,
     config: Annotated[
-        str | None, typer.Option("--config", help="Settings file (TOML) for --check's offsets.")
+        str | None,
+        typer.Option("--config", help="Settings file (TOML) for --check's offsets and the "
+                     "mesh lookup ([robot] package_path)."),
     ] = None,
+    package_path: PackagePathOpt = None,
+    xacro_arg: XacroArgOpt = None,
 ) -> None:
     """List the channels of LOG (type, encoding, count, rate, span) and the roles found."""
     from ..io.open import FORMAT_NAMES, inspect_log
@@ -132,22 +135,91 @@ def info(
         else:
             console.print(f"{label}: none (optional; no {kind} channel; pass {flag})", markup=False)
     _print_annotation(console, ann, ann_error)
+    unresolved = _print_geometry(
+        console, log, urdf, config, package_path, xacro_arg,
+        bool(li.roles.get("robot_description")) and li.roles.get("robot_description") in present,
+    )  # fmt: skip
     for note in li.notes:
         console.print(f"warning: {note}", markup=False)
     if check and missing:
         from ..io.open import role_error
 
         raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
+    if check and unresolved:
+        from ..errors import ModelError
+
+        raise ModelError(unresolved)
     if check:
-        from ..app.process import Options, stream_offsets_of
+        from ..app.options import Options
+        from ..app.process import stream_offsets_of
 
         opts = Options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
-                       joint_topic=joint_topic, current_topic=current_topic)
+                       joint_topic=joint_topic, current_topic=current_topic,
+                       package_path=tuple(str(p) for p in package_path or ()),
+                       xacro_args=tuple(xacro_arg or ()))
         offsets, why = stream_offsets_of(log, opts)
         if why is not None:
             console.print(f"time offsets: not estimated ({why})", markup=False)
         for o in offsets:
             console.print(f"time offset of {o.text()}", markup=False)
+
+
+def _print_geometry(
+    console: Console, log: Path, urdf: str | None, config: str | None,
+    package_path: list[Path] | None, xacro_arg: list[str] | None, in_log: bool,
+) -> str:
+    """Each link's collision geometry of the robot model (--urdf, else the log's
+    /robot_description): primitives, meshes with their triangle counts and whether they resolved.
+    Returns the first unresolved mesh's message ('' when all resolved)."""
+    from ..app.config import package_paths_from_toml
+    from ..core.urdf import load_urdf
+    from ..errors import ModelError
+    from ..io.meshes import PackageLookup, mesh_report
+
+    try:
+        if urdf is not None:
+            if urdf.lower().endswith(".xacro"):
+                from ..io.xacro import expand_xacro
+
+                lookup = PackageLookup.from_env(
+                    [str(p) for p in package_path or ()], package_paths_from_toml(config), urdf
+                )
+                text = expand_xacro(urdf, tuple(xacro_arg or ()), lookup)
+            else:
+                text = Path(urdf).read_text(encoding="utf-8")
+            origin = urdf
+        elif in_log:
+            from ..io.open import open_log
+
+            text, origin = open_log(log).urdf or "", f"{log} /robot_description"
+        else:
+            return ""
+        model = load_urdf(text, origin=origin)
+    except (ModelError, OSError, UnicodeDecodeError) as err:
+        console.print(f"collision geometry: robot model unusable: {brief(err)}", markup=False)
+        return ""
+    lookup = PackageLookup.from_env(
+        [str(p) for p in package_path or ()], package_paths_from_toml(config), urdf
+    )
+    rows = mesh_report(model, lookup)
+    table = Table(title=f"collision geometry of '{model.name}' ({origin})")
+    for col in ("link", "geometry", "what", "status"):
+        table.add_column(col, overflow="fold")
+    first = ""
+    for link, kind, what, status in rows:
+        table.add_row(link, kind, what, status)
+        if status.startswith("NOT RESOLVED") and not first:
+            first = status.removeprefix("NOT RESOLVED: ")
+    bare = [ln for ln, link in model.links.items() if not link.collisions]
+    console.print(table)
+    n_mesh = sum(1 for r in rows if r[1] == "mesh")
+    n_bad = sum(1 for r in rows if r[3].startswith("NOT RESOLVED"))
+    console.print(
+        f"collision geometry: {len(rows)} elements ({n_mesh} meshes, {n_bad} not resolved); "
+        f"links without any: {', '.join(bare) if bare else 'none'}",
+        markup=False,
+    )
+    return first
 
 
 def _annotation(log: Path) -> tuple[Any, str]:
