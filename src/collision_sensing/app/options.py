@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 from ..core.settings import Settings
 from ..errors import ConfigError
-from .config import settings_from_toml
+from .config import package_paths_from_toml, settings_from_toml
 
 #: The localisation solvers `--solver` accepts.
 SOLVERS = ("wls", "paper")
@@ -32,6 +32,17 @@ class Options:
     gravity: tuple[float, float, float] | None = None
     calibration: str | None = None
     auto_calibrate: bool = False
+    package_path: tuple[str, ...] = ()
+    xacro_args: tuple[str, ...] = ()
+
+    def model_options(self) -> dict[str, tuple[str, ...]]:
+        """load_arm's mesh and xacro options: --package-path, the settings file's
+        [robot] package_path, --xacro-arg."""
+        return {
+            "package_paths": self.package_path,
+            "settings_package_paths": package_paths_from_toml(self.config),
+            "xacro_args": self.xacro_args,
+        }
 
     def validate(self) -> Options:
         """self, or ConfigError naming the options that cannot go together or the bad value."""
@@ -43,6 +54,9 @@ class Options:
             raise ConfigError(f"--wrench-sign must be 1 or -1, not {self.wrench_sign:g}.")
         if self.calibration is not None and self.auto_calibrate:
             raise ConfigError("give --calibration or --auto-calibrate, not both")
+        for a in self.xacro_args:
+            if ":=" not in a or not a.split(":=", 1)[0]:
+                raise ConfigError(f"--xacro-arg '{a}' must be name:=value.")
         if self.gravity is not None and len(self.gravity) != 3:
             raise ConfigError("--gravity needs three numbers 'x,y,z' in m/s².")
         return self

@@ -41,6 +41,7 @@ def analyse(
         urdf_text=rec.urdf,
         sensor_frame=rec.ft_frame,
         origin=str(path),
+        **opts.model_options(),
     )
     notes: list[str] = []
     if opts.calibration is not None:
@@ -93,6 +94,7 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
             urdf_text=rec.urdf,
             sensor_frame=rec.ft_frame,
             origin=str(path),
+            **opts.model_options(),
         )
     except errors.ModelError as err:
         return (), str(err)

@@ -16,9 +16,11 @@ from .options import (
     FtOpt,
     GravityOpt,
     JointOpt,
+    PackagePathOpt,
     RobotOpt,
     SignOpt,
     UrdfOpt,
+    XacroArgOpt,
     build_options,
     value_not_option,
 )
@@ -51,6 +53,8 @@ def calibrate(
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
+    package_path: PackagePathOpt = None,
+    xacro_arg: XacroArgOpt = None,
     derivative_window: Annotated[
         float,
         typer.Option(
@@ -87,7 +91,8 @@ def calibrate(
         raise typer.BadParameter("missing the calibration file to write: -o/--output CALIB.toml.")
     if show not in ("moved", "all"):
         raise typer.BadParameter("--show must be 'moved' or 'all'.")
-    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+    opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
+                         xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, wrench_sign=wrench_sign,
                          gravity=gravity)  # fmt: skip
     con = Console(highlight=False)

@@ -23,11 +23,13 @@ from .options import (
     GravityOpt,
     JointOpt,
     LogArg,
+    PackagePathOpt,
     QuietOpt,
     RobotOpt,
     SignOpt,
     SolverOpt,
     UrdfOpt,
+    XacroArgOpt,
     build_options,
     value_not_option,
 )
@@ -117,6 +119,8 @@ def localize(
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
+    package_path: PackagePathOpt = None,
+    xacro_arg: XacroArgOpt = None,
     ft_topic: FtOpt = None,
     joint_topic: JointOpt = None,
     current_topic: CurrentOpt = None,
@@ -166,7 +170,8 @@ def localize(
 
         require_matplotlib()
 
-    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+    opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
+                         xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
                          wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
                          auto_calibrate=auto_calibrate)  # fmt: skip
@@ -214,6 +219,8 @@ def export(
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
+    package_path: PackagePathOpt = None,
+    xacro_arg: XacroArgOpt = None,
     ft_topic: FtOpt = None,
     joint_topic: JointOpt = None,
     current_topic: CurrentOpt = None,
@@ -225,7 +232,8 @@ def export(
     localisation) as CSV."""
     from ..app.process import analyse, write_outputs
 
-    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+    opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
+                         xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
                          wrench_sign=wrench_sign, gravity=gravity)  # fmt: skip
     with phase_progress(f"{log.name}") as say:

@@ -117,6 +117,21 @@ GravityOpt = Annotated[
         "--gravity", help="Gravity in the URDF root frame, m/s², as 'x,y,z' (default 0,0,-9.81)."
     ),
 ]
+PackagePathOpt = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--package-path",
+        help="Folder where package://NAME/... mesh URIs are looked for (holding the folder NAME, "
+        "or the package itself); repeatable; searched before the settings' [robot] package_path, "
+        "ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and the URDF's folder.",
+    ),
+]
+XacroArgOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--xacro-arg", help="An argument for a .xacro --urdf, as name:=value; repeatable."
+    ),
+]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")]
 
 
@@ -137,6 +152,8 @@ def build_options(
     gravity: str | None = None,
     calibration: Path | None = None,
     auto_calibrate: bool = False,
+    package_path: list[Path] | None = None,
+    xacro_arg: list[str] | None = None,
 ) -> Options:
     """The command's flags as validated Options: a rule broken is bad usage (exit 2), as Typer's
     own checks are; a malformed --gravity is a ConfigError (exit 1)."""
@@ -152,6 +169,8 @@ def build_options(
         gravity=parse_gravity(gravity),
         calibration=_s(calibration),
         auto_calibrate=auto_calibrate,
+        package_path=tuple(str(p) for p in package_path or ()),
+        xacro_args=tuple(xacro_arg or ()),
     )
     try:
         return opts.validate()

@@ -156,7 +156,7 @@ def localize(
     surf = arm_surfaces(arm)
     if not surf.links:
         raise LocalizationError(
-            f"no link above '{arm.sensor_link}' has <collision> primitives (sphere, cylinder, box):"
+            f"no link above '{arm.sensor_link}' has <collision> geometry (sphere, cylinder, box, mesh):"
             " there is no surface to localise on; add collision geometry to the URDF."
         )
     parts: list[ContactEstimate] = []

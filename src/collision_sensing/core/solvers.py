@@ -29,7 +29,7 @@ from .surfaces import (
     ArmSurfaces,
     line_hits,
     nearest_on_link,
-    outward_normal,
+    patch_normals,
     patch_poses,
     project3,
 )
@@ -185,6 +185,10 @@ class _PatchGeom:
 
     def normal(self, c: Vec3) -> Vec3:
         x = self.to_patch(c)
+        if self.surf.is_mesh(self.k):  # the face normal of the nearest triangle
+            x_a = np.stack(x, axis=-1)
+            n = patch_normals(self.surf, np.full(x_a.shape[0], self.k), x_a)
+            return self.rotate((n[:, 0], n[:, 1], n[:, 2]))
         a = self.a
         g = self.rotate((a[0] * x[0], a[1] * x[1], a[2] * x[2]))
         inv = 1.0 / np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
@@ -436,7 +440,7 @@ def solve_paper(
     pts = c0 + np.nan_to_num(lam)[:, None] * d
     Rk, pk = patch_poses(surf, big, np.where(kk >= 0, kk, 0))
     nrm = np.einsum(
-        "tij,tj->ti", Rk, outward_normal(surf.a[np.where(kk >= 0, kk, 0)], _to_patch(Rk, pk, pts))
+        "tij,tj->ti", Rk, patch_normals(surf, np.where(kk >= 0, kk, 0), _to_patch(Rk, pk, pts))
     )
     pts = pts.reshape(6, n_t, 3).transpose(1, 0, 2)
     nrm = nrm.reshape(6, n_t, 3).transpose(1, 0, 2)
@@ -468,7 +472,7 @@ def solve_paper(
     patch = np.where(exact, patch_start, patch)
     p = np.where(exact[:, None], f, p)
     R, p0 = patch_poses(surf, poses, patch)
-    normal = np.einsum("tij,tj->ti", R, outward_normal(surf.a[patch], _to_patch(R, p0, c)))
+    normal = np.einsum("tij,tj->ti", R, patch_normals(surf, patch, _to_patch(R, p0, c)))
     nan = np.full(n_t, np.nan)
     return ContactFit(
         c,
