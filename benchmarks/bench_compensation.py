@@ -19,7 +19,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pinocchio as pin
-from tests.pin_reference import ERD_ROBOTS, PinocchioSensor
+from tests.fixtures import ERD_ROBOTS
+from tests.pin_reference import PinocchioSensor
 
 from collision_sensing.core import dynamics
 from collision_sensing.core.dynamics import sensor_wrench
