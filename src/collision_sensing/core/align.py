@@ -11,6 +11,7 @@ is only good to 256 ns). The read-off loops are compiled (`_align_kernel`) when 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -226,6 +227,7 @@ def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...
     return out
 
 
+@functools.lru_cache(maxsize=4096)
 def fit_coeffs(lo: int, hi: int, polyorder: int, h: float, r: float) -> tuple[Array, Array]:
     """The linear estimators of q, q̇, q̈ at a sample from the grid samples lo..hi (offsets from it,
     lo <= 0 <= hi) of q and, with weight r = σ_q / σ_q̇ (s; 0: none), of logged q̇: the weighted
@@ -251,6 +253,8 @@ def fit_coeffs(lo: int, hi: int, polyorder: int, h: float, r: float) -> tuple[Ar
         pinv = np.linalg.pinv(aq)
         nr = min(3, p + 1)
         cq[:nr] = pinv[:nr] * sc[:nr, None]
+    cq.flags.writeable = False  # cached: shared by every caller
+    cd.flags.writeable = False
     return cq, cd
 
 
@@ -334,10 +338,10 @@ def local_fits(
     for (a, b), rows in zip(uniq, np.split(order, cuts), strict=True):
         cq, cd = fit_coeffs(int(a), int(b), polyorder, h, r)
         idx = at[rows][:, None] + np.arange(a, b + 1)[None]  # (k, m)
-        vq = x[:n][:, idx]  # (n, k, m)
-        res = np.einsum("nkm,dm->dnk", vq, cq)
+        res = x[:n][:, idx] @ cq.T  # (n, k, 3): one matrix product (BLAS)
         if r > 0:
-            res += np.einsum("nkm,dm->dnk", x[n:][:, idx], cd)
+            res += x[n:][:, idx] @ cd.T
+        res = np.moveaxis(res, 2, 0)
         for d in range(3):
             out[d][:, rows] = res[d]
         if sigma is not None:
@@ -611,11 +615,15 @@ def rederive(
     # (the intersection of confidence intervals, Katkovnik): a reaction's bursts are followed
     # where they bias the wide windows, and where the arm does not react, the wide windows'
     # low noise is kept.
-    halves = sorted({*(hmin * 2 ** np.arange(8)[hmin * 2 ** np.arange(8) < H]), H})
+    ladder = np.array(sorted({*(hmin * 2 ** np.arange(8)[hmin * 2 ** np.arange(8) < H]), H}))
+    # Every window a ladder step, and whole within its segment: the window shapes (and so the
+    # sets of coefficients) stay few however many contacts there are.
+    top = np.minimum(cap, np.maximum((seg_hi - seg_lo - 1) // 2, hmin))
+    top_step = ladder[np.maximum(np.searchsorted(ladder, top, side="right") - 1, 0)]
     sig = (f.sigma_q, f.sigma_qd)
     fits = [
-        local_fits(f.x, n, at, seg_lo, seg_hi, np.minimum(hw, cap), polyorder, f.h, f.r, sig)
-        for hw in halves
+        local_fits(f.x, n, at, seg_lo, seg_hi, np.minimum(hw, top_step), polyorder, f.h, f.r, sig)
+        for hw in ladder
     ]
     est = np.stack([x[2] for x in fits])  # (J, n, k)
     sd = np.sqrt(np.stack([x[3] for x in fits]))
