@@ -214,8 +214,9 @@ def _torque_chi2(
     n_t, n_l, n_j = w.shape[0], len(arm.link_names), arm.n_joints
     mask = support_mask(arm)
     m_all, G_all = predicted_joint_torques(arm, poses, w)
-    m = [m_all[:, k] for k in range(n_j)]
-    G = [[G_all[:, k, i] for i in range(6)] for k in range(n_j)]  # G[k] = 6 entries of dm_k/dw
+    # contiguous columns: the structure-of-arrays sums below run over them many times
+    m = [np.ascontiguousarray(m_all[:, k]) for k in range(n_j)]
+    G = [[np.ascontiguousarray(G_all[:, k, i]) for i in range(6)] for k in range(n_j)]
     if covm.ndim == 2:
         nz = [(i, j, float(covm[i, j])) for i in range(6) for j in range(6) if covm[i, j] != 0.0]
         P = [
