@@ -77,9 +77,10 @@ class ControlSettings:
     whose noise referred to the joint is the gear ratio times finer than the logged joint
     position's (2e-5 rad); that noise moves the arm (the servo's q̈ jitter is about
     ω²·σ_q ⊕ 2ω·σ_q̇, 0.005 rad/s² rms at these defaults, 0.08 rad/s² with 2e-5 rad and
-    2e-4 rad/s, which the F/T then feels as 0.2-0.3 N rms on a UR5- or Panda-sized arm). effort: "link" (a joint torque
-    sensor's torque: motor torque minus rotor inertia and friction) or "motor"; effort_sigma_nm its
-    noise. controller_hz: the zero-order-hold rate; substeps: RK4 steps per controller period.
+    2e-4 rad/s, which the F/T then feels as 0.2-0.3 N rms on a UR5- or Panda-sized arm).
+    effort: "link" (a joint torque sensor's torque: motor torque minus rotor inertia and friction)
+    or "motor"; effort_sigma_nm its noise. controller_hz: the zero-order-hold rate; substeps: RK4
+    steps per controller period.
     """
 
     mode: str = "servo"
