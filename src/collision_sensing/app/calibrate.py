@@ -45,6 +45,7 @@ def calibrate_logs(
         urdf_text=recs[0].urdf,
         sensor_frame=recs[0].ft_frame,
         origin=str(logs[0]),
+        **opts.model_options(),
     )
     for p, rec in zip(logs, recs, strict=True):
         if rec.ft_frame and rec.ft_frame != arm.sensor_link and rec.ft_frame in arm.model.links:

@@ -32,12 +32,15 @@ from .options import (
     FtOpt,
     GravityOpt,
     JointOpt,
+    PackagePathOpt,
     QuietOpt,
     RobotOpt,
     SignOpt,
     SolverOpt,
     UrdfOpt,
+    XacroArgOpt,
     build_options,
+    value_not_option,
 )
 
 
@@ -164,6 +167,7 @@ def batch(
         typer.Option(
             "--out-dir",
             "-d",
+            callback=value_not_option,
             help="Folder for the outputs: per log NAME.annotated.mcap and "
             "NAME.events.csv (NAME: the log's stem, made unique), then events.csv (all events, with "
             "the log column) and summary.csv (one row per log).",
@@ -208,6 +212,8 @@ def batch(
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
+    package_path: PackagePathOpt = None,
+    xacro_arg: XacroArgOpt = None,
     ft_topic: FtOpt = None,
     joint_topic: JointOpt = None,
     current_topic: CurrentOpt = None,
@@ -228,7 +234,8 @@ def batch(
 
     if quiet and verbose:
         raise typer.BadParameter("give --quiet or --verbose, not both")
-    opts = build_options(urdf=urdf, robot=robot, config=config, ft_topic=ft_topic,
+    opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
+                         xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
                          wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
                          auto_calibrate=auto_calibrate)  # fmt: skip

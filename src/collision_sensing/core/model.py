@@ -6,7 +6,7 @@ distal to the sensor link), with every constant the vectorised kinematics and dy
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -16,7 +16,7 @@ from .transforms import invert_transform, transform
 from .types import Array
 
 JointType = Literal["revolute", "continuous", "prismatic", "fixed"]
-PrimitiveKind = Literal["sphere", "cylinder", "box"]
+PrimitiveKind = Literal["sphere", "cylinder", "box", "mesh"]
 MOVABLE: tuple[str, ...] = ("revolute", "continuous", "prismatic")
 
 
@@ -34,6 +34,21 @@ class Inertial:
 
 
 @dataclass(frozen=True, eq=False)
+class MeshData:
+    """A triangle mesh as plain arrays: vertices (n, 3) m in the mesh's own frame (the URDF scale
+    applied), faces (m, 3) vertex indices. `source` names where it came from (for messages)."""
+
+    vertices: Array
+    faces: np.ndarray
+    source: str = ""
+
+    @property
+    def n_triangles(self) -> int:
+        """Number of triangles."""
+        return int(self.faces.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
 class Primitive:
     """One collision primitive of a link, in its own frame ``T_link_prim`` (4, 4).
 
@@ -41,6 +56,8 @@ class Primitive:
     cylinder: `radius`, `length` along z, centred at the origin; `caps` False leaves the flat ends out
     of the contact surface (the lateral surface only, as the paper's equations 29-31).
     box: full edge lengths `size` (3,), centred at the origin.
+    mesh: the URDF `<mesh filename>` as `uri` and its `scale` (3,); `mesh` holds the triangles once
+    they are loaded (None until then: core never reads files, io.meshes resolves and loads them).
     """
 
     kind: PrimitiveKind
@@ -52,6 +69,9 @@ class Primitive:
     size: Array = field(default_factory=lambda: np.zeros(3))
     caps: bool = True
     hemisphere: bool = False
+    uri: str = ""
+    scale: Array = field(default_factory=lambda: np.ones(3))
+    mesh: MeshData | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,6 +111,28 @@ class RobotModel:
     joints: tuple[Joint, ...]
     root: str
     warnings: tuple[str, ...] = ()
+
+    def mesh_primitives(self) -> list[Primitive]:
+        """Every mesh collision element of the model, in link order."""
+        return [p for link in self.links.values() for p in link.collisions if p.kind == "mesh"]
+
+    def unloaded_meshes(self) -> list[Primitive]:
+        """Mesh collision elements whose triangles are not loaded yet."""
+        return [p for p in self.mesh_primitives() if p.mesh is None]
+
+    def with_meshes(self, meshes: dict[int, MeshData]) -> RobotModel:
+        """A copy with mesh data filled in, keyed by id() of the mesh primitives of this model."""
+        links = {
+            name: replace(
+                link,
+                collisions=tuple(
+                    replace(p, mesh=meshes[id(p)]) if id(p) in meshes else p
+                    for p in link.collisions
+                ),
+            )
+            for name, link in self.links.items()
+        }
+        return replace(self, links=links)
 
     def joint_to_child(self) -> dict[str, Joint]:
         """The joint whose child each non-root link is."""
@@ -310,7 +352,7 @@ def build_arm(model: RobotModel, sensor_link: str) -> Arm:
     )
 
 
-def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, Array]:
+def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Arm's mimic fields for the columns jnames: each mimic joint's leader column (followed to
     the root of a chain), multiplier and offset; ModelError naming a leader that is not there."""
     by_name = {j.name: j for j in model.joints}
@@ -336,8 +378,9 @@ def _mimic_columns(model: RobotModel, jnames: tuple[str, ...]) -> dict[str, Arra
     return {"mimic_leader": leader, "mimic_multiplier": mult, "mimic_offset": off}
 
 
-def follow_mimic(arm: Arm, q: Array, qd: Array | None = None, qdd: Array | None = None
-                 ) -> tuple[Array, Array | None, Array | None]:
+def follow_mimic(
+    arm: Arm, q: Array, qd: Array | None = None, qdd: Array | None = None
+) -> tuple[Array, Array | None, Array | None]:
     """q, qd, qdd (T, n) with every mimic joint's column set from its leader's (copies; the
     inputs unchanged): q = multiplier q_leader + offset, its rates the multiplier times the
     leader's."""
@@ -382,6 +425,7 @@ __all__ = [
     "Inertial",
     "Joint",
     "Link",
+    "MeshData",
     "Primitive",
     "RobotModel",
     "build_arm",

@@ -223,7 +223,7 @@ def _event_markers(
     """Each event's MarkerArray ADD (at onset) and DELETE (after the hold), time-sorted.
     geometry: per event (frame, point (3,), force (3,)) in that frame (the contact link's);
     None: the event's own sensor-frame point and force."""
-    items = []
+    items: list[tuple[int, bytes]] = []
     for k, ev in enumerate(events):
         fr, p, f = geometry[k] if geometry is not None else (ev.frame or frame, ev.point, ev.force)
         items += event_markers(ev, fr, np.asarray(p, float), np.asarray(f, float), encoding)
@@ -577,9 +577,9 @@ def _copy_sqlite(db: Path, w: McapWriter, compression: str, notes: list[str]) ->
     import sqlite3
 
     store = rosmsg.typestore("cdr")
-    from .bags import _connect
+    from .bags import connect_sqlite
 
-    con = _connect(db)
+    con = connect_sqlite(db)
     try:
         cols = {r[1] for r in con.execute("PRAGMA table_info(topics)")}
         qos_col = "offered_qos_profiles" if "offered_qos_profiles" in cols else "''"
@@ -687,8 +687,8 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 
 def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> None:
     """LogReadError when the input already has the tool's channels (they would be duplicated)."""
-    for kind, p in sources:
-        if kind is not Storage.MCAP:
+    for storage, p in sources:
+        if storage is not Storage.MCAP:
             continue
         with open(p, "rb") as f:
             try:
@@ -705,7 +705,7 @@ def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> N
 
 
 def _missing_frames(
-    robot: set[str], fmt: str, sources: list[tuple[str, Path]], notes: list[str]
+    robot: set[str], fmt: str, sources: list[tuple[Storage, Path]], notes: list[str]
 ) -> set[str] | None:
     """Which of the robot's frames to add: None for all (the input has no /tf of its own), else
     those its own /tf and /tf_static lack (a note says which)."""
