@@ -229,7 +229,7 @@ def _no_collision(
     t0_ns: int,
     prof: Profile,
 ) -> Scenario:
-    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng, max_speed=prof.max_speed)
+    traj = random_sines(arm, home_pose(arm, rng, 0.2), rng)  # <= 0.5 rad/s (issue 14 must-show 5)
     return Scenario(
         "no-collision", "smooth motion only, nothing touches the arm", duration_s, t0_ns, traj, ()
     )
