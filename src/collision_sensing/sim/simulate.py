@@ -442,6 +442,9 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
             f"{_num(cs.feedback_velocity_sigma_rad_s)}]  # rad, rad/s, in the controller",
             f'effort = "{cs.effort}"  # /joint_states effort: link- or motor-side torque',
             f"effort_sigma_nm = {_num(cs.effort_sigma_nm)}",
+            "",
+            "[joints]  # the logged /joint_states effort is this side's torque",
+            f'effort = "{cs.effort}"',
         ]
     return "\n".join(lines) + "\n"
 
