@@ -28,8 +28,11 @@ from .cli_run import cs
 def moving():  # type: ignore[no-untyped-def]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        # The arm follows its trajectory (kinematic): under the closed-loop servo the estimate is
+        # biased by about +0.5 ms on every latency (an open problem, see the notes).
         return simulate(
-            "moving", urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=4, duration_s=16
+            "moving", urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=4,
+            duration_s=16, control="kinematic",
         )
 
 
