@@ -59,7 +59,7 @@ MAX_STD_S = 0.002
 #: Fewest contact-free bins for an estimate.
 MIN_BINS = 250
 #: At most this many bins enter the estimate (evenly spread stretches of a longer log).
-MAX_BINS = 10_000
+MAX_BINS = 5_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,11 +99,15 @@ class ModelGrid:
 def smoothed(grid: ModelGrid, span: int) -> ModelGrid:
     """The grid's value and derivative low-passed as `_smooth` does (valid nodes only), valid
     where the whole window was."""
-    nodes = np.arange(grid.value.shape[0])
-    both = np.concatenate([grid.value, grid.deriv], axis=1)
-    sm, full = _smooth(both, nodes, grid.ok.astype(float), span)
+    nodes = np.flatnonzero(grid.ok)  # the others are neither used nor filled
+    both = np.concatenate([grid.value[nodes], grid.deriv[nodes]], axis=1)
+    sm_ok, full_ok = _smooth(both, nodes, np.ones(nodes.size), span)
+    sm = np.zeros((grid.value.shape[0], both.shape[1]))
+    full = np.zeros(grid.value.shape[0], dtype=bool)
+    sm[nodes], full[nodes] = sm_ok, full_ok
     c = grid.value.shape[1]
-    return ModelGrid(grid.t0_ns, grid.h, sm[:, :c], sm[:, c:], grid.ok & full)
+    return ModelGrid(grid.t0_ns, grid.h, np.ascontiguousarray(sm[:, :c]),
+                     np.ascontiguousarray(sm[:, c:]), grid.ok & full)
 
 
 def grid_stamps(t_lo_ns: int, t_hi_ns: int) -> np.ndarray:
@@ -174,11 +178,13 @@ def _smooth(y: Array, bins: np.ndarray, wt: Array, span: int) -> tuple[Array, np
     (N,): bins of weight 0 (contacts) neither contribute nor are filled from nowhere. Also
     (N,) whether a bin's whole window had weight 1 (a symmetric window: its value is comparable
     with the same filter's output on complete data)."""
-    k0 = int(bins[0])
-    n = int(bins[-1]) - k0 + 1
     h = max(1, span // 2)
     pad = 2 * h + 1
-    pos = bins - k0 + pad
+    # Gaps wider than the window are shortened to just over it (the spread stretches of a long
+    # log would otherwise make the dense rows span the whole log).
+    step = np.minimum(np.diff(bins), 2 * pad + 2)
+    pos = np.concatenate([[0], np.cumsum(step)]) + pad
+    n = int(pos[-1]) - pad + 1
     dense = np.zeros((n + 2 * pad, y.shape[1] + 1))
     dense[pos, :-1] = y * wt[:, None]
     dense[pos, -1] = wt
@@ -383,8 +389,8 @@ def estimate_current_shift(t: Array, cur: Array, bins: np.ndarray, free_bins: np
                         axis=1)
 
     shifts = np.arange(-SEARCH_S, SEARCH_S + 1e-12, COARSE_STEP_S)
-    per = np.stack([rss(float(x), slice(None, None, 2)) for x in shifts])  # (S, K, m)
-    var = np.maximum(per.sum(axis=1).min(axis=0) / t[::2].size, 1e-30)  # per joint, at its best
+    per = np.stack([rss(float(x), slice(None, None, 4)) for x in shifts])  # (S, K, m)
+    var = np.maximum(per.sum(axis=1).min(axis=0) / t[::4].size, 1e-30)  # per joint, at its best
     active = per.sum(axis=1).max(axis=0) > per.sum(axis=1).min(axis=0) * (1 + 1e-6)
     if not active.any():
         return fail("the currents do not follow the model")
