@@ -27,27 +27,7 @@ from collision_sensing.core.surfaces import arm_surfaces, line_hits, sample_surf
 from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import LocalizationError
 
-from .pin_reference import ERD_ROBOTS
-
-# found from the installed packages, never from a versioned path
-UR5 = None if ERD_ROBOTS is None else ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf"
-
-
-def _find_ur5() -> Path | None:
-    try:
-        import example_robot_data  # noqa: F401
-        from example_robot_data.robots_loader import getModelPath  # type: ignore[import-untyped]
-
-        p = (
-            Path(getModelPath("ur_description/urdf/ur5_robot.urdf"))
-            / "ur_description/urdf/ur5_robot.urdf"
-        )
-        if p.exists():
-            return p
-    except Exception:
-        pass
-    return UR5 if UR5 is not None and UR5.exists() else None
-
+from .fixtures import UR5, erd_urdf
 
 # Three primitives per moving UR5 link (cylinder with caps, sphere, box), overlapping so that the
 # union rule matters: (link, [(kind, xyz, rpy, dims)]).
@@ -99,9 +79,7 @@ def ur5_with_primitives(text: str) -> str:
 
 
 def six_joint_arm() -> Arm:
-    path = _find_ur5()
-    if path is None:
-        pytest.skip("example-robot-data's UR5 URDF is not installed")
+    path = erd_urdf(UR5)
     return build_arm(
         load_urdf(ur5_with_primitives(path.read_text()), origin=str(path)), "base_link"
     )

@@ -11,22 +11,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
 from . import _ne_kernel
 from .kinematics import (
-    _apply_const,
-    _compose_const,
+    apply_const,
     check_q,
+    compose_const,
     joint_frame_rotations,
     joint_wrench_map,
+    pack_frames,
     support_mask,
     wrench_joint_torques,
 )
 from .model import Arm, fold_mimic, follow_mimic
-from .transforms import cross, skew
+from .transforms import cross
 from .types import Array
 
 #: Default gravity in the URDF root frame, m/s².
@@ -38,19 +38,14 @@ USE_KERNEL = True
 
 
 @lru_cache(maxsize=32)
-def _packed(arm: Arm) -> tuple[Any, ...]:
-    """The arm's constants as flat arrays for the compiled kernel, fixed joints folded away.
+def kernel_nodes(arm: Arm) -> _ne_kernel.ArmConsts:
+    """The arm's constants for the compiled dynamics kernels, fixed joints folded away.
 
     Kernel nodes are S (node 0) and the links moved by a joint; a fixed link becomes part of the
     nearest such node (its transform pre-composed), and everything rigidly on S becomes one body at
     node 0, whose wrench is its weight alone.
     """
     n_l = len(arm.link_names)
-    code = {
-        "revolute": _ne_kernel.REVOLUTE,
-        "continuous": _ne_kernel.REVOLUTE,
-        "prismatic": _ne_kernel.PRISMATIC,
-    }
     node_of = [0] * n_l
     T_node_link = [np.eye(4)] * n_l
     nodes = [0]
@@ -62,20 +57,9 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
             node_of[i] = node_of[arm.parent[i]]
             T_node_link[i] = T_node_link[arm.parent[i]] @ arm.T_parent_link[i]
     n_n = len(nodes)
-    parent = np.zeros(n_n, dtype=np.int64)
-    jidx = -np.ones(n_n, dtype=np.int64)
-    jtype = np.zeros(n_n, dtype=np.int64)
-    Ro = np.zeros((n_n, 3, 3))
-    to = np.zeros((n_n, 3))
-    axis = np.zeros((n_n, 3))
-    K1 = np.zeros((n_n, 3, 3))
-    for k, i in enumerate(nodes[1:], start=1):
-        par = arm.parent[i]
-        T = T_node_link[par] @ arm.T_parent_link[i]
-        parent[k] = node_of[par]
-        jidx[k] = arm.joint_index[i]
-        jtype[k] = code[arm.joint_type[i]]
-        Ro[k], to[k], axis[k], K1[k] = T[:3, :3], T[:3, 3], arm.axis[i], skew(arm.axis[i])
+    parents = [0] + [node_of[arm.parent[i]] for i in nodes[1:]]
+    T_parent = [np.eye(4)] + [T_node_link[arm.parent[i]] @ arm.T_parent_link[i] for i in nodes[1:]]
+    frames = pack_frames(arm, nodes, parents, T_parent)
     # Bodies: one per moving node (as in Arm), plus the ground body merged into node 0.
     body = -np.ones(n_n, dtype=np.int64)
     mass: list[float] = []
@@ -99,20 +83,12 @@ def _packed(arm: Arm) -> tuple[Any, ...]:
         mass.append(m0)
         com.append(first0 / m0)
         inertia.append(np.zeros((3, 3)))
-    RoK1 = np.einsum("lij,ljk->lik", Ro, K1)
-    return (
-        parent,
-        jidx,
-        jtype,
-        Ro,
-        to,
-        axis,
-        RoK1,
-        np.einsum("lij,ljk->lik", RoK1, K1),
-        body,
-        np.array(mass, dtype=float),
-        np.array(com, dtype=float).reshape(-1, 3),
-        np.array(inertia, dtype=float).reshape(-1, 3, 3),
+    return _ne_kernel.ArmConsts(
+        *frames,
+        body=body,
+        mass=np.array(mass, dtype=float),
+        com=np.array(com, dtype=float).reshape(-1, 3),
+        inertia=np.array(inertia, dtype=float).reshape(-1, 3, 3),
     )
 
 
@@ -154,12 +130,12 @@ def link_motion(arm: Arm, q: Array, qd: Array | None, qdd: Array | None) -> Link
         par = arm.parent[i]
         To = arm.T_parent_link[i]
         Rp = np.ascontiguousarray(R[par])
-        A = _compose_const(Rp, To[:3, :3])
-        r = _apply_const(Rp, To[:3, 3])
+        A = compose_const(Rp, To[:3, :3])
+        r = apply_const(Rp, To[:3, 3])
         j = arm.joint_index[i]
         jt = arm.joint_type[i]
         R[i] = joint_frame_rotations(arm, i, A, q[:, j]) if j >= 0 else A
-        s = _apply_const(A, arm.axis[i])  # the joint axis in S (a rotation about it keeps it)
+        s = apply_const(A, arm.axis[i])  # the joint axis in S (a rotation about it keeps it)
         if jt == "prismatic":
             r = r + s * q[:, j : j + 1]
         p[i] = p[par] + r
@@ -202,7 +178,7 @@ def _body_wrenches(
             continue
         m = arm.body_mass[b]
         Ri = mo.R[i]
-        rc = _apply_const(np.ascontiguousarray(Ri), arm.body_com[b])
+        rc = apply_const(np.ascontiguousarray(Ri), arm.body_com[b])
         c = mo.p[i] + rc
         if dyn:
             wi, ali = mo.w[i], mo.al[i]
@@ -257,14 +233,15 @@ def joint_torques(
     `contact_joint_torques`). Computed by the compiled kernel (a backward pass summing the body
     wrenches from the tips) when numba is installed, else by numpy in chunks of `chunk` samples.
     """
-    q, qd_, qdd_ = follow_mimic(arm, check_q(arm, q), check_q(arm, qd, "qd"),
-                                check_q(arm, qdd, "qdd"))
+    q, qd_, qdd_ = follow_mimic(
+        arm, check_q(arm, q), check_q(arm, qd, "qd"), check_q(arm, qdd, "qdd")
+    )
     assert qd_ is not None and qdd_ is not None
     qd, qdd = qd_, qdd_
     g_s = arm.gravity_in_sensor(GRAVITY_ROOT if gravity_root is None else gravity_root)
     out = np.zeros((q.shape[0], arm.n_joints))
     if USE_KERNEL and _ne_kernel.torque_kernel is not None:
-        _ne_kernel.torque_kernel(*_packed(arm), g_s, q, qd, qdd, out)
+        _ne_kernel.torque_kernel(kernel_nodes(arm), g_s, q, qd, qdd, out)
         return fold_mimic(arm, out)
     carried = _joint_bodies(arm)
     for s in range(0, q.shape[0], chunk):
@@ -296,7 +273,7 @@ def _run(
     if USE_KERNEL and _ne_kernel.kernel is not None:
         dyn = qd is not None and qdd is not None
         _ne_kernel.kernel(
-            *_packed(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
+            kernel_nodes(arm), g_s, q, q if qd is None else qd, q if qdd is None else qdd, dyn, out
         )
         return out
     for s in range(0, q.shape[0], chunk):

@@ -23,14 +23,25 @@ class Settings:
     torque_constants: dict[str, float] = field(default_factory=dict)  # joint -> N m per A
     # joints the log lacks that hold still: joint -> position, rad or m ([joints.fixed])
     joints_fixed: dict[str, float] = field(default_factory=dict)
+    # /joint_states effort in N m: "link" (link-side joint torque), "motor" (rotor inertia and
+    # friction in it), "off" (not used)
+    joint_effort: str = "link"
     # noise: 1-sigma per F/T sample (N, N m) and per current sample (A); None = estimate
     noise_force_n: float | None = None
     noise_torque_nm: float | None = None
     noise_current_a: float | None = None
     # alignment: Savitzky-Golay differentiation of q
-    derivative_window_s: float = 0.161
+    derivative_window_s: float = 0.321
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
+    # contacts' onsets and ends are breakpoints of the joint fits (detection on causal fits
+    # first); windows there at least derivative_min_half_s, after an end at most growth × the
+    # distance to it
+    derivative_min_half_s: float = 0.01
+    derivative_growth: float = 1.0
+    breakpoints: bool = True
+    # fit logged q̇ together with q, each weighted by its measured noise (else q̈ from q̇ alone)
+    fuse_joint_velocity: bool = True
     # stream time offsets against the F/T stamps (how late, s): "auto" estimates them, a number
     # fixes them ([alignment])
     joint_time_offset_s: float | str = "auto"
@@ -83,6 +94,10 @@ class Settings:
                 elif key == "solver":
                     if val not in ("wls", "paper"):
                         raise ValueError("must be 'wls' or 'paper'")
+                    clean[key] = str(val)
+                elif key == "joint_effort":
+                    if val not in ("link", "motor", "off"):
+                        raise ValueError("must be 'link', 'motor' or 'off'")
                     clean[key] = str(val)
                 elif isinstance(default, int) and not isinstance(default, bool):
                     clean[key] = int(val)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Container
 from typing import cast
 
 import defusedxml.ElementTree as SafeET
@@ -26,6 +27,8 @@ JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 UNSUPPORTED_JOINT_TYPES = ("floating", "planar")
 #: Largest URDF text accepted (a real model is a few hundred kB; meshes are separate files).
 MAX_URDF_BYTES = 20_000_000
+#: Longest mesh file name accepted (a real one is well under a kilobyte).
+MAX_URI_CHARS = 4096
 #: Relative tolerance on the inertia checks (eigenvalues, triangle inequality).
 INERTIA_TOL = 1e-9
 
@@ -237,8 +240,39 @@ def _parse_collision(el: ET.Element, link: str, k: int, where: str) -> list[Prim
             Tz[2, 3] = sign * length / 2
             prims.append(Primitive("sphere", link, f"{name}_end{int(sign):+d}", T @ Tz, radius=r))
         return prims
-    # Meshes are not contact surfaces yet; skipping them keeps real URDFs loadable.
-    return []
+    if g.tag == "mesh":
+        uri = (g.get("filename") or "").strip()
+        if not uri:
+            raise ModelError(f"{w} <mesh> has no filename.")
+        if len(uri) > MAX_URI_CHARS:
+            raise ModelError(
+                f"{w} <mesh filename> is {len(uri)} characters long, over the {MAX_URI_CHARS} "
+                "limit for a file name."
+            )
+        text = g.get("scale")
+        if text is not None and len(text.split()) == 1:
+            scale = np.full(3, _floats(text, 1, f"{w} <mesh scale>", None)[0])
+        else:
+            scale = _floats(text, 3, f"{w} <mesh scale>", (1.0, 1.0, 1.0))
+        if (scale <= 0).any():
+            raise ModelError(
+                f"{w} <mesh scale='{text}'> must be positive in every axis (a zero or negative "
+                "scale flattens or mirrors the mesh)."
+            )
+        return [Primitive("mesh", link, name, T, uri=uri, scale=scale)]
+    raise ModelError(
+        f"{w} has unknown geometry <{g.tag}> (expected sphere, cylinder, box, capsule or mesh)."
+    )
+
+
+def _unique_name(el: ET.Element, taken: Container[str], origin: str) -> str:
+    """The name of a <link> or <joint>; ModelError when it has none or it is taken already."""
+    name = el.get("name")
+    if not name:
+        raise ModelError(f"{origin}: a <{el.tag}> has no name.")
+    if name in taken:
+        raise ModelError(f"{origin}: <{el.tag} '{name}'> is defined twice.")
+    return name
 
 
 def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
@@ -248,11 +282,7 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     notes: list[str] = []
     links: dict[str, Link] = {}
     for el in root.findall("link"):
-        lname = el.get("name")
-        if not lname:
-            raise ModelError(f"{origin}: a <link> has no name.")
-        if lname in links:
-            raise ModelError(f"{origin}: <link '{lname}'> is defined twice.")
+        lname = _unique_name(el, links, origin)
         where = f"{origin}: <link '{lname}'>"
         inertial_el = el.find("inertial")
         inertial = None if inertial_el is None else _parse_inertial(inertial_el, where)
@@ -267,11 +297,7 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
     seen: set[str] = set()
     child_of: dict[str, str] = {}
     for el in root.findall("joint"):
-        jname = el.get("name")
-        if not jname:
-            raise ModelError(f"{origin}: a <joint> has no name.")
-        if jname in seen:
-            raise ModelError(f"{origin}: <joint '{jname}'> is defined twice.")
+        jname = _unique_name(el, seen, origin)
         seen.add(jname)
         where = f"{origin}: <joint '{jname}'>"
         jtype = el.get("type")
@@ -325,8 +351,21 @@ def _parse_robot(root: ET.Element, origin: str) -> RobotModel:
                 raise ModelError(f"{where} <mimic> has no joint attribute.")
             mult = _float(mim, "multiplier", f"{where} <mimic>", default=1.0)
             off = _float(mim, "offset", f"{where} <mimic>", default=0.0)
-        joints.append(Joint(jname, cast(JointType, jtype), parent, child, T, axis, lower, upper,
-                            mimic, mult, off))
+        joints.append(
+            Joint(
+                jname,
+                cast(JointType, jtype),
+                parent,
+                child,
+                T,
+                axis,
+                lower,
+                upper,
+                mimic,
+                mult,
+                off,
+            )
+        )
 
     roots = [ln for ln in links if ln not in child_of]
     if not roots:

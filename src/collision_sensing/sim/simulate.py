@@ -15,7 +15,6 @@ import numpy as np
 from ..core.model import Arm, build_arm
 from ..core.types import EVENT_COLUMNS, Array, Event, Recording
 from ..core.urdf import load_urdf
-from ..errors import OutputError
 from .closedloop import ClosedLoop, ClosedLoopResult
 from .control import ControlSettings, resolve
 from .geometry import contact_links, line_entries
@@ -499,7 +498,8 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
 
     Returns (log, truth, settings) paths.
     """
-    from ..io.logwrite import write_log  # the writer lives in io; sim only uses it
+    from ..io.atomic import write_bytes, write_text  # the writers live in io; sim only uses them
+    from ..io.logwrite import write_log
 
     out = Path(out)
     fmt_io = format_for(out, fmt)
@@ -521,14 +521,10 @@ def write_simulation(sim: Simulation, out: Path, fmt: str | None = None) -> tupl
         current=r.current,
         urdf=r.urdf,
     )
-    try:
-        truth_path.write_text(truth_csv_text(sim, out.name), encoding="utf-8")
-        toml_path.write_text(settings_toml_text(sim, out.name), encoding="utf-8")
-        if sim.closed is not None:
-            with open(state_path(out), "wb") as fh:
-                np.savez_compressed(fh, **state_arrays(sim))  # type: ignore[arg-type]
-    except OSError as err:
-        raise OutputError(
-            f"{truth_path.parent}: cannot write the truth and settings: {err}."
-        ) from None
+    write_text(truth_path, truth_csv_text(sim, out.name))
+    write_text(toml_path, settings_toml_text(sim, out.name))
+    if sim.closed is not None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **state_arrays(sim))  # type: ignore[arg-type]
+        write_bytes(state_path(out), buf.getvalue())
     return out, truth_path, toml_path
