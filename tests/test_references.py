@@ -32,7 +32,7 @@ def _mounted(rpy: str, xyz: str = "0 0 0") -> str:
     )
 
 
-def _rotated_base() -> str:
+def _rotated_base(mass: float = 12.0) -> str:
     """The paper arm whose link 0 is bolted to the sensor at rpy (pi/2, 0, 0), made heavy (12 kg)
     with its CoM off every axis: the body rigidly on S whose rotation the compensation must use."""
     text = builtin_urdf("paper-arm")
@@ -49,7 +49,7 @@ def _rotated_base() -> str:
     assert old in text
     return text.replace(
         old,
-        '<origin xyz="0.05 0.03 0.06" rpy="0 0 0"/>\n      <mass value="12.0"/>\n'
+        f'<origin xyz="0.05 0.03 0.06" rpy="0 0 0"/>\n      <mass value="{mass!r}"/>\n'
         '      <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.04"/>',
     )
 
@@ -151,6 +151,18 @@ def test_rotated_fixed_heavy_body_matches_pinocchio(path, tilt):
         qf, v, a = pin.neutral(m), np.zeros(m.nv), np.zeros(m.nv)
         qf[ref.iq], v[ref.iv], a[ref.iv] = q[t], qd[t], qdd[t]
         np.testing.assert_allclose(tau[t], pin.rnea(m, d, qf, v, a)[ref.iv], atol=1e-9)
+
+
+def test_a_light_body_fixed_on_the_sensor_still_weighs(path):
+    """0.4 kg bolted to the sensor (and nothing else on it) is still part of the measured weight."""
+    urdf = _rotated_base(0.4)
+    arm = build_arm(load_quiet(urdf), "ft_sensor")
+    ref = PinocchioSensor(urdf, "ft_sensor", arm.joint_names)
+    rng = np.random.default_rng(9)
+    q, qd, qdd = random_states(arm, 10, rng)
+    ours = sensor_wrench(arm, q, qd, qdd, G)
+    theirs = np.array([ref.wrench(q[t], qd[t], qdd[t], G) for t in range(len(q))])
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
 
 
 # ---------------------------------------------------------------------------------------------
