@@ -125,7 +125,7 @@ def test_mimic_contact_torques_and_jacobian(arm) -> None:  # type: ignore[no-unt
 def test_a_log_may_lack_a_mimic_joint_but_not_a_moving_one(arm) -> None:  # type: ignore[no-untyped-def]
     from types import SimpleNamespace
 
-    from collision_sensing.core.pipeline import joint_positions
+    from collision_sensing.core.columns import joint_positions
     from collision_sensing.core.settings import Settings
     from collision_sensing.errors import MissingJointError
 

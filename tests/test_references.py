@@ -183,7 +183,9 @@ def test_tilted_offset_mount_end_to_end():
     assert abs(arm.gravity_in_sensor(G)[2] + 9.81) > 1.0
     pos, onset = [], []
     for scenario, seed in (("moving", 21), ("static", 11)):
-        sim = simulate(scenario, urdf=urdf, sensor_link="ft_sensor", seed=seed)
+        # kinematic mode: the upright arm's figures in test_pipeline are kinematic-mode ones
+        sim = simulate(scenario, urdf=urdf, sensor_link="ft_sensor", seed=seed,
+                       control="kinematic")  # fmt: skip
         s = Settings(noise_force_n=0.05, noise_torque_nm=0.002).with_values(
             {"torque_constants": sim.torque_constants}
         )

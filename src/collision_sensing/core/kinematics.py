@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
 
@@ -52,12 +51,12 @@ def check_q(arm: Arm, q: Array, name: str = "q") -> Array:
     return q
 
 
-def _compose_const(A: Array, B: Array) -> Array:
+def compose_const(A: Array, B: Array) -> Array:
     """Stacked rotations (T, 3, 3) times one constant matrix (3, 3) as a single GEMM."""
     return (A.reshape(-1, 3) @ B).reshape(A.shape)
 
 
-def _apply_const(A: Array, v: Array) -> Array:
+def apply_const(A: Array, v: Array) -> Array:
     """Stacked rotations (T, 3, 3) applied to one constant vector (3,), shape (T, 3)."""
     return (A.reshape(-1, 3) @ v).reshape(A.shape[:-1])
 
@@ -68,37 +67,54 @@ def joint_frame_rotations(arm: Arm, i: int, A: Array, qi: Array) -> Array:
         K = skew(arm.axis[i])
         s = np.sin(qi)[:, None, None]
         c = (1.0 - np.cos(qi))[:, None, None]
-        return A + s * _compose_const(A, K) + c * _compose_const(A, K @ K)
+        return A + s * compose_const(A, K) + c * compose_const(A, K @ K)
     return A
 
 
+#: parent, jidx, jtype, Ro, to, axis, K1, K2 of `_ne_kernel.ArmConsts`.
+FrameConsts = tuple[np.ndarray, np.ndarray, np.ndarray, Array, Array, Array, np.ndarray, np.ndarray]
+
+
+def pack_frames(
+    arm: Arm, links: list[int], parents: list[int], T_parent: list[Array]
+) -> FrameConsts:
+    """The frame constants of `_ne_kernel.ArmConsts` for kernel nodes: node 0 is S, node k >= 1 is
+    link ``links[k]`` of the arm, child of node ``parents[k]`` < k through ``T_parent[k]`` (4, 4).
+
+    Returns parent, jidx, jtype (codes of `_ne_kernel.JOINT_CODE`), Ro, to, axis, K1 = Ro K and
+    K2 = Ro K² (K = skew(axis)), arrays over the nodes.
+    """
+    n_n = len(links)
+    parent = np.zeros(n_n, dtype=np.int64)
+    jidx = -np.ones(n_n, dtype=np.int64)
+    jtype = np.zeros(n_n, dtype=np.int64)
+    Ro = np.zeros((n_n, 3, 3))
+    to = np.zeros((n_n, 3))
+    axis = np.zeros((n_n, 3))
+    K = np.zeros((n_n, 3, 3))
+    for k in range(1, n_n):
+        i = links[k]
+        parent[k] = parents[k]
+        jidx[k] = arm.joint_index[i]
+        jtype[k] = _ne_kernel.JOINT_CODE[arm.joint_type[i]] if jidx[k] >= 0 else _ne_kernel.FIXED
+        Ro[k], to[k], axis[k] = T_parent[k][:3, :3], T_parent[k][:3, 3], arm.axis[i]
+        K[k] = skew(arm.axis[i])
+    K1 = np.einsum("lij,ljk->lik", Ro, K)
+    return parent, jidx, jtype, Ro, to, axis, K1, np.einsum("lij,ljk->lik", K1, K)
+
+
 @lru_cache(maxsize=32)
-def _packed_links(arm: Arm) -> tuple[Any, ...]:
-    """Per link the constants of `_ne_kernel.fk_kernel`: parent, joint index and type, the fixed
-    rotation Ro and offset to to the parent, the joint axis, Ro K and Ro K^2 (K = skew(axis))."""
+def kernel_links(arm: Arm) -> _ne_kernel.ArmConsts:
+    """Every link's constants for `_ne_kernel.fk_kernel` (nodes = links, no bodies)."""
     n_l = len(arm.link_names)
-    code = {
-        "revolute": _ne_kernel.REVOLUTE,
-        "continuous": _ne_kernel.REVOLUTE,
-        "prismatic": _ne_kernel.PRISMATIC,
-    }
-    parent = np.zeros(n_l, dtype=np.int64)
-    jidx = -np.ones(n_l, dtype=np.int64)
-    jtype = np.zeros(n_l, dtype=np.int64)
-    Ro = np.zeros((n_l, 3, 3))
-    to = np.zeros((n_l, 3))
-    axis = np.zeros((n_l, 3))
-    K1 = np.zeros((n_l, 3, 3))
-    K2 = np.zeros((n_l, 3, 3))
-    for i in range(1, n_l):
-        T = arm.T_parent_link[i]
-        parent[i] = arm.parent[i]
-        jidx[i] = arm.joint_index[i]
-        jtype[i] = code.get(arm.joint_type[i], _ne_kernel.FIXED) if jidx[i] >= 0 else 0
-        Ro[i], to[i], axis[i] = T[:3, :3], T[:3, 3], arm.axis[i]
-        K = skew(arm.axis[i])
-        K1[i], K2[i] = Ro[i] @ K, Ro[i] @ K @ K
-    return parent, jidx, jtype, Ro, to, axis, K1, K2
+    frames = pack_frames(arm, list(range(n_l)), list(arm.parent), list(arm.T_parent_link))
+    return _ne_kernel.ArmConsts(
+        *frames,
+        body=-np.ones(n_l, dtype=np.int64),
+        mass=np.zeros(0),
+        com=np.zeros((0, 3)),
+        inertia=np.zeros((0, 3, 3)),
+    )
 
 
 def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
@@ -108,20 +124,20 @@ def forward_kinematics(arm: Arm, q: Array) -> LinkPoses:
     R = np.empty((n_t, n_l, 3, 3))
     p = np.empty((n_t, n_l, 3))
     if USE_KERNEL and _ne_kernel.fk_kernel is not None:
-        _ne_kernel.fk_kernel(*_packed_links(arm), q, R, p)
+        _ne_kernel.fk_kernel(kernel_links(arm), q, R, p)
         return LinkPoses(R, p)
     R[:, 0] = np.eye(3)
     p[:, 0] = 0.0
     for i in range(1, n_l):
         par = arm.parent[i]
         To = arm.T_parent_link[i]
-        A = _compose_const(R[:, par], To[:3, :3])
-        pi = p[:, par] + _apply_const(R[:, par], To[:3, 3])
+        A = compose_const(R[:, par], To[:3, :3])
+        pi = p[:, par] + apply_const(R[:, par], To[:3, 3])
         j = arm.joint_index[i]
         if j >= 0:
             R[:, i] = joint_frame_rotations(arm, i, A, q[:, j])
             if arm.joint_type[i] == "prismatic":
-                pi = pi + _apply_const(A, arm.axis[i]) * q[:, j : j + 1]
+                pi = pi + apply_const(A, arm.axis[i]) * q[:, j : j + 1]
         else:
             R[:, i] = A
         p[:, i] = pi
@@ -134,7 +150,7 @@ def joint_axes(arm: Arm, poses: LinkPoses) -> tuple[Array, Array]:
     z = np.empty((n_t, arm.n_joints, 3))
     o = np.empty((n_t, arm.n_joints, 3))
     for k, i in enumerate(arm.joint_link):
-        z[:, k] = _apply_const(poses.R[:, i], arm.axis[i])
+        z[:, k] = apply_const(poses.R[:, i], arm.axis[i])
         o[:, k] = poses.p[:, i]
     return z, o
 
@@ -176,5 +192,5 @@ def com_positions(arm: Arm, poses: LinkPoses) -> Array:
     n_t = poses.R.shape[0]
     out = np.empty((n_t, len(arm.body_link), 3))
     for b, i in enumerate(arm.body_link):
-        out[:, b] = poses.p[:, i] + _apply_const(poses.R[:, i], arm.body_com[b])
+        out[:, b] = poses.p[:, i] + apply_const(poses.R[:, i], arm.body_com[b])
     return out

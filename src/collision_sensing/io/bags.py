@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import LogReadError, brief
 from .channels import ChannelInfo
 from .decode import Decoder
+from .scan import DecoderFactory, Scan, Scanner
 
 BATCH = 8192
 
@@ -36,7 +37,8 @@ def _text(raw: bytes) -> str:
     return raw.decode("utf-8", "replace")
 
 
-def _connect(db: Path) -> sqlite3.Connection:
+def connect_sqlite(db: Path) -> sqlite3.Connection:
+    """A read-only connection to a rosbag2 sqlite3 file; LogReadError when it is not one."""
     try:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         con.text_factory = _text
@@ -48,7 +50,7 @@ def _connect(db: Path) -> sqlite3.Connection:
 
 def sqlite_channels(db: Path) -> list[ChannelInfo]:
     """Topics of a rosbag2 sqlite3 file, with counts and time spans (received times)."""
-    con = _connect(db)
+    con = connect_sqlite(db)
     try:
         topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         stats = {
@@ -79,7 +81,7 @@ def sqlite_decode(
 ) -> list[str]:
     """Feed every message of the decoders' topics to them; returns notes on damage."""
     notes: list[str] = []
-    con = _connect(db)
+    con = connect_sqlite(db)
     decompress = None
     if compression == "zstd":
         import zstandard
@@ -161,12 +163,24 @@ def bag2_files(bag: Path) -> tuple[list[Path], str, str]:
     return files, str(info.get("storage_identifier", "")), comp
 
 
-# --------------------------------------------------------------------------- format sniffing
-
-
-def is_ros1(head: bytes) -> bool:
-    return head.startswith(b"#ROSBAG V2.0")
-
-
-def is_sqlite(head: bytes) -> bool:
-    return head.startswith(b"SQLite format 3\x00")
+def scan_sqlite(
+    db: Path,
+    make_decoder: DecoderFactory | None = None,
+    *,
+    compression: str = "",
+    channels: list[ChannelInfo] | None = None,
+) -> Scan:
+    """List a rosbag2 sqlite3 file (or take its `channels` listed before) and feed the messages of
+    every channel make_decoder gives a decoder to it; compression: the bag's per-message
+    compression ("" or "zstd")."""
+    sc = Scanner(db, make_decoder)
+    mine: dict[str, Decoder] = {}
+    for info in sqlite_channels(db) if channels is None else channels:
+        dec = sc.add_channel(min(info.ids), info)
+        if dec is not None:
+            dec.expected += info.count
+            mine[info.topic] = dec
+    if make_decoder is not None:
+        sc.out.notes.extend(sqlite_decode(db, mine, compression))
+    sc.out.complete = True
+    return sc.out
