@@ -18,7 +18,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pinocchio as pin
-from tests.pin_reference import ERD_ROBOTS, PinocchioSensor
+from tests.fixtures import UR5, erd_urdf
+from tests.pin_reference import PinocchioSensor
 
 from collision_sensing.core import dynamics
 from collision_sensing.core.dynamics import sensor_wrench
@@ -32,8 +33,7 @@ def main() -> None:
     ap.add_argument("--loop-samples", type=int, default=50_000)
     ap.add_argument("--chunk", type=int, default=None)
     args = ap.parse_args()
-    assert ERD_ROBOTS is not None, "example-robot-data is needed for the UR5 model"
-    urdf = (ERD_ROBOTS / "ur_description/urdf/ur5_robot.urdf").read_text()
+    urdf = erd_urdf(UR5).read_text()  # fails saying how to install example-robot-data
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         arm = build_arm(load_urdf(urdf), "world")
