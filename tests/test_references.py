@@ -171,7 +171,9 @@ def test_tilted_offset_mount_end_to_end():
     assert abs(arm.gravity_in_sensor(G)[2] + 9.81) > 1.0
     pos, onset = [], []
     for scenario, seed in (("moving", 21), ("static", 11)):
-        sim = simulate(scenario, urdf=urdf, sensor_link="ft_sensor", seed=seed)
+        # kinematic mode: the upright arm's figures in test_pipeline are kinematic-mode ones
+        sim = simulate(scenario, urdf=urdf, sensor_link="ft_sensor", seed=seed,
+                       control="kinematic")  # fmt: skip
         s = Settings(noise_force_n=0.05, noise_torque_nm=0.002).with_values(
             {"torque_constants": sim.torque_constants}
         )
@@ -188,3 +190,29 @@ def test_tilted_offset_mount_end_to_end():
     assert len(pos) >= 8
     assert np.median(pos) < 1.0, pos
     assert max(onset) <= 5.0
+
+
+def test_ancestors_and_supporting_joints_from_the_urdf_tree():
+    """The paper arm's chain read off its URDF by eye: link3 <- joint3 - link2 <- joint2 - link1 <-
+    joint1 - link0 <- fixed - ft_sensor."""
+    arm = build_arm(load_quiet(builtin_urdf("paper-arm")), "ft_sensor")
+    names = [arm.link_names[i] for i in arm.ancestors(arm.link_index("link3"))]
+    assert names == ["link3", "link2", "link1", "link0", "ft_sensor"]
+    assert arm.ancestors(0) == [0]
+    assert arm.joints_supporting(arm.link_index("link0")) == []
+    assert [arm.joint_names[j] for j in arm.joints_supporting(arm.link_index("link2"))] == [
+        "joint1",
+        "joint2",
+    ]
+
+
+def test_contact_wrench_of_one_and_two_points_by_hand():
+    """h(c, p) = (p, c x p) for c = (0.1, 0.2, 0.3) m, p = (1, 0, 0) N: torque (0, 0.3, -0.2) N m;
+    one row in, one row out (and two in, two out)."""
+    from collision_sensing.core.dynamics import contact_wrench
+
+    w = contact_wrench(np.array([[0.1, 0.2, 0.3]]), np.array([[1.0, 0.0, 0.0]]))
+    np.testing.assert_allclose(w, [[1.0, 0.0, 0.0, 0.0, 0.3, -0.2]], atol=1e-15)
+    w2 = contact_wrench(np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 1.0]]), np.array([[1.0, 0, 0]] * 2))
+    np.testing.assert_allclose(w2[1], [1.0, 0.0, 0.0, 0.0, 1.0, 0.0], atol=1e-15)
+    assert w2.shape == (2, 6)

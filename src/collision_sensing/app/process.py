@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.pipeline import Progress, run
-from ..core.tftree import annotation_tf
+from ..core.tftree import TfSource
 from ..core.types import Recording, Result
 from ..errors import OutputError
 from ..io.open import open_log
@@ -57,6 +57,52 @@ def analyse(
     if notes:
         res = replace(res, notes=(*res.notes, *notes))
     return rec, res
+
+
+#: Name of the annotated MCAP's Metadata record with the stream time offsets.
+OFFSETS_METADATA = "collision_sensing/stream_offsets"
+
+
+def offsets_metadata(res: Result) -> dict[str, dict[str, str]]:
+    """The annotated MCAP's Metadata record of the stream offsets: per stream `<stream>_offset_s`,
+    `<stream>_offset_std_s` (repr floats) and `<stream>_offset_how`; seconds, positive = the
+    stream's stamps late against the F/T stamps."""
+    data: dict[str, str] = {}
+    for o in res.offsets:
+        data[f"{o.stream}_offset_s"] = repr(float(o.offset_s))
+        data[f"{o.stream}_offset_std_s"] = repr(float(o.std_s))
+        data[f"{o.stream}_offset_how"] = o.how if not o.note else f"{o.how}: {o.note}"
+    return {OFFSETS_METADATA: data} if data else {}
+
+
+def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ignore[no-untyped-def]
+    """The joint (and current) stream offsets of a log as `cs localize` would estimate them
+    (for `cs info --check`): (offsets, None) or ((), why) when they cannot be estimated."""
+    from .. import errors
+    from ..core.columns import joint_columns, joint_positions, take_columns
+    from ..core.pipeline import stream_offsets
+
+    s = opts.settings()
+    rec = open_log(
+        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
+    )
+    try:
+        arm = load_arm(
+            urdf_path=opts.urdf,
+            robot=opts.robot,
+            urdf_text=rec.urdf,
+            sensor_frame=rec.ft_frame,
+            origin=str(path),
+        )
+    except errors.ModelError as err:
+        return (), str(err)
+    q, qd, _ = joint_positions(rec, arm, s)
+    if qd is not None and not np.isfinite(qd).all():
+        qd = None
+    cur = None
+    if rec.current is not None and rec.current_t_ns is not None:
+        cur = take_columns(rec.current, joint_columns(arm, rec.current_names, "currents")[0])
+    return stream_offsets(rec, arm, s, q, qd, cur), None
 
 
 def default_output(path: str | os.PathLike[str]) -> Path:
@@ -124,7 +170,7 @@ def _write_all(
     tf_rate_hz: float = 100.0,
 ) -> None:
     if out is not None:
-        tf, geometry = annotation_tf(res.arm, res.aligned, res.events, tf_rate_hz)
+        tf = TfSource(res.arm, res.aligned, tuple(res.events), tf_rate_hz)
         written.append(
             write_annotated(
                 path,
@@ -134,7 +180,7 @@ def _write_all(
                 frame=res.arm.sensor_link,
                 events=res.events,
                 tf=tf,
-                marker_geometry=geometry,
+                metadata=offsets_metadata(res),
             )
         )
     if events_csv is not None:
