@@ -16,7 +16,7 @@ import os
 import struct
 import warnings
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.tftree import RobotTf
+from ..core.tftree import RobotTf, TfSource
 from ..core.types import Event
 from ..errors import CollisionSensingError, LogReadError, OutputError, brief
 from . import mcap_bulk, rosmsg, tfmsg
@@ -34,6 +34,7 @@ from .eventmsg import event_bytes
 from .markers import event_markers
 from .mcap_raw import McapWriter, Messages
 from .msgdefs import msgdef
+from .scan import Storage
 
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
@@ -236,13 +237,19 @@ def _prepare(
     wr: np.ndarray,
     frame: str,
     events: Sequence[Event],
-    tf: RobotTf | None = None,
+    tf: RobotTf | TfSource | None = None,
     geometry: Sequence[Any] | None = None,
+    only: set[str] | None = None,
+    tf_part: Future[_TfPart] | None = None,
 ) -> _NewMessages:
+    """The new messages; the tree's from `tf_part` when another thread prepares it."""
+    if isinstance(tf, TfSource):
+        geometry = tf.geometry()
     recs, body = _records(t, rosmsg.wrench_layout(frame, encoding).size)
     rosmsg.serialize_wrench(t, wr, frame, encoding, out=body)
     t_mk, mk = _event_markers(events, frame, encoding, geometry)
-    new = _NewMessages(
+    part = tf_part.result() if tf_part is not None else _prepare_tf(encoding, tf, only)
+    return _NewMessages(
         t,
         recs,
         body,
@@ -250,13 +257,25 @@ def _prepare(
         [event_bytes(ev, frame, encoding) for ev in events],
         t_mk,
         mk,
-        tf,
+        *part,
     )
-    if tf is not None and tf.child and tf.t_ns.size:
-        edges = tfmsg.tf_edges(tf)
-        new.tf_records, new.tf_body = _records(tf.t_ns, tfmsg.tf_layout(edges, encoding).size)
-        tfmsg.serialize_tf(tf.t_ns, edges, tf.translation, tf.rotation, encoding, out=new.tf_body)
-    return new
+
+
+_TfPart = tuple[RobotTf | None, np.ndarray | None, np.ndarray | None]
+
+
+def _prepare_tf(encoding: str, tf: RobotTf | TfSource | None, only: set[str] | None) -> _TfPart:
+    """The tree (computed here from a TfSource, restricted to `only`) and its /tf records."""
+    if isinstance(tf, TfSource):
+        tf = tf.tree()
+    if tf is not None and only is not None:
+        tf = tf.only(only)
+    if tf is None or not tf.child or not tf.t_ns.size:
+        return tf, None, None
+    edges = tfmsg.tf_edges(tf)
+    recs, body = _records(tf.t_ns, tfmsg.tf_layout(edges, encoding).size)
+    tfmsg.serialize_tf(tf.t_ns, edges, tf.translation, tf.rotation, encoding, out=body)
+    return tf, recs, body
 
 
 def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
@@ -291,12 +310,16 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
         elif topic == tfmsg.TOPIC_TF:
             meta = {"offered_qos_profiles": tfmsg.TF_QOS, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
-    ch = raw.MESSAGE_HEADER.fields["ch"][1]
+    ch = raw.MESSAGE_HEADER.fields["ch"][1]  # type: ignore[index]  # a structured dtype
     new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
     groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
     if new.events:
         groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
         groups.append(Messages(ids[TOPIC_MARKERS], new.t_mk, new.markers))
+    w.write_messages(groups)
+    # The tree in chunks of its own: interleaved with the wrench, the many short runs would
+    # make the writer lay every chunk out message by message (several times slower).
+    groups = []
     if tf is not None and tfmsg.TOPIC_TF_STATIC in ids:
         # Latched, so first: at the earliest time of the file.
         firsts = [int(x[0]) for x in (new.t_ns, tf.t_ns) if x.size]
@@ -654,7 +677,7 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
         if count >= COPY_BATCH:
             flush()
 
-    scan, _conns = ros1_bulk.scan_ros1(path, None, on_messages)
+    scan = ros1_bulk.scan_ros1(path, None, on_messages)
     flush()
     notes.extend(scan.notes)
 
@@ -662,10 +685,10 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 # --------------------------------------------------------------------------- the input's own
 
 
-def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
+def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> None:
     """LogReadError when the input already has the tool's channels (they would be duplicated)."""
     for kind, p in sources:
-        if kind != "mcap":
+        if kind is not Storage.MCAP:
             continue
         with open(p, "rb") as f:
             try:
@@ -682,21 +705,20 @@ def _refuse_annotated(input_path: Any, sources: list[tuple[str, Path]]) -> None:
 
 
 def _missing_frames(
-    tf: RobotTf, fmt: str, sources: list[tuple[str, Path]], notes: list[str]
-) -> RobotTf | None:
-    """The robot's tree, or only the frames the input's own /tf and /tf_static lack."""
+    robot: set[str], fmt: str, sources: list[tuple[str, Path]], notes: list[str]
+) -> set[str] | None:
+    """Which of the robot's frames to add: None for all (the input has no /tf of its own), else
+    those its own /tf and /tf_static lack (a note says which)."""
     has, frames = tfmsg.input_tf_frames(fmt, sources)
     if not has:
-        return tf
-    robot = {c for _p, c, _t, _r in tf.static} | set(tf.child)
-    lacking = robot - frames
-    if not lacking:
         return None
-    notes.append(
-        f"{sources[0][1]} has its own /tf without the robot's frame(s) "
-        f"{', '.join(sorted(lacking))}; added those on new /tf and /tf_static channels."
-    )
-    return tf.only(lacking)
+    lacking = robot - frames
+    if lacking:
+        notes.append(
+            f"{sources[0][1]} has its own /tf without the robot's frame(s) "
+            f"{', '.join(sorted(lacking))}; added those on new /tf and /tf_static channels."
+        )
+    return lacking
 
 
 # --------------------------------------------------------------------------- entry point
@@ -712,18 +734,22 @@ def write_annotated(
     events: Iterable[Event],
     chunk_size: int = 1 << 20,
     compression: str = "zstd",
-    tf: RobotTf | None = None,
+    tf: RobotTf | TfSource | None = None,
     marker_geometry: Sequence[Any] | None = None,
+    metadata: dict[str, dict[str, str]] | None = None,
 ) -> Path:
-    """Write the annotated MCAP: every record of `input_path` plus the collision channels.
+    """Write the annotated MCAP: every record of `input_path` plus the collision channels, and a
+    Metadata record per entry of `metadata` (name -> string map), e.g. the stream time offsets.
 
     ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
     wrench, one message per F/T sample on /collision/external_wrench); events: one
     CollisionEvent each at t_peak, and MarkerArrays (sphere, force arrow, label) added at onset
     and deleted after the end plus `markers.HOLD_NS`. marker_geometry: per event (frame, point
     (3,), force (3,)), the contact link's frame and the vectors in it; None: the sensor frame.
-    tf: the robot's transform tree (`core.tftree`), written as /tf_static and /tf unless the
-    input has its own /tf (then only the robot frames its tree lacks are added, with a note).
+    tf: the robot's transform tree (`core.tftree.RobotTf`, or a `TfSource` to compute it and
+    the marker geometry on the helper thread while the input is copied), written as /tf_static
+    and /tf unless the input has its own /tf (then only the robot frames its tree lacks are
+    added, with a note).
     An input that is itself an annotated MCAP (it has /collision/events) is refused: run on the
     original log. Raises LogReadError for an unreadable input, OutputError when the output
     cannot be written.
@@ -744,14 +770,21 @@ def write_annotated(
         raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
     wr = wr.reshape(-1, 6)
     notes: list[str] = []
+    only: set[str] | None = None
     if tf is not None:
-        notes.extend(tf.notes)
-        tf = _missing_frames(tf, fmt, sources, notes)
+        robot = (
+            tf.frames()
+            if isinstance(tf, TfSource)
+            else {c for _p, c, _t, _r in tf.static} | set(tf.child)
+        )
+        only = _missing_frames(robot, fmt, sources, notes)
+        if only is not None and not only:
+            tf = None  # the input's tree has the whole robot
     try:
         with atomic_write(target, "wb") as f:
             encoding = "ros1" if fmt == "ros1" else "cdr"
             profile = "ros1" if fmt == "ros1" else "ros2"
-            if fmt in ("mcap", "ros2") and sources and sources[0][0] == "mcap":
+            if fmt in ("mcap", "ros2") and sources and sources[0][0] is Storage.MCAP:
                 with open(sources[0][1], "rb") as fh:
                     fh.read(8)
                     try:
@@ -774,28 +807,34 @@ def write_annotated(
             )
             # The new messages are serialised on a helper while this thread copies the input
             # (mostly file I/O, which releases the GIL).
+            # The robot's tree on a second helper (its kernels release the GIL).
             helper = (
-                ThreadPoolExecutor(1, thread_name_prefix="cs-annotate") if PACK_THREADS else None
+                ThreadPoolExecutor(2, thread_name_prefix="cs-annotate") if PACK_THREADS else None
             )
             try:
-                prep = (
-                    helper.submit(_prepare, encoding, t, wr, frame, evs, tf, marker_geometry)
-                    if helper is not None
-                    else None
-                )
-                for kind, p in sources:
-                    if kind == "mcap":
+                prep = None
+                if helper is not None:
+                    part = helper.submit(_prepare_tf, encoding, tf, only) if tf else None
+                    prep = helper.submit(
+                        _prepare, encoding, t, wr, frame, evs, tf, marker_geometry, only, part
+                    )
+                for storage, p in sources:
+                    if storage is Storage.MCAP:
                         _copy_mcap(p, w, notes)
-                    elif kind == "sqlite":
+                    elif storage is Storage.SQLITE:
                         _copy_sqlite(p, w, comp, notes)
                     else:
                         _copy_ros1(p, w, notes)
                 new = (
                     prep.result()
                     if prep is not None
-                    else _prepare(encoding, t, wr, frame, evs, tf, marker_geometry)
+                    else _prepare(encoding, t, wr, frame, evs, tf, marker_geometry, only)
                 )
+                if new.tf is not None:
+                    notes.extend(new.tf.notes)
                 _add_new_channels(w, encoding, new)
+                for name, data in (metadata or {}).items():
+                    w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
                 w.finish()
             finally:
                 w.close()
