@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .pin_reference import ERD_ROBOTS
+from .fixtures import erd_robots
 
 ROBOTS = {
     "ur5": ("ur_description/urdf/ur5_robot.urdf", "base_link"),
@@ -18,18 +18,17 @@ ROBOTS = {
 SENSOR = "ft_sensor"
 
 
-def erd_share() -> Path | None:
+def erd_share() -> Path:
     """The folder holding the package 'example-robot-data' (what --package-path takes)."""
-    return None if ERD_ROBOTS is None else ERD_ROBOTS.parents[1]
+    return erd_robots().parents[1]
 
 
 def ft_urdf_text(robot: str) -> str:
     """The robot's URDF with a massless F/T link `ft_sensor` 20 mm under the base link, fixed
     (between the base and whatever held it, or as the new root); mesh URIs untouched
     (package://example-robot-data/...)."""
-    assert ERD_ROBOTS is not None
     rel, base = ROBOTS[robot]
-    text = (ERD_ROBOTS / rel).read_text()
+    text = (erd_robots() / rel).read_text()
     text = text.replace(f'<child link="{base}"/>', f'<child link="{SENSOR}"/>')
     add = (
         f'<link name="{SENSOR}"/><joint name="ft_mount" type="fixed"><parent link="{SENSOR}"/>'

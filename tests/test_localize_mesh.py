@@ -16,8 +16,6 @@ from collision_sensing.core.surfaces import arm_surfaces
 from .mesh_robots import SENSOR, erd_share, ft_urdf_text
 from .test_localize import random_contacts, true_joint_torques
 
-pytestmark = pytest.mark.skipif(erd_share() is None, reason="example-robot-data not installed")
-
 
 def mesh_arm(robot: str, tmp_path):
     urdf = tmp_path / f"{robot}_ft.urdf"  # outside the package: only --package-path finds it

@@ -23,7 +23,7 @@ from collision_sensing.core.mesh import (
 )
 from collision_sensing.io.meshes import read_mesh_file
 
-from .pin_reference import ERD_ROBOTS
+from .fixtures import erd_robots
 
 N_LINES = 10_000
 TOL_M = 1e-9
@@ -104,7 +104,6 @@ def outward_from_trimesh(V, F):
     return tm.face_normals * np.sign(tm.volume)
 
 
-@pytest.mark.skipif(ERD_ROBOTS is None, reason="example-robot-data not installed")
 @pytest.mark.parametrize(
     "rel",
     [
@@ -113,7 +112,7 @@ def outward_from_trimesh(V, F):
     ],
 )
 def test_erd_meshes_against_brute_force(rel: str) -> None:
-    V, F = read_mesh_file(ERD_ROBOTS / rel)
+    V, F = read_mesh_file(erd_robots() / rel)
     n_ref, worst = compare(V, F, outward_from_trimesh(V, F), np.random.default_rng(7))
     assert (n_ref > 0).mean() > 0.3  # the lines do meet the mesh, through vertices and edges too
 
@@ -150,9 +149,7 @@ def test_open_inconsistently_wound_mesh() -> None:
 
 
 def test_orientation_ignores_the_files_winding() -> None:
-    if ERD_ROBOTS is None:
-        pytest.skip("example-robot-data not installed")
-    V, F = read_mesh_file(ERD_ROBOTS / "ur_description/meshes/ur5/collision/forearm.stl")
+    V, F = read_mesh_file(erd_robots() / "ur_description/meshes/ur5/collision/forearm.stl")
     ref = outward_from_trimesh(V, F)
     rng = np.random.default_rng(3)
     for faces in (F, F[:, ::-1], np.where(rng.random(len(F))[:, None] < 0.5, F, F[:, ::-1])):

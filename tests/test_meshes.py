@@ -19,7 +19,7 @@ from collision_sensing.core.urdf import load_urdf
 from collision_sensing.errors import ModelError
 from collision_sensing.io.meshes import PackageLookup, read_mesh_file, resolve_meshes, resolve_uri
 
-from .pin_reference import ERD_ROBOTS
+from .fixtures import erd_robots
 
 BOX = (0.1, 0.2, 0.3)
 
@@ -286,9 +286,8 @@ def test_dae_unit_up_axis_and_node_transform(tmp_path: Path) -> None:
     np.testing.assert_allclose(Vy.max(axis=0), [0.11, 0, 0.2], atol=1e-12)
 
 
-@pytest.mark.skipif(ERD_ROBOTS is None, reason="example-robot-data not installed")
 def test_erd_dae_loads() -> None:
-    V, F = read_mesh_file(ERD_ROBOTS / "panda_description" / "meshes" / "visual" / "link1.dae")
+    V, F = read_mesh_file(erd_robots() / "panda_description" / "meshes" / "visual" / "link1.dae")
     assert F.shape[0] > 1000 and np.ptp(V, axis=0).max() < 0.5  # metres, a real link
 
 

@@ -57,15 +57,24 @@ def test_cli_localize_takes_a_xacro(ws, tmp_path) -> None:
     from collision_sensing.core.surfaces import arm_surfaces
 
     pkg, _ = ws
-    arm = load_arm(urdf_path=str(write(pkg)), robot=None, urdf_text=None, sensor_frame="base",
-                   origin="t", package_paths=(str(tmp_path / "src"),), xacro_args=("len:=0.3",))
+    arm = load_arm(
+        urdf_path=str(write(pkg)),
+        robot=None,
+        urdf_text=None,
+        sensor_frame="base",
+        origin="t",
+        package_paths=(str(tmp_path / "src"),),
+        xacro_args=("len:=0.3",),
+    )
     assert arm_surfaces(arm).meshes[0].n_triangles == 12
 
 
 def test_find_unknown_package(ws) -> None:
     pkg, lk = ws
     f = write(pkg, '<xacro:include filename="$(find nope)/x.xacro"/>')
-    with pytest.raises(ModelError, match=r"\$\(find nope\): package 'nope' is in none of: --package-path"):
+    with pytest.raises(
+        ModelError, match=r"\$\(find nope\): package 'nope' is in none of: --package-path"
+    ):
         expand_xacro(f, (), lk)
 
 
@@ -80,16 +89,22 @@ def test_evaluator_refuses_code(ws, expr: str) -> None:
         expand_xacro(f, (), lk)
     msg = str(e.value)
     assert msg.startswith(str(f)) and "\n" not in msg
-    assert ("__import__" in msg or "open" in msg) and ("invalid name" in msg or "not defined" in msg)
+    assert ("__import__" in msg or "open" in msg) and (
+        "invalid name" in msg or "not defined" in msg
+    )
     assert not Path("/tmp/cs_pwned").exists()
 
 
 def test_reading_outside_is_refused(ws) -> None:
     pkg, lk = ws
-    for extra in ('<xacro:include filename="/etc/passwd"/>',
-                  '<xacro:property name="y" value="${load_yaml(\'/etc/passwd\')}"/><visual name="${y}"/>'):
+    for extra in (
+        '<xacro:include filename="/etc/passwd"/>',
+        '<xacro:property name="y" value="${load_yaml(\'/etc/passwd\')}"/><visual name="${y}"/>',
+    ):
         f = write(pkg, extra)
-        with pytest.raises(ModelError, match=r"refused to read /etc/passwd: outside the URDF's folder"):
+        with pytest.raises(
+            ModelError, match=r"refused to read /etc/passwd: outside the URDF's folder"
+        ):
             expand_xacro(f, (), lk)
 
 
@@ -114,7 +129,9 @@ def test_bad_xml_names_file_and_line(ws) -> None:
 def test_entity_bomb_refused(ws) -> None:
     pkg, lk = ws
     f = pkg / "urdf" / "bomb.urdf.xacro"
-    f.write_text('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa">'
-                 '<!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">]><robot name="x">&b;</robot>')
+    f.write_text(
+        '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa">'
+        '<!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">]><robot name="x">&b;</robot>'
+    )
     with pytest.raises(ModelError, match="XML entity declarations are refused"):
         expand_xacro(f, (), lk)

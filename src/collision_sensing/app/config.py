@@ -103,13 +103,7 @@ def package_paths_from_toml(path: str | Path | None) -> tuple[str, ...]:
     """The settings file's [robot] package_path (empty without a file or the key)."""
     if path is None:
         return ()
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read the settings file: {err.strerror}.") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}.") from None
+    data = read_toml(path, "settings file")
     return _robot_section(data.get("robot", {}), str(path))
 
 
