@@ -567,3 +567,70 @@ def test_log_cut_off_at_the_end_is_read_up_to_the_damage(
     assert 50 < used <= 100  # of the cut file, up to its last complete chunk
     n = int(re.search(r"collisions? \((\d+) F/T samples", out).group(1))
     assert 0.4 * rec.ft_t_ns.size < n < 0.9 * rec.ft_t_ns.size
+
+
+# --- hostile mesh files: refused in bounded time and memory, with a clear message ---------------
+
+
+def _mesh_urdf(tmp_path: Path, mesh: str) -> Path:
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(
+        '<robot name="h"><link name="base"/><joint name="j" type="revolute"><parent link="base"/>'
+        '<child link="b"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/>'
+        '</joint><link name="b"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" '
+        'iyy="0.01" iyz="0" izz="0.01"/></inertial><collision><geometry>'
+        f'<mesh filename="{mesh}"/></geometry></collision></link></robot>'
+    )
+    return urdf
+
+
+def _refused(tmp_path: Path, mesh: str, match: str) -> None:
+    import resource
+    import time
+
+    from collision_sensing.app.config import load_arm
+    from collision_sensing.errors import ModelError
+
+    urdf = _mesh_urdf(tmp_path, mesh)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    with pytest.raises(ModelError, match=match) as e:
+        load_arm(urdf_path=str(urdf), robot=None, urdf_text=None, sensor_frame="base", origin="t")
+    assert time.perf_counter() - t0 < 5.0
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200_000  # kB
+    assert "\n" not in str(e.value) and "<link 'b'>" in str(e.value)
+
+
+def test_stl_header_claiming_a_billion_triangles(tmp_path: Path) -> None:
+    import struct
+
+    (tmp_path / "big.stl").write_bytes(b"\0" * 80 + struct.pack("<I", 10**9) + b"\0" * 500)
+    _refused(tmp_path, "big.stl", r"binary STL header claims 1000000000 triangles, over the")
+    (tmp_path / "cut.stl").write_bytes(b"\0" * 80 + struct.pack("<I", 1000) + b"\0" * 500)
+    _refused(tmp_path, "cut.stl", r"claims 1000 triangles but the file holds 10: it is truncated")
+
+
+def test_dae_entity_bomb(tmp_path: Path) -> None:
+    ents = '<!ENTITY a "aaaaaaaaaa">' + "".join(
+        f'<!ENTITY {chr(98 + i)} "{("&" + chr(97 + i) + ";") * 10}">' for i in range(8)
+    )
+    (tmp_path / "bomb.dae").write_text(
+        f'<?xml version="1.0"?><!DOCTYPE COLLADA [{ents}]><COLLADA><asset>&i;</asset></COLLADA>'
+    )
+    _refused(tmp_path, "bomb.dae", r"the DAE declares XML entities; a Collada file needs none")
+
+
+def test_two_gigabyte_mesh(tmp_path: Path) -> None:
+    with open(tmp_path / "huge.stl", "wb") as fh:  # sparse: no disk used
+        fh.truncate(2 * 1024**3)
+    _refused(tmp_path, "huge.stl", r"the file is 2048 MiB, over the 256 MiB limit")
+
+
+def test_two_gigabyte_mesh_path(tmp_path: Path) -> None:
+    """A mesh file name of absurd length is refused by the URDF parser before any lookup."""
+    from collision_sensing.core.urdf import load_urdf
+    from collision_sensing.errors import ModelError
+
+    text = _mesh_urdf(tmp_path, "a" * 5_000_000 + ".stl").read_text()
+    with pytest.raises(ModelError, match=r"<mesh filename> is 5000004 characters long"):
+        load_urdf(text)
