@@ -117,3 +117,25 @@ def test_without_package_path_exit_1_naming_the_uri(recording: Path, monkeypatch
     assert code == 1
     assert "mesh 'package://example-robot-data/robots/ur_description/meshes/ur5/collision/" in err
     assert "--package-path DIR" in err and "Traceback" not in err
+
+
+def test_event_png_draws_the_meshes(recording: Path, tmp_path: Path) -> None:
+    from collision_sensing.app.plots import MAX_DRAWN_TRIANGLES, decimate
+
+    plots = tmp_path / "plots"
+    code, _, err = cs("localize", str(recording), "--package-path", str(erd_share()),
+                      "--no-mcap", "-q", "--plots", str(plots))  # fmt: skip
+    assert code == 0, err
+    pngs = sorted(plots.glob("*.event*.png"))
+    assert len(pngs) == 2 and all(p.stat().st_size > 20_000 for p in pngs)
+    arm = mesh_arm("ur5", tmp_path)
+    mesh = next(p.mesh for p in arm.model.links["upper_arm_link"].collisions if p.mesh is not None)
+    tri = decimate(mesh.vertices, mesh.faces, 100)
+    assert tri.shape == (100, 3, 3)
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    all_tri = mesh.vertices[mesh.faces]
+    all_area = np.linalg.norm(
+        np.cross(all_tri[:, 1] - all_tri[:, 0], all_tri[:, 2] - all_tri[:, 0]), axis=1
+    )
+    assert area.min() >= np.sort(all_area)[-100] - 1e-15
+    assert mesh.n_triangles > 100 and MAX_DRAWN_TRIANGLES >= 1000

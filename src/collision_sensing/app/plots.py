@@ -1,5 +1,6 @@
 """Pictures of one analysed log: a timeline (wrench norms, detection statistic, events) and, per
-event, the arm at the peak drawn from its URDF collision primitives with the contact and the force.
+event, the arm at the peak drawn from its URDF collision geometry (primitives, meshes decimated)
+with the contact and the force.
 
 matplotlib is an optional extra (`plot`), imported only here and only when a figure is made; the
 figures are built on `matplotlib.figure.Figure` directly (no pyplot state), so worker processes
@@ -150,6 +151,38 @@ def _primitive_mesh(
     return faces
 
 
+#: Most triangles drawn per mesh (the largest ones): a picture, not the collision model.
+MAX_DRAWN_TRIANGLES = 1500
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> np.ndarray:
+    """The corners (m, 3, 3) of at most max_triangles of the mesh's largest triangles."""
+    tri = vertices[faces]
+    if faces.shape[0] > max_triangles:
+        area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        tri = tri[np.argsort(area)[::-1][:max_triangles]]
+    return tri
+
+
+def _draw_mesh(ax: Any, prim: Primitive, T: np.ndarray, hit: bool) -> np.ndarray:
+    """A mesh collision element (decimated) at pose T; returns its drawn corners (k, 3)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    assert prim.mesh is not None
+    tri = decimate(prim.mesh.vertices, prim.mesh.faces, MAX_DRAWN_TRIANGLES)
+    tri = tri @ T[:3, :3].T + T[:3, 3]
+    ax.add_collection3d(
+        Poly3DCollection(
+            list(tri),
+            facecolor="tab:orange" if hit else "0.7",
+            alpha=0.45 if hit else 0.25,
+            edgecolor="0.35" if hit else "none",
+            linewidth=0.1,
+        )
+    )
+    return tri.reshape(-1, 3)
+
+
 def _transform(
     T: np.ndarray, X: np.ndarray, Y: np.ndarray, Z: np.ndarray
 ) -> tuple[np.ndarray, ...]:
@@ -180,6 +213,9 @@ def event_figure(res: Result, ev: Event, title: str) -> Any:
     pts = [np.zeros(3)]
     for link, prim, T in arm_at(arm, res.aligned.q[k]):
         hit = link == ev.link
+        if prim.kind == "mesh":
+            pts.append(_draw_mesh(ax, prim, T, hit))
+            continue
         for X, Y, Z in _primitive_mesh(prim):
             x, y, z = _transform(T, X, Y, Z)
             ax.plot_surface(
