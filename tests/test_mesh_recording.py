@@ -139,3 +139,18 @@ def test_event_png_draws_the_meshes(recording: Path, tmp_path: Path) -> None:
     )
     assert area.min() >= np.sort(all_area)[-100] - 1e-15
     assert mesh.n_triangles > 100 and MAX_DRAWN_TRIANGLES >= 1000
+
+
+def test_info_lists_collision_geometry(recording: Path, monkeypatch) -> None:
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    code, out, err = cs("info", str(recording), "--package-path", str(erd_share()))
+    assert code == 0, err
+    row = next(ln for ln in out.splitlines() if "upper_arm_link" in ln and "mesh" in ln)
+    assert "resolved: 1176 triangles" in row
+    assert "ee_link" in out and "size 0.01 x 0.01 x 0.01 m" in out
+    assert "collision geometry: 8 elements (7 meshes, 0 not resolved)" in out
+    code, out, _ = cs("info", str(recording))
+    assert code == 0 and "7 meshes, 7 not resolved" in out and "NOT RESOLVED" in out
+    code, _, err = cs("info", str(recording), "--check")
+    assert code == 1 and "--package-path DIR" in err
