@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import jit
-from .transforms import Array
+from .types import Array
 
 IntArray = np.ndarray
 
@@ -595,7 +595,7 @@ def closest_points(mesh: LinkMesh, x: Array) -> tuple[Array, IntArray, Array]:
     out = np.empty_like(x)
     tri = np.empty(x.shape[0], dtype=np.int64)
     d2 = np.empty(x.shape[0])
-    ok = np.isfinite(x).all(axis=1)
+    ok: np.ndarray = np.asarray(np.isfinite(x).all(axis=1))
     xs = np.where(ok[:, None], x, 0.0)
     _closest_kernel(
         xs,

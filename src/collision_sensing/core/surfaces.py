@@ -309,7 +309,7 @@ def _mesh_of(surf: ArmSurfaces, k: int) -> LinkMesh:
     return surf.meshes[int(surf.patch_mesh[k])]
 
 
-def inside_closed_parts(mesh: LinkMesh, x: Array) -> Array:
+def inside_closed_parts(mesh: LinkMesh, x: Array) -> BoolArray:
     """(T, P) bool: points x (T, 3) (link frame) strictly inside each closed part of the mesh, by
     ray parity (majority of three rays); False for open parts."""
     n_p = mesh.closed.shape[0]

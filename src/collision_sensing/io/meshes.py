@@ -80,14 +80,14 @@ class PackageLookup:
                 out.append((route, d))
             out.append((route, d / package))
 
-        for d in self.flag_paths:
-            holder(FLAG, Path(d))
-        for d in self.settings_paths:
-            holder("[robot] package_path", Path(d))
-        for d in self.ros_package_path:
-            holder("ROS_PACKAGE_PATH", Path(d))
-        for d in self.ament_prefix_path:
-            out.append(("AMENT_PREFIX_PATH", Path(d) / "share" / package))
+        for s in self.flag_paths:
+            holder(FLAG, Path(s))
+        for s in self.settings_paths:
+            holder("[robot] package_path", Path(s))
+        for s in self.ros_package_path:
+            holder("ROS_PACKAGE_PATH", Path(s))
+        for s in self.ament_prefix_path:
+            out.append(("AMENT_PREFIX_PATH", Path(s) / "share" / package))
         if self.urdf_dir is not None:
             here = Path(self.urdf_dir)
             for d in (here, *here.parents):
