@@ -18,7 +18,7 @@ ROBOTS = {
 SENSOR = "ft_sensor"
 
 
-def erd_share() -> Path | None:
+def erd_share() -> Path:
     """The folder holding the package 'example-robot-data' (what --package-path takes)."""
     return erd_robots().parents[1]
 
