@@ -8,7 +8,7 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 3999000000
     message_count: 8001
-    path: bag.db3
+    path: paper_moving_ros2.db3
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 8001
