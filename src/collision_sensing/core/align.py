@@ -306,6 +306,10 @@ def conv_fits(
     return outs[0], outs[1], outs[2]
 
 
+#: Samples per piece in `local_fits` (memory per piece: n joints x this x window x 8 bytes).
+LOCAL_FIT_ROWS = 2048
+
+
 def local_fits(
     x: Array,
     n: int,
@@ -335,15 +339,20 @@ def local_fits(
     out = tuple(np.empty((n, at.size)) for _ in range(3 if sigma is None else 4))
     order = np.argsort(inv, kind="stable")
     cuts = np.searchsorted(inv[order], np.arange(1, uniq.shape[0]))
-    for (a, b), rows in zip(uniq, np.split(order, cuts), strict=True):
+    for (a, b), shape_rows in zip(uniq, np.split(order, cuts), strict=True):
         cq, cd = fit_coeffs(int(a), int(b), polyorder, h, r)
-        idx = at[rows][:, None] + np.arange(a, b + 1)[None]  # (k, m)
-        res = x[:n][:, idx] @ cq.T  # (n, k, 3): one matrix product (BLAS)
-        if r > 0:
-            res += x[n:][:, idx] @ cd.T
-        res = np.moveaxis(res, 2, 0)
-        for d in range(3):
-            out[d][:, rows] = res[d]
+        offs = np.arange(a, b + 1)[None]
+        # In pieces of LOCAL_FIT_ROWS samples: the gathered windows (n, k, m) stay in cache
+        # instead of a multi-GB array on a long log with many contacts.
+        for s in range(0, shape_rows.size, LOCAL_FIT_ROWS):
+            rows = shape_rows[s : s + LOCAL_FIT_ROWS]
+            idx = at[rows][:, None] + offs  # (k, m)
+            res = x[:n][:, idx] @ cq.T  # (n, k, 3): one matrix product (BLAS)
+            if r > 0:
+                res += x[n:][:, idx] @ cd.T
+            for d in range(3):
+                out[d][:, rows] = res[:, :, d]
+        rows = shape_rows
         if sigma is not None:
             var = sigma[0] ** 2 * (cq[2] ** 2).sum() + sigma[1] ** 2 * (cd[2] ** 2).sum()
             out[3][:, rows] = var[:, None]

@@ -40,7 +40,9 @@ def _text(raw: bytes) -> str:
 def connect_sqlite(db: Path) -> sqlite3.Connection:
     """A read-only connection to a rosbag2 sqlite3 file; LogReadError when it is not one."""
     try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        # immutable: a WAL-mode bag opened read-only would otherwise get -shm/-wal files beside it
+        # (the input folder modified); a recorded bag does not change under us.
+        con = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro&immutable=1", uri=True)
         con.text_factory = _text
         con.execute("SELECT name FROM sqlite_master LIMIT 1").fetchall()
     except sqlite3.Error as err:
