@@ -54,9 +54,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keep", type=Path, default=None, help="the log's folder (kept)")
     ap.add_argument("--scenario", default="moving", help="cs simulate scenario (default moving)")
-    ap.add_argument("--control", default="kinematic",
-                    help="simulator mode: kinematic (default: the fast generator the reference "
-                         "figures were measured with), servo or impedance (closed loop, slower)")
+    ap.add_argument(
+        "--control",
+        default="kinematic",
+        help="simulator mode: kinematic (default: the fast generator the reference "
+        "figures were measured with), servo or impedance (closed loop, slower)",
+    )
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()

@@ -101,8 +101,13 @@ def reference_robots() -> list[tuple[str, str, str]]:
     ]
 
 
-def random_states(arm, n: int, rng: np.random.Generator, speed: float = 2.0,  # type: ignore[no-untyped-def]
-                  accel: float = 10.0):
+def random_states(
+    arm,
+    n: int,
+    rng: np.random.Generator,
+    speed: float = 2.0,  # type: ignore[no-untyped-def]
+    accel: float = 10.0,
+):
     """Seeded random (q, qd, qdd), each (n, arm.n_joints), q within the joint limits."""
     lo = np.where(np.isfinite(arm.joint_lower), arm.joint_lower, -np.pi)
     hi = np.where(np.isfinite(arm.joint_upper), arm.joint_upper, np.pi)

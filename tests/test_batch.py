@@ -405,11 +405,27 @@ def test_batch_takes_the_calibration_options(tmp_path):
     logs = tmp_path / "logs"
     logs.mkdir()
     shutil.copy(src / "paper_moving.mcap", logs)
-    code, out, err = cs("batch", str(logs), "--out-dir", str(tmp_path / "out"), "--jobs", "1",
-                        "--auto-calibrate", "--config", str(src / "paper_moving.toml"))
+    code, out, err = cs(
+        "batch",
+        str(logs),
+        "--out-dir",
+        str(tmp_path / "out"),
+        "--jobs",
+        "1",
+        "--auto-calibrate",
+        "--config",
+        str(src / "paper_moving.toml"),
+    )
     assert code == 0, err
     rows = (tmp_path / "out" / "events.csv").read_text().splitlines()
     assert len(rows) == 1 + 6  # header + the six collisions of the sample log
-    code, out, err = cs("batch", str(logs), "--out-dir", str(tmp_path / "out2"),
-                        "--auto-calibrate", "--calibration", str(tmp_path / "c.toml"))
+    code, out, err = cs(
+        "batch",
+        str(logs),
+        "--out-dir",
+        str(tmp_path / "out2"),
+        "--auto-calibrate",
+        "--calibration",
+        str(tmp_path / "c.toml"),
+    )
     assert code == 2

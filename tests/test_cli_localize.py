@@ -34,16 +34,29 @@ def test_localize_writes_annotated_mcap_and_csv_that_evaluate_reads(tmp_path, lo
     stem = log.split(".")[0]
     before = _sha(src)
     out, ev_csv = tmp_path / "out.mcap", tmp_path / "events.csv"
-    r = runner.invoke(app, ["localize", str(src), "-o", str(out), "--csv", str(ev_csv),
-                            "--config", str(SAMPLES / f"{stem}.toml")], env={"COLUMNS": "160"})
+    r = runner.invoke(
+        app,
+        [
+            "localize",
+            str(src),
+            "-o",
+            str(out),
+            "--csv",
+            str(ev_csv),
+            "--config",
+            str(SAMPLES / f"{stem}.toml"),
+        ],
+        env={"COLUMNS": "160"},
+    )
     assert r.exit_code == 0, r.output
     assert "collisions" in r.output and "wrote" in r.output
     assert _sha(src) == before  # the input is never modified
     with ev_csv.open() as fh:
         rows = list(csv.DictReader(fh))
     assert tuple(rows[0].keys())[: len(EVENT_COLUMNS)] == EVENT_COLUMNS
-    r = runner.invoke(app, ["evaluate", str(ev_csv), "--truth", str(SAMPLES / f"{stem}.truth.csv"),
-                            "--json"])
+    r = runner.invoke(
+        app, ["evaluate", str(ev_csv), "--truth", str(SAMPLES / f"{stem}.truth.csv"), "--json"]
+    )
     assert r.exit_code == 0, r.output
     import json
 
@@ -57,8 +70,13 @@ def test_localize_writes_annotated_mcap_and_csv_that_evaluate_reads(tmp_path, lo
     with out.open("rb") as fh:
         reader = make_reader(fh)
         topics = {c.topic for c in reader.get_summary().channels.values()}
-        assert {"/collision/external_wrench", "/collision/events", "/collision/markers",
-                "/ft_sensor", "/joint_states"} <= topics
+        assert {
+            "/collision/external_wrench",
+            "/collision/events",
+            "/collision/markers",
+            "/ft_sensor",
+            "/joint_states",
+        } <= topics
         n_ev = sum(1 for _ in reader.iter_messages(topics=["/collision/events"]))
     assert n_ev == len(rows)
     if log.endswith(".bag"):
@@ -77,8 +95,9 @@ def test_localize_writes_annotated_mcap_and_csv_that_evaluate_reads(tmp_path, lo
         n = sum(1 for _ in ar.messages(connections=conns))
     assert n > 1000
     assert [d.link for d in decoded] == [r["link"] for r in rows]
-    np.testing.assert_allclose([d.force_norm for d in decoded],
-                               [float(r["force_norm"]) for r in rows], rtol=1e-12)
+    np.testing.assert_allclose(
+        [d.force_norm for d in decoded], [float(r["force_norm"]) for r in rows], rtol=1e-12
+    )
 
 
 def test_default_output_beside_the_input_and_refusals(tmp_path):
@@ -115,8 +134,11 @@ def test_export_per_sample_csv(tmp_path):
 def test_rows_limits_the_printed_table_not_the_outputs(tmp_path):
     src = SAMPLES / "paper_static.mcap"
     ev_csv = tmp_path / "events.csv"
-    r = runner.invoke(app, ["localize", str(src), "-o", str(tmp_path / "o.mcap"), "--csv",
-                            str(ev_csv), "--rows", "2"], env={"COLUMNS": "160"})
+    r = runner.invoke(
+        app,
+        ["localize", str(src), "-o", str(tmp_path / "o.mcap"), "--csv", str(ev_csv), "--rows", "2"],
+        env={"COLUMNS": "160"},
+    )
     assert r.exit_code == 0, r.output
     with ev_csv.open() as fh:
         assert len(list(csv.reader(fh))) == 1 + 4  # header and every event
@@ -124,8 +146,9 @@ def test_rows_limits_the_printed_table_not_the_outputs(tmp_path):
     assert "the --csv file and the annotated MCAP" in r.output
     table_rows = [ln for ln in r.output.splitlines() if ln.strip().startswith("│ ")]
     assert [ln.split("│")[1].strip() for ln in table_rows] == ["1", "2"], r.output
-    r = runner.invoke(app, ["localize", str(src), "--no-mcap", "--rows", "0"],
-                      env={"COLUMNS": "160"})
+    r = runner.invoke(
+        app, ["localize", str(src), "--no-mcap", "--rows", "0"], env={"COLUMNS": "160"}
+    )
     assert r.exit_code == 0 and "more (--rows" not in r.output
 
 
@@ -137,7 +160,9 @@ def _table_rows(text: str) -> list[list[str]]:
 def test_table_times_from_the_log_start_csv_absolute(tmp_path):
     src, cfg = SAMPLES / "paper_static.mcap", SAMPLES / "paper_static.toml"
     ev_csv = tmp_path / "e.csv"
-    code, out, err = cs("localize", str(src), "--config", str(cfg), "--no-mcap", "--csv", str(ev_csv))
+    code, out, err = cs(
+        "localize", str(src), "--config", str(cfg), "--no-mcap", "--csv", str(ev_csv)
+    )
     assert code == 0, err
     from collision_sensing.io.open import open_log
     from collision_sensing.io.tables import read_events_csv
@@ -161,7 +186,10 @@ def test_ambiguous_column_names_candidates_only_when_there_are_some():
 
     assert _ambiguous(replace(ev, ambiguous=False)) == "no"
     assert _ambiguous(replace(ev, ambiguous=True, candidates=())) == "yes"
-    assert _ambiguous(replace(ev, ambiguous=True, candidates=("link2", "link3"))) == "yes: link2, link3"
+    assert (
+        _ambiguous(replace(ev, ambiguous=True, candidates=("link2", "link3")))
+        == "yes: link2, link3"
+    )
 
 
 def test_end_samples_note_only_when_verbose_unless_joints_start_late(tmp_path):

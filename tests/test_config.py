@@ -25,24 +25,47 @@ def test_readme_settings_example_is_valid_and_complete(tmp_path):
     assert (s.noise_force_n, s.noise_torque_nm, s.noise_current_a) == (0.05, 0.002, 0.01)
     # every default the README shows is the code's default
     d = Settings()
-    for key in ("false_alarm_per_sample", "release_probability", "detect_window_s",
-                "baseline_window_s", "baseline_gap_s", "min_duration_s", "merge_gap_s",
-                "offset_window_s", "derivative_window_s", "derivative_polyorder", "max_joint_gap_s",
-                "contact_lowpass_hz", "central_fraction", "min_force_n", "solver", "wrench_sign",
-                "fuse_joint_velocity", "breakpoints", "derivative_min_half_s", "derivative_growth",
-                "joint_effort"):
+    for key in (
+        "false_alarm_per_sample",
+        "release_probability",
+        "detect_window_s",
+        "baseline_window_s",
+        "baseline_gap_s",
+        "min_duration_s",
+        "merge_gap_s",
+        "offset_window_s",
+        "derivative_window_s",
+        "derivative_polyorder",
+        "max_joint_gap_s",
+        "contact_lowpass_hz",
+        "central_fraction",
+        "min_force_n",
+        "solver",
+        "wrench_sign",
+        "fuse_joint_velocity",
+        "breakpoints",
+        "derivative_min_half_s",
+        "derivative_growth",
+        "joint_effort",
+    ):
         assert getattr(s, key) == getattr(d, key), key
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("solver = 'magic'", r"setting 'solver' = 'magic' is invalid: must be 'wls' or 'paper'"),
-    ("[detection]\nthreshold = 3", r"unknown setting 'threshold'"),
-    ("[noise]\nforce = 1", r"unknown key 'force' in \[noise\]"),
-    ("gravity = [0, 1]", r"setting 'gravity' = \[0, 1\] is invalid: needs 3 numbers"),
-    ("[torque_constants]\njoint1 = 'x'", r"setting 'torque_constants'"),
-    ("wrench_sign = = 1", r"not valid TOML"),
-    ("[joints]\neffort = 'amps'", r"setting 'joint_effort' = 'amps' is invalid: must be 'link'"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("solver = 'magic'", r"setting 'solver' = 'magic' is invalid: must be 'wls' or 'paper'"),
+        ("[detection]\nthreshold = 3", r"unknown setting 'threshold'"),
+        ("[noise]\nforce = 1", r"unknown key 'force' in \[noise\]"),
+        ("gravity = [0, 1]", r"setting 'gravity' = \[0, 1\] is invalid: needs 3 numbers"),
+        ("[torque_constants]\njoint1 = 'x'", r"setting 'torque_constants'"),
+        ("wrench_sign = = 1", r"not valid TOML"),
+        (
+            "[joints]\neffort = 'amps'",
+            r"setting 'joint_effort' = 'amps' is invalid: must be 'link'",
+        ),
+    ],
+)
 def test_bad_settings_name_the_file_and_key(tmp_path, text, match):
     p = tmp_path / "bad.toml"
     p.write_text(text)

@@ -24,8 +24,12 @@ def base():  # type: ignore[no-untyped-def]
         warnings.simplefilter("ignore")
         # kinematic: the arm holds still, so that the sim's own contacts can be replaced by ours
         sim = simulate(
-            "static", urdf=builtin_urdf("paper-arm"), sensor_link="ft_sensor", seed=5,
-            duration_s=16, control="kinematic",
+            "static",
+            urdf=builtin_urdf("paper-arm"),
+            sensor_link="ft_sensor",
+            seed=5,
+            duration_s=16,
+            control="kinematic",
         )
     rec = sim.recording
     t = (rec.ft_t_ns - rec.ft_t_ns[0]) * 1e-9

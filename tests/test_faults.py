@@ -256,7 +256,8 @@ def test_joint_names_missing_from_the_model_or_the_log(tmp_path: Path, rec: Reco
     assert err.strip().splitlines()[0] == (
         f"error: {short}: joint channel has no data for moving joint(s) joint3 of the model; "
         "record them, or give each a constant position in the settings ([joints.fixed] "
-        "joint3 = POSITION).")
+        "joint3 = POSITION)."
+    )
     # The static arm's joint3 fixed at its recorded value: the same events as the full log.
     q3 = float(rec.joint_position[0, 2])
     assert np.ptp(rec.joint_position[:, 2]) < 1e-3
@@ -264,14 +265,22 @@ def test_joint_names_missing_from_the_model_or_the_log(tmp_path: Path, rec: Reco
     toml.write_text(Path(TOML).read_text() + f"\n[joints.fixed]\njoint3 = {q3!r}\n")
     out_dir = tmp_path / "out"
     out_dir.mkdir(exist_ok=True)
-    code, out, err = cs("localize", str(short), "--no-mcap", "--config", str(toml),
-                        "--csv", str(out_dir / "fixed.csv"))
+    code, out, err = cs(
+        "localize",
+        str(short),
+        "--no-mcap",
+        "--config",
+        str(toml),
+        "--csv",
+        str(out_dir / "fixed.csv"),
+    )
     _clean(code, out, err)
     assert code == 0 and "1 collision" in out
     _note(out, "^note: joints: joint3 held at the settings' .joints.fixed. position")
     full = _write(tmp_path / "z.mcap", rec)
-    code, out, err = cs("localize", str(full), "--no-mcap", "--config", TOML,
-                        "--csv", str(out_dir / "full.csv"))
+    code, out, err = cs(
+        "localize", str(full), "--no-mcap", "--config", TOML, "--csv", str(out_dir / "full.csv")
+    )
     assert code == 0
     import csv
 

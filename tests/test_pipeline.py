@@ -133,7 +133,8 @@ def test_paper_solver_is_selectable():
 def test_per_sample_track_localises_every_contact_sample_and_leaves_events_unchanged():
     sim = simulate("static", urdf=URDF, sensor_link="ft_sensor", seed=11, control="kinematic")
     s = Settings(noise_force_n=0.05, noise_torque_nm=0.002).with_values(
-        {"torque_constants": sim.torque_constants})
+        {"torque_constants": sim.torque_constants}
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         summary = run(sim.recording, _arm(), s)
@@ -171,7 +172,10 @@ def test_block_summaries_equal_per_sample_summaries(monkeypatch):
     blocks = [_run("async", s)[0].events for s in (41, 42)]
     monkeypatch.setattr(pipeline, "_localise_step", lambda *_: 1)
     every = [_run("async", s)[0].events for s in (41, 42)]
-    d_mm = [np.linalg.norm(np.subtract(a.point, b.point)) * 1e3
-            for ea, eb in zip(blocks, every, strict=True) for a, b in zip(ea, eb, strict=True)]
+    d_mm = [
+        np.linalg.norm(np.subtract(a.point, b.point)) * 1e3
+        for ea, eb in zip(blocks, every, strict=True)
+        for a, b in zip(ea, eb, strict=True)
+    ]
     assert len(d_mm) >= 6
     assert max(d_mm) < 0.01, d_mm  # the sensor noise allows ~0.03 mm

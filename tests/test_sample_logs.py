@@ -32,6 +32,7 @@ def test_readme_lists_every_sample_log() -> None:
     cmds = _commands()
     assert len(cmds) == 6
     outs = {Path(c[1]).name for c in cmds}
+
     # `cs localize` writes LOG.annotated.mcap beside its input (the README's first command does so
     # here): those are outputs, not sample logs.
     def shipped(p: Path) -> bool:

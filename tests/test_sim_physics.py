@@ -139,9 +139,7 @@ def test_moving_arm_ft_agrees_with_pinocchio_centroidal_momentum_rate(control: s
     if control == "kinematic":
         # The accelerations are the trajectory's: compare with central differences of q̇.
         dt = 1e-3
-        np.testing.assert_allclose(
-            (sim.qd[2:] - sim.qd[:-2]) / (2 * dt), sim.qdd[1:-1], atol=1e-5
-        )
+        np.testing.assert_allclose((sim.qd[2:] - sim.qd[:-2]) / (2 * dt), sim.qdd[1:-1], atol=1e-5)
     if control == "kinematic":
         assert np.abs(sim.qd).max() <= 0.5 + 1e-12
         assert np.abs(sim.qd).max() > 0.2

@@ -317,9 +317,13 @@ def process_log(
         warnings=_unique(one_line(str(w.message)) for w in caught),
         notes=tuple(res.notes),
         offsets_ms=tuple(
-            (o.stream, o.offset_s * 1e3 if o.how in ("estimated", "settings") else math.nan,
-             o.std_s * 1e3 if o.how in ("estimated", "settings") else math.nan)
-            for o in res.offsets),
+            (
+                o.stream,
+                o.offset_s * 1e3 if o.how in ("estimated", "settings") else math.nan,
+                o.std_s * 1e3 if o.how in ("estimated", "settings") else math.nan,
+            )
+            for o in res.offsets
+        ),
     )
 
 
@@ -471,8 +475,13 @@ def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogRes
             samples = int(prev.get("samples") or -1)
             for stream, key in (("joints", "joint"), ("currents", "current")):
                 if prev.get(f"{key}_offset_ms"):  # an earlier run's estimate, carried over
-                    offs.append((stream, float(prev[f"{key}_offset_ms"]),
-                                 float(prev.get(f"{key}_offset_std_ms") or "nan")))
+                    offs.append(
+                        (
+                            stream,
+                            float(prev[f"{key}_offset_ms"]),
+                            float(prev.get(f"{key}_offset_std_ms") or "nan"),
+                        )
+                    )
         except ValueError:
             pass
         fmt = prev.get("format", "")

@@ -102,8 +102,10 @@ def simulate(
     ] = None,
     joint_latency_ms: Annotated[
         float | None,
-        typer.Option(help="Joint states stamped this late against the F/T stamps, ms (receipt "
-                     "stamping; negative: early). Default: the scenario's (0)."),
+        typer.Option(
+            help="Joint states stamped this late against the F/T stamps, ms (receipt "
+            "stamping; negative: early). Default: the scenario's (0)."
+        ),
     ] = None,
     joint_jitter_ms: Annotated[
         float, typer.Option(help="1-sigma jitter of the joint stamps' latency, ms.", min=0.0)
@@ -124,7 +126,9 @@ def simulate(
     drift_period: Annotated[
         float, typer.Option(help="Period of the F/T offset sinusoid, s.", min=0.01)
     ] = 12.0,
-    drift_step: Annotated[float, typer.Option(help="F/T offset step, N (at --drift-step-at).")] = 0.0,
+    drift_step: Annotated[
+        float, typer.Option(help="F/T offset step, N (at --drift-step-at).")
+    ] = 0.0,
     drift_step_at: Annotated[
         float, typer.Option(help="When the F/T offset step happens, s after the start.")
     ] = 0.0,
@@ -157,9 +161,17 @@ def simulate(
         seed=seed,
         duration_s=duration,
         control=None if control is None else control.value,
-        sensors=_sensor_options(joint_latency_ms, joint_jitter_ms, current_latency_ms,
-                                current_jitter_ms, drift_ramp, drift_sine, drift_period,
-                                drift_step, drift_step_at),
+        sensors=_sensor_options(
+            joint_latency_ms,
+            joint_jitter_ms,
+            current_latency_ms,
+            current_jitter_ms,
+            drift_ramp,
+            drift_sine,
+            drift_period,
+            drift_step,
+            drift_step_at,
+        ),
     )
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
     typer.echo(
@@ -173,9 +185,17 @@ def simulate(
         typer.echo(f"wrote {state}")
 
 
-def _sensor_options(j_ms: float | None, j_jit: float, c_ms: float | None, c_jit: float,
-                    ramp: float | None, sine: float, period: float, step: float, step_at: float
-                    ) -> dict[str, object]:
+def _sensor_options(
+    j_ms: float | None,
+    j_jit: float,
+    c_ms: float | None,
+    c_jit: float,
+    ramp: float | None,
+    sine: float,
+    period: float,
+    step: float,
+    step_at: float,
+) -> dict[str, object]:
     """SensorModel fields from the latency and drift options (only those given)."""
     from ..sim.sensors import FtDrift, StreamLatency
 

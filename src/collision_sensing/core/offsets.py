@@ -107,8 +107,13 @@ def smoothed(grid: ModelGrid, span: int) -> ModelGrid:
     full = np.zeros(grid.value.shape[0], dtype=bool)
     sm[nodes], full[nodes] = sm_ok, full_ok
     c = grid.value.shape[1]
-    return ModelGrid(grid.t0_ns, grid.h, np.ascontiguousarray(sm[:, :c]),
-                     np.ascontiguousarray(sm[:, c:]), grid.ok & full)
+    return ModelGrid(
+        grid.t0_ns,
+        grid.h,
+        np.ascontiguousarray(sm[:, :c]),
+        np.ascontiguousarray(sm[:, c:]),
+        grid.ok & full,
+    )
 
 
 def grid_stamps(t_lo_ns: int, t_hi_ns: int) -> np.ndarray:

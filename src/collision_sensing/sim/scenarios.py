@@ -424,17 +424,23 @@ def _friction(
 
 Builder = Callable[[Arm, ArmPhysics, np.random.Generator, float, int, Profile], Scenario]
 
+
 #: name -> (builder, default duration s)
-def _field(
-    name: str, description: str, **sensors: Any
-) -> Builder:
+def _field(name: str, description: str, **sensors: Any) -> Builder:
     """A moving scenario with field-recording sensor effects (sim/sensors.py) set."""
 
-    def build(arm: Arm, physics: ArmPhysics, rng: np.random.Generator, duration_s: float,
-              t0_ns: int, prof: Profile) -> Scenario:
+    def build(
+        arm: Arm,
+        physics: ArmPhysics,
+        rng: np.random.Generator,
+        duration_s: float,
+        t0_ns: int,
+        prof: Profile,
+    ) -> Scenario:
         scen = _moving(arm, physics, rng, duration_s, t0_ns, prof)
-        return replace(scen, name=name, description=description,
-                       sensors=replace(scen.sensors, **sensors))
+        return replace(
+            scen, name=name, description=description, sensors=replace(scen.sensors, **sensors)
+        )
 
     return build
 
@@ -450,14 +456,25 @@ SCENARIOS: dict[str, tuple[Builder, float]] = {
     "impedance": (_impedance, 6.0),
     "friction": (_friction, 6.0),
     # field recordings: joint states stamped 8 ms late (currents 3 ms), 0.2 ms jitter; F/T drift
-    "late-joints": (_field("late-joints", "moving; joint stamps 8 ms late and currents 3 ms "
-                           "late, 0.2 ms jitter",
-                           joint_latency=StreamLatency(0.008, 0.0002),
-                           current_latency=StreamLatency(0.003, 0.0002)), 20.0),
-    "field": (_field("field", "moving; joint stamps 8 ms late (0.2 ms jitter) and the F/T "
-                     "offset drifting 3 N over 30 s plus a 1 N, 12 s sinusoid",
-                     joint_latency=StreamLatency(0.008, 0.0002),
-                     ft_extra_drift=FtDrift(0.1, 1.0, 12.0)), 20.0),
+    "late-joints": (
+        _field(
+            "late-joints",
+            "moving; joint stamps 8 ms late and currents 3 ms late, 0.2 ms jitter",
+            joint_latency=StreamLatency(0.008, 0.0002),
+            current_latency=StreamLatency(0.003, 0.0002),
+        ),
+        20.0,
+    ),
+    "field": (
+        _field(
+            "field",
+            "moving; joint stamps 8 ms late (0.2 ms jitter) and the F/T "
+            "offset drifting 3 N over 30 s plus a 1 N, 12 s sinusoid",
+            joint_latency=StreamLatency(0.008, 0.0002),
+            ft_extra_drift=FtDrift(0.1, 1.0, 12.0),
+        ),
+        20.0,
+    ),
 }
 #: Scenarios whose own controller is not the default servo.
 DEFAULT_MODE: dict[str, str] = {"impedance": "impedance"}

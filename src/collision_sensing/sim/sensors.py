@@ -56,7 +56,9 @@ class StreamLatency:
 
 
 #: Direction of the F/T drift below: force along (1, -1, 1)/√3, torque the same times 0.03 m.
-DRIFT_DIRECTION: Array = np.concatenate([np.ones(3) * [1, -1, 1], 0.03 * np.array([1, -1, 1])]) / np.sqrt(3)
+DRIFT_DIRECTION: Array = np.concatenate(
+    [np.ones(3) * [1, -1, 1], 0.03 * np.array([1, -1, 1])]
+) / np.sqrt(3)
 
 
 @dataclass(frozen=True)
