@@ -161,7 +161,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> np.
     if faces.shape[0] > max_triangles:
         area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         tri = tri[np.argsort(area)[::-1][:max_triangles]]
-    return tri
+    return np.asarray(tri)
 
 
 def _draw_mesh(ax: Any, prim: Primitive, T: np.ndarray, hit: bool) -> np.ndarray:
@@ -180,7 +180,7 @@ def _draw_mesh(ax: Any, prim: Primitive, T: np.ndarray, hit: bool) -> np.ndarray
             linewidth=0.1,
         )
     )
-    return tri.reshape(-1, 3)
+    return np.asarray(tri.reshape(-1, 3))
 
 
 def _transform(

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from ..core._jit import jit
-from ..core.transforms import Array
+from ..core.types import Array
 
 
 @jit

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 from ..errors import ModelError
 from . import _cl_kernel as kern
 from .contacts import ContactSpec
@@ -404,7 +404,9 @@ class ClosedLoop:
                 if ref_chunk is None or tick >= chunk_lo + _CHUNK:
                     chunk_lo = tick
                     m = min(_CHUNK, n_ticks - tick)
-                    qd_, vd_, ad_ = traj((tick + np.arange(m)) * s.substeps * h_ns * 1e-9)
+                    qd_, vd_, ad_ = traj(
+                        np.asarray((tick + np.arange(m)) * s.substeps * h_ns * 1e-9, np.float64)
+                    )
                     nq = rng.normal(size=(m, n)) * s.feedback_position_sigma_rad
                     nv = rng.normal(size=(m, n)) * s.feedback_velocity_sigma_rad_s
                     ref_chunk = (qd_, vd_, ad_, nq, nv)

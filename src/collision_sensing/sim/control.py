@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core.model import Arm
-from ..core.transforms import Array
+from ..core.types import Array
 
 #: Controller modes.
 MODES: tuple[str, ...] = ("servo", "impedance", "kinematic")

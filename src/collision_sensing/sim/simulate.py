@@ -422,7 +422,7 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
         )
     cs = sim.scenario.control
     if cs.closed_loop:  # (kinematic mode: the file stays as it always was)
-        dr = resolve(cs, sim.arm)
+        drive = resolve(cs, sim.arm)
 
         def vec(a: Array) -> str:
             return "[" + ", ".join(map(_num, a)) + "]"
@@ -431,12 +431,12 @@ def settings_toml_text(sim: Simulation, log_name: str) -> str:
             f'control = "{cs.mode}"  # the arm reacts: {cs.mode} at '
             f"{_num(cs.controller_hz)} Hz, RK4 steps of {_num(cs.step_s * 1e3)} ms",
             f"servo_bandwidth_rad_s = {_num(cs.bandwidth_rad_s)}",
-            f"impedance_stiffness = {vec(dr.stiffness)}  # N m/rad",
-            f"impedance_damping = {vec(dr.damping)}  # N m s/rad",
-            f"rotor_inertia = {vec(dr.rotor_inertia)}  # kg m², reflected: in currents, not F/T",
-            f"friction_coulomb = {vec(dr.coulomb)}  # N m, tanh(q̇ / {_num(cs.stribeck_rad_s)})",
-            f"friction_viscous = {vec(dr.viscous)}  # N m s/rad",
-            f"friction_ripple = {vec(dr.ripple)}  # N m, sin({_num(cs.ripple_cycles)} q + phase)",
+            f"impedance_stiffness = {vec(drive.stiffness)}  # N m/rad",
+            f"impedance_damping = {vec(drive.damping)}  # N m s/rad",
+            f"rotor_inertia = {vec(drive.rotor_inertia)}  # kg m², reflected: in currents, not F/T",
+            f"friction_coulomb = {vec(drive.coulomb)}  # N m, tanh(q̇ / {_num(cs.stribeck_rad_s)})",
+            f"friction_viscous = {vec(drive.viscous)}  # N m s/rad",
+            f"friction_ripple = {vec(drive.ripple)}  # N m, sin({_num(cs.ripple_cycles)} q + phase)",
             f"friction_compensation = {_num(cs.friction_compensation)}",
             f"feedback_noise = [{_num(cs.feedback_position_sigma_rad)}, "
             f"{_num(cs.feedback_velocity_sigma_rad_s)}]  # rad, rad/s, in the controller",
