@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.model import Arm
 from ..core.pipeline import Progress, run
 from ..core.tftree import TfSource
 from ..core.types import Recording, Result
@@ -18,6 +19,25 @@ from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
 from .config import load_arm
 from .options import Options
+
+
+def read_log(path: str | os.PathLike[str], opts: Options) -> Recording:
+    """The log's recording, with the topics the options name."""
+    return open_log(
+        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
+    )
+
+
+def arm_of(path: str | os.PathLike[str], rec: Recording, opts: Options) -> Arm:
+    """The arm above the sensor for this log: --urdf, --robot or its /robot_description."""
+    return load_arm(
+        urdf_path=opts.urdf,
+        robot=opts.robot,
+        urdf_text=rec.urdf,
+        sensor_frame=rec.ft_frame,
+        origin=str(path),
+        **opts.model_options(),
+    )
 
 
 def analyse(
@@ -32,17 +52,8 @@ def analyse(
     say = progress or (lambda _p: None)
     say("read")
     s = opts.settings()
-    rec = open_log(
-        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
-    )
-    arm = load_arm(
-        urdf_path=opts.urdf,
-        robot=opts.robot,
-        urdf_text=rec.urdf,
-        sensor_frame=rec.ft_frame,
-        origin=str(path),
-        **opts.model_options(),
-    )
+    rec = read_log(path, opts)
+    arm = arm_of(path, rec, opts)
     notes: list[str] = []
     if opts.calibration is not None:
         from ..io.calibration import load_calibration
@@ -84,18 +95,9 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
     from ..core.pipeline import stream_offsets
 
     s = opts.settings()
-    rec = open_log(
-        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
-    )
+    rec = read_log(path, opts)
     try:
-        arm = load_arm(
-            urdf_path=opts.urdf,
-            robot=opts.robot,
-            urdf_text=rec.urdf,
-            sensor_frame=rec.ft_frame,
-            origin=str(path),
-            **opts.model_options(),
-        )
+        arm = arm_of(path, rec, opts)
     except errors.ModelError as err:
         return (), str(err)
     q, qd, _ = joint_positions(rec, arm, s)
