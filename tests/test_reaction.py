@@ -26,8 +26,15 @@ URDF = builtin_urdf("paper-arm")
 NOISE = {"noise_force_n": 0.05, "noise_torque_nm": 0.002}
 
 
+#: Issue 14's reaction-aware fits (opt-in settings): detection on causal fits, breakpoints, the
+#: fused q-and-q̇ fit over its own window.
+REACTION = {"breakpoints": True, "fuse_joint_velocity": True, "derivative_window_s": 0.321}
+
+
 def _run(sim, **settings):
-    s = Settings().with_values({**NOISE, "torque_constants": sim.torque_constants, **settings})
+    s = Settings().with_values(
+        {**NOISE, **REACTION, "torque_constants": sim.torque_constants, **settings}
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = run(sim.recording, sim.arm, s)
@@ -197,7 +204,7 @@ def test_closed_loop_two_candidate_lines_isolated(closed_loop, ctrl, evidence):
     if evidence != "effort":
         rec = dataclasses.replace(rec, joint_effort=None)
     kt = sim.torque_constants if evidence == "currents and torque constants" else {}
-    s = Settings().with_values({**NOISE, **FIXED_OFFSETS, "torque_constants": kt})
+    s = Settings().with_values({**NOISE, **REACTION, **FIXED_OFFSETS, "torque_constants": kt})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = run(rec, sim.arm, s)

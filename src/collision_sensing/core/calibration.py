@@ -103,6 +103,7 @@ def prepare(
         derivative_window_s=max(derivative_window_s, s.derivative_window_s),
         derivative_polyorder=DERIVATIVE_POLYORDER,
         max_joint_gap_s=s.max_joint_gap_s,
+        fuse_velocity=s.fuse_joint_velocity,
     )  # fmt: skip
     return Prepared(al, rec.source or "log")
 

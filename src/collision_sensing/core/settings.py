@@ -31,7 +31,7 @@ class Settings:
     noise_torque_nm: float | None = None
     noise_current_a: float | None = None
     # alignment: Savitzky-Golay differentiation of q
-    derivative_window_s: float = 0.321
+    derivative_window_s: float = 0.161
     derivative_polyorder: int = 5
     max_joint_gap_s: float = 0.1
     # contacts' onsets and ends are breakpoints of the joint fits (detection on causal fits
@@ -39,9 +39,10 @@ class Settings:
     # distance to it
     derivative_min_half_s: float = 0.01
     derivative_growth: float = 1.0
-    breakpoints: bool = True
+    # opt-in for now (issue 14): on by default it broke calibration and cost 4x the pipeline time
+    breakpoints: bool = False
     # fit logged q̇ together with q, each weighted by its measured noise (else q̈ from q̇ alone)
-    fuse_joint_velocity: bool = True
+    fuse_joint_velocity: bool = False
     # stream time offsets against the F/T stamps (how late, s): "auto" estimates them, a number
     # fixes them ([alignment])
     joint_time_offset_s: float | str = "auto"
