@@ -12,7 +12,17 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import CollisionSensingError, LogReadError, brief
-from .options import CurrentOpt, FtOpt, JointOpt, LogArg, PackagePathOpt, XacroArgOpt
+from .options import (
+    ConfigOpt,
+    CurrentOpt,
+    FtOpt,
+    JointOpt,
+    LogArg,
+    PackagePathOpt,
+    RobotOpt,
+    UrdfOpt,
+    XacroArgOpt,
+)
 
 _ROLE_LABEL = {
     "ft": ("F/T sensor", "WrenchStamped", "--ft-topic", True),
@@ -49,20 +59,9 @@ def info(
             "estimate the joint and current streams' time offsets against the F/T stamps.",
         ),
     ] = False,
-    urdf: Annotated[
-        str | None, typer.Option("--urdf", help="Robot model for --check's offsets (URDF file).")
-    ] = None,
-    robot: Annotated[
-        str | None, typer.Option("--robot", help="Built-in robot model for --check's offsets.")
-    ] = None,
-    config: Annotated[
-        str | None,
-        typer.Option(
-            "--config",
-            help="Settings file (TOML) for --check's offsets and the "
-            "mesh lookup ([robot] package_path).",
-        ),
-    ] = None,
+    urdf: UrdfOpt = None,
+    robot: RobotOpt = None,
+    config: ConfigOpt = None,
     package_path: PackagePathOpt = None,
     xacro_arg: XacroArgOpt = None,
 ) -> None:
@@ -129,8 +128,10 @@ def info(
         else:
             console.print(f"{label}: none (optional; no {kind} channel; pass {flag})", markup=False)
     _print_annotation(console, ann, ann_error)
+    # the shared --urdf/--config options are paths; the model loaders take strings
+    urdf_s, config_s = (None if p is None else str(p) for p in (urdf, config))
     unresolved = _print_geometry(
-        console, log, urdf, config, package_path, xacro_arg,
+        console, log, urdf_s, config_s, package_path, xacro_arg,
         bool(li.roles.get("robot_description")) and li.roles.get("robot_description") in present,
     )  # fmt: skip
     for note in li.notes:
@@ -148,9 +149,9 @@ def info(
         from ..app.process import stream_offsets_of
 
         opts = Options(
-            urdf=urdf,
+            urdf=urdf_s,
             robot=robot,
-            config=config,
+            config=config_s,
             ft_topic=ft_topic,
             joint_topic=joint_topic,
             current_topic=current_topic,

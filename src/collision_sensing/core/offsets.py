@@ -190,6 +190,8 @@ def _smooth(y: Array, bins: np.ndarray, wt: Array, span: int) -> tuple[Array, np
     (N,): bins of weight 0 (contacts) neither contribute nor are filled from nowhere. Also
     (N,) whether a bin's whole window had weight 1 (a symmetric window: its value is comparable
     with the same filter's output on complete data)."""
+    if bins.size == 0:  # nothing to smooth (a log too short or too damaged for any node)
+        return np.zeros((0, y.shape[1])), np.zeros(0, dtype=bool)
     h = max(1, span // 2)
     pad = 2 * h + 1
     # Gaps wider than the window are shortened to just over it (the spread stretches of a long

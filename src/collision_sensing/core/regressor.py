@@ -23,6 +23,7 @@ without changing the prediction; the uncertainty is a sandwich over blocks of sa
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 from scipy.stats import chi2
@@ -30,7 +31,7 @@ from scipy.stats import chi2
 from .detect import robust_cov
 from .dynamics import link_motion
 from .kinematics import check_q
-from .model import Arm
+from .model import Arm, follow_mimic
 from .types import Array
 
 #: Names of the ten parameters of one body, in the order of π_b.
@@ -196,9 +197,11 @@ def regressor(
     wrench on the sensor in S (fx, fy, fz N, tx, ty, tz N m about S's origin). Loops over links,
     vectorised over samples; memory is T x 60 B doubles, so chunk long logs (see `normal_equations`).
     """
-    q = check_q(arm, q)
-    qd = check_q(arm, qd, "qd")
-    qdd = check_q(arm, qdd, "qdd")
+    # mimic joints follow their leaders, as in dynamics.sensor_wrench
+    q_, qd_, qdd_ = follow_mimic(
+        arm, check_q(arm, q), check_q(arm, qd, "qd"), check_q(arm, qdd, "qdd")
+    )
+    q, qd, qdd = q_, cast(Array, qd_), cast(Array, qdd_)
     g_s = arm.gravity_in_sensor(
         np.array([0.0, 0.0, -9.81]) if gravity_root is None else np.asarray(gravity_root, float)
     )
