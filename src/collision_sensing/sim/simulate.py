@@ -15,6 +15,7 @@ import numpy as np
 from ..core.model import Arm, build_arm
 from ..core.types import EVENT_COLUMNS, Array, Event, Recording
 from ..core.urdf import load_urdf
+from ..io.tables import seconds_str
 from .closedloop import ClosedLoop, ClosedLoopResult
 from .control import ControlSettings, resolve
 from .geometry import contact_links, line_entries
@@ -312,13 +313,6 @@ def _tup(v: Array) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def ns_to_s_text(t_ns: int) -> str:
-    """Integer ns as exact decimal seconds text ('1700000000.123456789')."""
-    sign = "-" if t_ns < 0 else ""
-    a = abs(int(t_ns))
-    return f"{sign}{a // 1_000_000_000}.{a % 1_000_000_000:09d}"
-
-
 def _num(x: float) -> str:
     """Exact text of a float computed without transcendental functions (same on every CPU)."""
     return repr(float(x))
@@ -345,9 +339,9 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
             (
                 e.event,
                 log_name,
-                ns_to_s_text(e.t_onset_ns),
-                ns_to_s_text(e.t_end_ns),
-                ns_to_s_text(e.t_peak_ns),
+                seconds_str(e.t_onset_ns),
+                seconds_str(e.t_end_ns),
+                seconds_str(e.t_peak_ns),
                 e.link,
                 e.frame,
                 *map(_sig, e.point),
@@ -359,8 +353,8 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
                 "true" if e.ambiguous else "false",
                 _sig(e.direction_std_deg),
                 ";".join(e.candidates),
-                ns_to_s_text(te.t_hold_start_ns),
-                ns_to_s_text(te.t_hold_end_ns),
+                seconds_str(te.t_hold_start_ns),
+                seconds_str(te.t_hold_end_ns),
                 _sig(te.slide_mm),
             )
         )
