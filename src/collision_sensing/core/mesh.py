@@ -507,12 +507,15 @@ def _orient_outward(
     ).tocsr()
     R = coo_matrix((rel.astype(float) + 1.0, (rows, cols)), shape=(m + 1, m + 1)).tocsr()
     order, pred = breadth_first_order(G, m, directed=True, return_predecessors=True)
+    # a face flips if an odd number of the edges on its tree path to the root disagree: the
+    # parity by pointer jumping (log2(depth) vectorised passes, no loop over faces)
+    parent = np.full(m + 1, m, dtype=np.int64)
+    parent[order[1:]] = pred[order[1:]]
     flip = np.zeros(m + 1, dtype=bool)
-    relv = np.asarray(R[pred[order[1:]], order[1:]]).ravel() > 1.5
-    for node, p_node, r in zip(
-        order[1:].tolist(), pred[order[1:]].tolist(), relv.tolist(), strict=True
-    ):
-        flip[node] = flip[p_node] ^ r
+    flip[order[1:]] = np.asarray(R[pred[order[1:]], order[1:]]).ravel() > 1.5
+    while (parent != m).any():
+        flip ^= flip[parent]
+        parent = parent[parent]
     n = np.where(flip[:m, None], -n, n)
     # each component's side: parity votes of its largest faces
     rng = np.random.default_rng(0)
