@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from ..errors import ModelError
+from .options import PackagePathOpt
 
 
 class _Scenario(str, Enum):
@@ -132,10 +133,13 @@ def simulate(
     drift_step_at: Annotated[
         float, typer.Option(help="When the F/T offset step happens, s after the start.")
     ] = 0.0,
+    package_path: PackagePathOpt = None,
 ) -> None:
     """Simulate a log with known collisions: writes OUT, <stem>.truth.csv and <stem>.toml.
 
     Truth: the events CSV columns, as simulated. TOML: torque constants and noise (`--config`).
+    A URDF with mesh collision geometry (package:// URIs) has its meshes resolved as `cs localize`
+    does; the collisions are then drawn on the mesh surfaces.
     """
     from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
     from ..sim import simulate as run
@@ -150,10 +154,12 @@ def simulate(
         except (OSError, UnicodeDecodeError) as err:
             raise ModelError(f"{urdf}: cannot read URDF: {err}.") from None
         link = sensor_link
+        urdf_path: str | None = str(urdf)
     else:
         if robot not in BUILTIN:
             raise typer.BadParameter(f"unknown robot '{robot}'; built-in: {', '.join(BUILTIN)}.")
         text, link = builtin_urdf(robot), sensor_link or builtin_sensor_link(robot)
+        urdf_path = None
     sim = run(
         scenario.value,
         urdf=text,
@@ -172,6 +178,8 @@ def simulate(
             drift_step,
             drift_step_at,
         ),
+        package_paths=tuple(str(p) for p in package_path or ()),
+        urdf_path=urdf_path,
     )
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
     typer.echo(

@@ -194,10 +194,12 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
     out_lam,
     out_tri,
     out_n,
+    out_entry,
 ):
     """Every crossing of line t (origin, direction (T, 3)) with the mesh, t in [tmin, tmax]:
-    out_lam (T, max_hits) sorted, out_tri the triangle (BVH order), out_n the number (or -1 when
-    more than max_hits). Shared-edge/vertex hits merged when their orientation agrees."""
+    out_lam (T, max_hits) sorted, out_tri the triangle (BVH order), out_entry d·n < 0, out_n the
+    number (or -1 when more than max_hits). Shared-edge/vertex hits merged when their orientation
+    agrees. Entries past out_n are left as they were."""
     n_lines = orig.shape[0]
     stack = np.empty(128, dtype=np.int64)
     buf_l = np.empty(max_hits, dtype=np.float64)
@@ -225,6 +227,8 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
+                if t0 > t1:
+                    continue
             elif o0 < lo[k, 0] or o0 > hi[k, 0]:
                 continue
             if d1 != 0.0:
@@ -234,6 +238,8 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
+                if t0 > t1:
+                    continue
             elif o1 < lo[k, 1] or o1 > hi[k, 1]:
                 continue
             if d2 != 0.0:
@@ -243,9 +249,9 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
+                if t0 > t1:
+                    continue
             elif o2 < lo[k, 2] or o2 > hi[k, 2]:
-                continue
-            if t0 > t1:
                 continue
             if left[k] >= 0:
                 stack[sp] = left[k]
@@ -313,6 +319,7 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
             if not dup:
                 out_lam[t, w] = buf_l[i]
                 out_tri[t, w] = j
+                out_entry[t, w] = sgn
                 w += 1
         out_n[t] = w
 
@@ -410,6 +417,7 @@ def _parity_flip_kernel(v0, e1, e2, normal, lo, hi, left, start, count, scale, e
     lam = np.empty((1, 256))
     tri = np.empty((1, 256), dtype=np.int64)
     nn = np.empty(1, dtype=np.int64)
+    ent = np.empty((1, 256), dtype=np.bool_)
     tilt = np.array([[0.0, 0.0, 0.0], [0.211, -0.137, 0.093], [-0.173, 0.059, 0.241]])
     for i in range(faces.shape[0]):
         j = faces[i]
@@ -444,6 +452,7 @@ def _parity_flip_kernel(v0, e1, e2, normal, lo, hi, left, start, count, scale, e
                 lam,
                 tri,
                 nn,
+                ent,
             )
             k = nn[0]
             if k < 0:
@@ -550,46 +559,65 @@ class MeshHits:
 
 def line_mesh_hits(mesh: LinkMesh, c0: Array, d: Array) -> MeshHits:
     """All crossings of the lines c0 + λ d (T, 3) (link frame, any λ) with the mesh, exact in
-    float64 with edges and vertices included; shared-edge hits reported once."""
+    float64 with edges and vertices included; shared-edge hits reported once.
+
+    One kernel pass fills the outputs (hits sorted and entry sides decided in the kernel); the
+    rare lines with more than 16 crossings are queried again with room for MAX_HITS."""
     c0 = np.ascontiguousarray(c0, dtype=float).reshape(-1, 3)
     d = np.ascontiguousarray(d, dtype=float).reshape(-1, 3)
     n_t = c0.shape[0]
     H = 16
-    while True:
-        lam = np.full((n_t, H), np.nan)
-        tri = np.full((n_t, H), -1, dtype=np.int64)
-        n = np.zeros(n_t, dtype=np.int64)
-        _line_hits_kernel(
-            c0,
-            d,
-            mesh.v0,
-            mesh.e1,
-            mesh.e2,
-            mesh.normal,
-            mesh.lo,
-            mesh.hi,
-            mesh.left,
-            mesh.start,
-            mesh.count,
-            BARY_EPS,
-            HIT_MERGE_M,
-            H,
-            -np.inf,
-            np.inf,
-            lam,
-            tri,
-            n,
-        )
-        if (n >= 0).all() or H >= MAX_HITS:
-            break
-        H *= 4
-    n = np.maximum(n, 0)
-    valid = np.arange(H)[None, :] < n[:, None]
-    lam = np.where(valid, lam, np.nan)
-    tri = np.where(valid, tri, -1)
-    nrm = mesh.normal[np.where(valid, tri, 0)]
-    entry = valid & ((nrm * d[:, None, :]).sum(axis=2) < 0.0)
+    lam: Array
+    entry: np.ndarray
+    lam, tri, n, entry = _query(mesh, c0, d, H)
+    over = np.flatnonzero(n < 0)
+    if over.size:
+        big = MAX_HITS
+        lam2, tri2, n2, entry2 = _query(mesh, c0[over], d[over], big)
+        H = max(H, int(n2.max(initial=0)))
+        lam = np.concatenate([lam, np.full((n_t, H - lam.shape[1]), np.nan)], axis=1)
+        tri = np.concatenate([tri, np.full((n_t, H - tri.shape[1]), -1, dtype=np.int64)], axis=1)
+        entry = np.concatenate([entry, np.zeros((n_t, H - entry.shape[1]), dtype=bool)], axis=1)
+        valid2 = np.arange(big)[None, :] < np.maximum(n2, 0)[:, None]
+        lam[over] = np.where(valid2, lam2, np.nan)[:, :H]
+        tri[over] = np.where(valid2, tri2, -1)[:, :H]
+        entry[over] = (valid2 & entry2)[:, :H]
+        n[over] = np.maximum(n2, 0)  # (more than MAX_HITS: reported as none)
     return MeshHits(lam, tri, n, entry)
+
+
+def _query(
+    mesh: LinkMesh, c0: Array, d: Array, H: int
+) -> tuple[Array, IntArray, IntArray, np.ndarray]:
+    """One kernel pass with room for H hits per line (n -1 where they did not fit)."""
+    n_t = c0.shape[0]
+    lam = np.full((n_t, H), np.nan)
+    tri = np.full((n_t, H), -1, dtype=np.int64)
+    n = np.zeros(n_t, dtype=np.int64)
+    entry = np.zeros((n_t, H), dtype=np.bool_)
+    _line_hits_kernel(
+        c0,
+        d,
+        mesh.v0,
+        mesh.e1,
+        mesh.e2,
+        mesh.normal,
+        mesh.lo,
+        mesh.hi,
+        mesh.left,
+        mesh.start,
+        mesh.count,
+        BARY_EPS,
+        HIT_MERGE_M,
+        H,
+        -np.inf,
+        np.inf,
+        lam,
+        tri,
+        n,
+        entry,
+    )
+    return lam, tri, n, entry
 
 
 def closest_points(mesh: LinkMesh, x: Array) -> tuple[Array, IntArray, Array]:

@@ -189,8 +189,9 @@ _CACHE: weakref.WeakKeyDictionary[Arm, ArmSurfaces] = weakref.WeakKeyDictionary(
 _MESH_CACHE: dict[bytes, LinkMesh] = {}
 
 
-def _link_mesh(prims: list[Primitive]) -> LinkMesh:
-    """The merged LinkMesh of a link's mesh primitives (cached by content)."""
+def link_mesh(prims: list[Primitive]) -> LinkMesh:
+    """The merged LinkMesh of a link's mesh primitives in the link frame (cached by content;
+    the simulator samples its contacts on the same meshes)."""
     import hashlib
 
     h = hashlib.sha1()
@@ -257,7 +258,7 @@ def arm_surfaces(arm: Arm) -> ArmSurfaces:
     meshes: list[LinkMesh] = []
     mesh_patch = np.full(len(arm.link_names), -1, dtype=np.int64)
     for li, mp in sorted(mesh_prims.items()):
-        lm = _link_mesh(mp)
+        lm = link_mesh(mp)
         mesh_patch[li] = len(pl)
         pl.append(li)
         pp.append(-1)
@@ -907,6 +908,7 @@ __all__ = [
     "inside_other",
     "line_hits",
     "line_quadric_roots",
+    "link_mesh",
     "nearest_on_link",
     "nearest_to_line",
     "outward_normal",

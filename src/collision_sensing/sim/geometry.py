@@ -1,18 +1,24 @@
-"""Contact surfaces of the collision primitives, for the simulator: sampling points on a link's
-surface (the boundary of the union of its primitives), inside tests, and where a line of action
-enters a surface.
+"""Contact surfaces of the collision geometry, for the simulator: sampling points on a link's
+surface (the boundary of the union of its primitives and meshes), inside tests, and where a line of
+action enters a surface.
 
-Written apart from the estimator's surface code so that the truth does not share its mistakes.
-Points and normals are in a primitive's or a link's own frame, metres.
+The primitives' geometry is written apart from the estimator's surface code so that the truth does
+not share its mistakes. Meshes use core/mesh.py's exact queries (a link's mesh elements merged into
+one LinkMesh in the link frame, core.surfaces.link_mesh): points sampled uniformly by area on the
+triangles (sample_mesh), outward normals, every crossing of a line (line_mesh_hits), and inside by
+ray parity for closed parts. Points and normals are in a primitive's or a link's own frame, metres.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.mesh import LinkMesh, closest_points, line_mesh_hits, sample_mesh
 from ..core.model import Arm, Primitive
+from ..core.surfaces import inside_closed_parts, link_mesh
 from ..core.types import Array
 from ..errors import ModelError
 
@@ -29,6 +35,66 @@ class SurfacePoint:
     point: Array
     normal: Array
     primitive: int
+
+
+@dataclass(frozen=True, eq=False)
+class LinkMeshes:
+    """A link's mesh collision elements merged in its frame: the LinkMesh and, per part of it, the
+    element's index in the link's collisions."""
+
+    mesh: LinkMesh
+    element: tuple[int, ...]
+
+    def inside(self, x_link: Array, skip_part: int = -1) -> Array:
+        """Whether points (K, 3) (link frame) are strictly inside a closed part (but skip_part)."""
+        ins = inside_closed_parts(self.mesh, np.asarray(x_link, float).reshape(-1, 3))
+        if skip_part >= 0:
+            ins[:, skip_part] = False
+        return np.asarray(ins.any(axis=1))
+
+
+_MESHES: weakref.WeakKeyDictionary[Arm, dict[str, LinkMeshes | None]] = weakref.WeakKeyDictionary()
+
+
+def link_meshes(arm: Arm, link: str) -> LinkMeshes | None:
+    """The link's merged meshes (None when it has none); cached per arm. ModelError when one is
+    not loaded (the simulator resolves them through its package path first)."""
+    per_arm = _MESHES.setdefault(arm, {})
+    if link in per_arm:
+        return per_arm[link]
+    prims = arm.model.links[link].collisions
+    idx = tuple(k for k, p in enumerate(prims) if p.kind == "mesh")
+    out = None
+    if idx:
+        missing = [prims[k].uri for k in idx if prims[k].mesh is None]
+        if missing:
+            raise ModelError(
+                f"URDF link '{link}': mesh '{missing[0]}' is not loaded (pass --package-path)."
+            )
+        out = LinkMeshes(link_mesh([prims[k] for k in idx]), idx)
+    per_arm[link] = out
+    return out
+
+
+def has_meshes(arm: Arm, link: str) -> bool:
+    """Whether the link has mesh collision elements."""
+    return any(p.kind == "mesh" for p in arm.model.links[link].collisions)
+
+
+def inside_link(arm: Arm, link: str, x_link: Array, margin: float = 0.0) -> Array:
+    """Whether points (K, 3) (link frame) are inside the link's solid, or within `margin` m of its
+    surface: its primitives' solids and its closed mesh parts (bool (K,))."""
+    x = np.asarray(x_link, float).reshape(-1, 3)
+    out = np.zeros(x.shape[0], dtype=bool)
+    for prim in arm.model.links[link].collisions:
+        if prim.kind != "mesh":
+            out |= inside(prim, _to_prim(prim, x), tol=-margin)
+    lm = link_meshes(arm, link)
+    if lm is not None:
+        out |= lm.inside(x)
+        if margin > 0:
+            out |= closest_points(lm.mesh, x)[2] < margin
+    return out
 
 
 def _to_prim(prim: Primitive, x_link: Array) -> Array:
@@ -110,20 +176,41 @@ def _sample_patch(
 def sample_surface_point(
     arm: Arm, link: str, rng: np.random.Generator, *, margin: float = 0.005, max_tries: int = 1000
 ) -> SurfacePoint:
-    """A random point of `link`'s contact surface, uniform by area, `margin` m from patch edges and
-    not inside another primitive of the same link (the union rule of METHOD.md section 3)."""
+    """A random point of `link`'s contact surface, uniform by area, `margin` m from primitive patch
+    edges and not inside another primitive or closed mesh part of the same link (the union rule of
+    METHOD.md section 3). A link's meshes are one piece, sampled by area on their triangles."""
     prims = arm.model.links[link].collisions
     if not prims:
         raise ModelError(f"URDF link '{link}' has no <collision> primitives to push on.")
-    pieces = [(k, patch, area) for k, p in enumerate(prims) for patch, area in _patches(p)]
+    lm = link_meshes(arm, link)
+    pieces: list[tuple[int, str, float]] = [
+        (k, patch, area)
+        for k, p in enumerate(prims)
+        if p.kind != "mesh"
+        for patch, area in _patches(p)
+    ]
+    if lm is not None:
+        pieces.append((-1, "mesh", float(lm.mesh.area.sum())))
     w = np.array([a for _, _, a in pieces])
     for _ in range(max_tries):
         k, patch, _ = pieces[int(rng.choice(len(pieces), p=w / w.sum()))]
-        prim = prims[k]
-        x, n = _sample_patch(prim, patch, rng, margin)
-        R, t = prim.T_link_prim[:3, :3], prim.T_link_prim[:3, 3]
-        x_link, n_link = R @ x + t, R @ n
-        if any(inside(o, _to_prim(o, x_link), tol=-margin) for i, o in enumerate(prims) if i != k):
+        if patch == "mesh":
+            assert lm is not None
+            x, j = sample_mesh(lm.mesh, 1, rng)
+            part = int(lm.mesh.part[j[0]])
+            x_link, n_link = x[0], lm.mesh.normal[j[0]].copy()
+            k = lm.element[part]
+            if lm.inside(x_link[None], skip_part=part)[0]:
+                continue
+        else:
+            prim = prims[k]
+            x, n = _sample_patch(prim, patch, rng, margin)
+            R, t = prim.T_link_prim[:3, :3], prim.T_link_prim[:3, 3]
+            x_link, n_link = R @ x + t, R @ n
+            if lm is not None and lm.inside(x_link[None])[0]:
+                continue
+        others = (o for i, o in enumerate(prims) if i != k and o.kind != "mesh")
+        if any(inside(o, _to_prim(o, x_link), tol=-margin) for o in others):
             continue
         return SurfacePoint(link, x_link, n_link, k)
     raise ModelError(f"URDF link '{link}': no surface point found outside its other primitives.")
@@ -189,16 +276,38 @@ def line_entries(
     arm: Arm, link: str, R_S_link: Array, p_S_link: Array, c_S: Array, f_S: Array
 ) -> list[SurfacePoint]:
     """Where the line of action c + λ f (in S) enters `link`'s contact surface with f · n < 0,
-    honouring the union rule. R_S_link (3, 3), p_S_link (3,): the link's pose in S."""
+    honouring the union rule (primitives first, then the meshes' entries in order along f).
+    R_S_link (3, 3), p_S_link (3,): the link's pose in S."""
     prims = arm.model.links[link].collisions
     a_link = R_S_link.T @ (np.asarray(c_S, float) - p_S_link)
     d_link = R_S_link.T @ np.asarray(f_S, float)
+    lm = link_meshes(arm, link)
     found: list[SurfacePoint] = []
     for k, prim in enumerate(prims):
+        if prim.kind == "mesh":
+            continue
         R, t = prim.T_link_prim[:3, :3], prim.T_link_prim[:3, 3]
         for lam, n in _line_entries(prim, R.T @ (a_link - t), R.T @ d_link):
             x_link = a_link + lam * d_link
-            if any(inside(o, _to_prim(o, x_link)) for i, o in enumerate(prims) if i != k):
+            if any(
+                inside(o, _to_prim(o, x_link))
+                for i, o in enumerate(prims)
+                if i != k and o.kind != "mesh"
+            ):
+                continue
+            if lm is not None and lm.inside(x_link[None])[0]:
                 continue
             found.append(SurfacePoint(link, x_link, R @ n, k))
+    if lm is not None:
+        h = line_mesh_hits(lm.mesh, a_link[None], d_link[None])
+        for i in np.flatnonzero(h.entry[0]):
+            j = int(h.tri[0, i])
+            part = int(lm.mesh.part[j])
+            x_link = a_link + h.lam[0, i] * d_link
+            k = lm.element[part]
+            if any(inside(o, _to_prim(o, x_link)) for o in prims if o.kind != "mesh"):
+                continue
+            if lm.inside(x_link[None], skip_part=part)[0]:
+                continue
+            found.append(SurfacePoint(link, x_link, lm.mesh.normal[j].copy(), k))
     return found

@@ -17,7 +17,15 @@ from ..core.types import Array
 from ..errors import ModelError
 from .contacts import ContactSpec, push_direction
 from .control import ControlSettings
-from .geometry import _to_prim, contact_links, inside, line_entries, sample_surface_point
+from .geometry import (
+    _to_prim,
+    contact_links,
+    has_meshes,
+    inside,
+    inside_link,
+    line_entries,
+    sample_surface_point,
+)
 from .physics import GRAVITY_ROOT, ArmPhysics, Contact
 from .sensors import ChannelTiming, FtDrift, SensorModel, StreamLatency
 from .trajectory import SineTrajectory, random_sines, still
@@ -118,8 +126,57 @@ def _clear_of_other_links(
     pts_s = points_link @ R[0, 0].T + p[0, 0]
     for i, other in enumerate(links, start=1):
         pts_o = (pts_s - p[0, i]) @ R[0, i]
-        for prim in arm.model.links[other].collisions:
-            if np.any(inside(prim, _to_prim(prim, pts_o), tol=-0.002)):
+        if np.any(inside_link(arm, other, pts_o, margin=0.002)):
+            return False
+    return True
+
+
+def _consistent_on_mesh(
+    arm: Arm,
+    physics: ArmPhysics,
+    link: str,
+    point: Array,
+    d: Array,
+    size: float,
+    q: Array,
+) -> bool:
+    """A contact on a link with mesh geometry as a real push makes it, and as the wrench and the
+    joint torques can tell it (q: the pose of the hold's middle; point, d in the link frame):
+
+    - it is where the line of action first enters the link along the force (no entry of the same
+      link before it: the pusher comes from outside; a re-entering line on a concave mesh would
+      otherwise put the truth on the second of two equivalent points);
+    - every other link whose surface the line enters loads the joints differently, by
+      RESOLVABLE_TORQUE_NM or more (links rigidly joined, such as the UR5's 1 cm ee_link box
+      inside wrist_3_link's mesh or the Panda's hand and a finger pushed across its slide, give the
+      same wrench and the same joint torques: no measurement can tell them apart).
+    """
+    ahead = [
+        e
+        for e in line_entries(arm, link, np.eye(3), np.zeros(3), point, d)
+        if (e.point - point) @ d < -1e-7
+    ]
+    if ahead:
+        return False
+    links = contact_links(arm)
+    R, p = physics.link_poses(q[None], links)
+    i_own = links.index(link)
+    c_s, d_s = R[0, i_own] @ point + p[0, i_own], R[0, i_own] @ d
+    zero = np.zeros((1, arm.n_joints))
+    tau = None
+    for i, other in enumerate(links):
+        if other == link:
+            continue
+        entries = line_entries(arm, other, R[0, i], p[0, i], c_s, d_s)
+        if not entries:
+            continue
+        if tau is None:
+            f = Contact(link, point[None], (d * size)[None])
+            tau = physics.compute(q[None], zero, zero, (f,)).tau
+        for e in entries:
+            fo = Contact(other, e.point[None], (R[0, i].T @ d_s * size)[None])
+            to = physics.compute(q[None], zero, zero, (fo,)).tau
+            if np.linalg.norm(tau - to) < RESOLVABLE_TORQUE_NM:
                 return False
     return True
 
@@ -152,6 +209,17 @@ def _point_contacts(
             )
         d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
         size = float(rng.uniform(*prof.force_n))
+        if any(has_meshes(arm, n) for n in links):  # (primitive-only arms keep their draws)
+            for _ in range(200):
+                if _consistent_on_mesh(arm, physics, link, sp.point, d, size, q_mid[0]):
+                    break
+                for _ in range(200):
+                    sp = sample_surface_point(arm, link, rng)
+                    if _clear_of_other_links(arm, physics, link, sp.point[None], q_mid[0]):
+                        break
+                d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
+            else:
+                raise ModelError(f"no consistent contact found on mesh link '{link}'.")
         out.append(ContactSpec(link, sp.point, sp.point, sp.normal, d, size, start, up, hold, down))
     return tuple(out)
 

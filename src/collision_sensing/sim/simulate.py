@@ -91,6 +91,8 @@ def simulate(
     control: str | ControlSettings | None = None,
     record_grid: bool = False,
     sensors: dict[str, Any] | None = None,
+    package_paths: tuple[str, ...] = (),
+    urdf_path: str | None = None,
 ) -> Simulation:
     """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
 
@@ -100,9 +102,18 @@ def simulate(
     full ControlSettings; None keeps the scenario's (closed loop, servo, unless the scenario says
     otherwise). record_grid keeps the integrator's per-step record (closed loop; for tests).
     sensors: SensorModel fields replacing the scenario's (e.g. joint_latency, ft_extra_drift).
+    Mesh collision geometry (package:// URIs) is resolved as `cs localize` does (io.meshes):
+    package_paths (--package-path), ROS_PACKAGE_PATH, AMENT_PREFIX_PATH, then urdf_path's folder
+    and its parents; the contacts are then sampled on the meshes (sim/geometry.py).
     """
     rng = np.random.default_rng(seed)
-    arm = build_arm(load_urdf(urdf), sensor_link)
+    model = load_urdf(urdf)
+    if model.mesh_primitives():
+        from ..io.meshes import PackageLookup, resolve_meshes
+
+        lookup = PackageLookup.from_env(package_paths, (), urdf_path)
+        model = resolve_meshes(model, lookup, origin=urdf_path or "URDF")
+    arm = build_arm(model, sensor_link)
     if isinstance(control, str):
         mode = control
     elif control is not None:
