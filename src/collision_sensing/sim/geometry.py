@@ -166,6 +166,7 @@ def _sample_patch(
     s = 1.0 if patch[4] == "+" else -1.0
     a = int(patch[5])
     half = np.asarray(prim.size, float) / 2
+    margin = min(margin, 0.5 * float(half.min()))  # a box smaller than the margins (a 5 mm one)
     x = rng.uniform(-half + margin, half - margin)
     x[a] = s * half[a]
     n = np.zeros(3)

@@ -18,6 +18,7 @@ from ..errors import ModelError
 from .contacts import ContactSpec, push_direction
 from .control import ControlSettings
 from .geometry import (
+    SurfacePoint,
     _to_prim,
     contact_links,
     has_meshes,
@@ -196,32 +197,76 @@ def _point_contacts(
     order = list(rng.permutation(len(links)))
     out = []
     sched = _schedule(rng, duration_s, t0_ns, prof.hold_ms, prof.ramp_ms)
+    meshy = any(has_meshes(arm, n) for n in links)  # (primitive-only arms keep their draws)
     for k, (start, up, hold, down) in enumerate(sched):
         link = links[order[k % len(links)]]
         q_mid, _, _ = traj(np.array([(start + up + hold / 2 - t0_ns) * 1e-9]))
-        for _ in range(200):
-            sp = sample_surface_point(arm, link, rng)
-            if _clear_of_other_links(arm, physics, link, sp.point[None], q_mid[0]):
-                break
-        else:
-            raise ModelError(
-                f"no point of link '{link}' is clear of the other links at the simulated pose."
-            )
-        d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
-        size = float(rng.uniform(*prof.force_n))
-        if any(has_meshes(arm, n) for n in links):  # (primitive-only arms keep their draws)
-            for _ in range(200):
-                if _consistent_on_mesh(arm, physics, link, sp.point, d, size, q_mid[0]):
+        if meshy:
+            # the link in turn, or the next one in the order where a consistent contact exists
+            for step in range(len(links)):
+                link = links[order[(k + step) % len(links)]]
+                if _mimic_moved(arm, link):
+                    continue
+                got = _mesh_contact(arm, physics, link, q_mid[0], rng, prof)
+                if got is not None:
                     break
-                for _ in range(200):
-                    sp = sample_surface_point(arm, link, rng)
-                    if _clear_of_other_links(arm, physics, link, sp.point[None], q_mid[0]):
-                        break
-                d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
             else:
-                raise ModelError(f"no consistent contact found on mesh link '{link}'.")
+                raise ModelError(f"no consistent contact found on URDF '{arm.model.name}'.")
+            sp, d, size = got
+        else:
+            sp = _clear_point(arm, physics, link, q_mid[0], rng)
+            d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
+            size = float(rng.uniform(*prof.force_n))
         out.append(ContactSpec(link, sp.point, sp.point, sp.normal, d, size, start, up, hold, down))
     return tuple(out)
+
+
+def _clear_point(
+    arm: Arm, physics: ArmPhysics, link: str, q: Array, rng: np.random.Generator
+) -> SurfacePoint:
+    """A surface point of `link` clear of the other links at pose q."""
+    for _ in range(200):
+        sp = sample_surface_point(arm, link, rng)
+        if _clear_of_other_links(arm, physics, link, sp.point[None], q):
+            return sp
+    raise ModelError(
+        f"no point of link '{link}' is clear of the other links at the simulated pose."
+    )
+
+
+def _mimic_moved(arm: Arm, link: str) -> bool:
+    """Whether a joint that loads `link` is a URDF <mimic> joint or one that another mimics (the
+    Panda's fingers): the closed loop integrates every joint independently, with no mimic
+    constraint nor joint limits, so a push on such a link would slide it off as no gripper does."""
+    if not arm.has_mimic:
+        return False
+    lead = {int(j) for j in arm.mimic_leader if j >= 0}
+    cols = arm.joints_supporting(arm.link_names.index(link))
+    return any(arm.mimic_leader[j] >= 0 or j in lead for j in cols)
+
+
+#: Draws of a contact on a link of a mesh arm before the link is passed over.
+MESH_TRIES = 60
+
+
+def _mesh_contact(
+    arm: Arm,
+    physics: ArmPhysics,
+    link: str,
+    q: Array,
+    rng: np.random.Generator,
+    prof: Profile,
+) -> tuple[SurfacePoint, Array, float] | None:
+    """A contact (point, direction, size) on `link` of an arm with meshes that _consistent_on_mesh
+    accepts, or None after MESH_TRIES draws (a link every line through which also enters a rigidly
+    attached neighbour, such as the UR5's 1 cm ee_link box on wrist_3_link's flange)."""
+    for _ in range(MESH_TRIES):
+        sp = _clear_point(arm, physics, link, q, rng)
+        d = push_direction(sp.normal, rng, MAX_PUSH_ANGLE_DEG)
+        size = float(rng.uniform(*prof.force_n))
+        if _consistent_on_mesh(arm, physics, link, sp.point, d, size, q):
+            return sp, d, size
+    return None
 
 
 def _static(
@@ -318,6 +363,7 @@ def _ambiguous(
     if len(links) < 2:
         raise ModelError("the ambiguous scenario needs two links with collision primitives.")
     zero = np.zeros((1, arm.n_joints))
+    meshy = any(has_meshes(arm, n) for n in links)  # (primitive-only arms keep their draws)
     out = []
     for start, up, hold, down in _schedule(rng, duration_s, t0_ns, prof.hold_ms, prof.ramp_ms):
         # the line is drawn through two links at the pose of the hold's middle
@@ -344,6 +390,13 @@ def _ambiguous(
             tb = physics.compute(q[None], zero, zero, (f_b,)).tau
             if np.linalg.norm(ta - tb) < RESOLVABLE_TORQUE_NM:
                 continue
+            if meshy and (
+                _mimic_moved(arm, links[ia])
+                or not _consistent_on_mesh(
+                    arm, physics, links[ia], a.point, R[0, ia].T @ d_s, size, q
+                )
+            ):
+                continue  # (as _point_contacts: every candidate resolvable, first entry)
             out.append(
                 ContactSpec(
                     links[ia],
