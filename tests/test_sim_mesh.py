@@ -87,7 +87,7 @@ def test_closed_loop_mesh_collisions_found_on_the_right_link(sims):
     pos, ang, size, n, n_two = [], [], [], 0, 0
     wrong = []
     for (robot, scen), sim in sims.items():
-        if scen != "static":
+        if scen == "moving":
             assert np.abs(sim.qdd).max() > 1.0  # the arm moves and reacts
         s = Settings().with_values(
             {**NOISE, **REACTION, **FIXED_OFFSETS, "torque_constants": sim.torque_constants}
@@ -105,6 +105,11 @@ def test_closed_loop_mesh_collisions_found_on_the_right_link(sims):
             pos.append(m.position_mm)
             ang.append(m.direction_deg)
             size.append(abs(m.size_pct))
+    print(
+        f"\nmesh closed loop: {n} collisions ({n_two} lines into two links), wrong link "
+        f"{len(wrong)}; medians {np.median(pos):.3f} mm, {np.median(ang):.3f} deg, "
+        f"{np.median(size):.3f} %; max {max(pos):.2f} mm, {max(ang):.2f} deg, {max(size):.2f} %"
+    )
     assert n >= 20 and n_two >= 3
     assert not wrong, wrong
     assert np.median(pos) <= 0.5, pos

@@ -19,6 +19,7 @@ Kernels are compiled with numba when it is there (core/_jit.py) and run as plain
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,6 +71,30 @@ class LinkMesh:
     def n_triangles(self) -> int:
         """Number of triangles."""
         return int(self.v0.shape[0])
+
+    @cached_property
+    def packed(self) -> tuple[Array, Array, IntArray]:
+        """The line kernel's layout (one row per triangle and per node, fewer cache lines per
+        step): tri9 (m, 9) v0, e1, e2; box (N, 6) lo0, hi0, lo1, hi1, lo2, hi2; node (N, 3) left,
+        start, count."""
+        return _pack(self.v0, self.e1, self.e2, self.lo, self.hi, self.left, self.start, self.count)
+
+
+def _pack(
+    v0: Array,
+    e1: Array,
+    e2: Array,
+    lo: Array,
+    hi: Array,
+    left: IntArray,
+    start: IntArray,
+    count: IntArray,
+) -> tuple[Array, Array, IntArray]:
+    """Triangles and BVH nodes packed row-wise for the line kernel (see LinkMesh.packed)."""
+    tri9 = np.ascontiguousarray(np.concatenate([v0, e1, e2], axis=1))
+    box = np.ascontiguousarray(np.stack([lo, hi], axis=2).reshape(-1, 6))
+    node = np.ascontiguousarray(np.stack([left, start, count], axis=1).astype(np.int64))
+    return tri9, box, node
 
 
 def build_link_mesh(parts: list[tuple[Array, IntArray]]) -> LinkMesh:
@@ -177,15 +202,10 @@ def _build_bvh(
 def _line_hits_kernel(  # type: ignore[no-untyped-def]
     orig,
     dirs,
-    v0,
-    e1,
-    e2,
+    tri9,
     normal,
-    lo,
-    hi,
-    left,
-    start,
-    count,
+    box,
+    node,
     eps,
     merge,
     max_hits,
@@ -196,7 +216,9 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
     out_n,
     out_entry,
 ):
-    """Every crossing of line t (origin, direction (T, 3)) with the mesh, t in [tmin, tmax]:
+    """Every crossing of line t (origin, direction (T, 3)) with the mesh (packed: tri9 (m, 9)
+    v0, e1, e2 per triangle; box (N, 6) lo0, hi0, lo1, hi1, lo2, hi2 per node; node (N, 3) left,
+    start, count), t in [tmin, tmax]:
     out_lam (T, max_hits) sorted, out_tri the triangle (BVH order), out_entry d·n < 0, out_n the
     number (or -1 when more than max_hits). Shared-edge/vertex hits merged when their orientation
     agrees. Entries past out_n are left as they were."""
@@ -221,46 +243,46 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
             # slab test of the line against node k's box (inlined: the hot loop)
             t0, t1 = tmin, tmax
             if d0 != 0.0:
-                a = (lo[k, 0] - o0) * i0
-                b = (hi[k, 0] - o0) * i0
+                a = (box[k, 0] - o0) * i0
+                b = (box[k, 1] - o0) * i0
                 if a > b:
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
                 if t0 > t1:
                     continue
-            elif o0 < lo[k, 0] or o0 > hi[k, 0]:
+            elif o0 < box[k, 0] or o0 > box[k, 1]:
                 continue
             if d1 != 0.0:
-                a = (lo[k, 1] - o1) * i1
-                b = (hi[k, 1] - o1) * i1
+                a = (box[k, 2] - o1) * i1
+                b = (box[k, 3] - o1) * i1
                 if a > b:
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
                 if t0 > t1:
                     continue
-            elif o1 < lo[k, 1] or o1 > hi[k, 1]:
+            elif o1 < box[k, 2] or o1 > box[k, 3]:
                 continue
             if d2 != 0.0:
-                a = (lo[k, 2] - o2) * i2
-                b = (hi[k, 2] - o2) * i2
+                a = (box[k, 4] - o2) * i2
+                b = (box[k, 5] - o2) * i2
                 if a > b:
                     a, b = b, a
                 t0 = max(t0, a)
                 t1 = min(t1, b)
                 if t0 > t1:
                     continue
-            elif o2 < lo[k, 2] or o2 > hi[k, 2]:
+            elif o2 < box[k, 4] or o2 > box[k, 5]:
                 continue
-            if left[k] >= 0:
-                stack[sp] = left[k]
-                stack[sp + 1] = left[k] + 1
+            if node[k, 0] >= 0:
+                stack[sp] = node[k, 0]
+                stack[sp + 1] = node[k, 0] + 1
                 sp += 2
                 continue
-            for j in range(start[k], start[k] + count[k]):
-                a0, a1, a2 = e1[j, 0], e1[j, 1], e1[j, 2]
-                b0, b1, b2 = e2[j, 0], e2[j, 1], e2[j, 2]
+            for j in range(node[k, 1], node[k, 1] + node[k, 2]):
+                a0, a1, a2 = tri9[j, 3], tri9[j, 4], tri9[j, 5]
+                b0, b1, b2 = tri9[j, 6], tri9[j, 7], tri9[j, 8]
                 p0 = d1 * b2 - d2 * b1
                 p1 = d2 * b0 - d0 * b2
                 p2 = d0 * b1 - d1 * b0
@@ -268,7 +290,7 @@ def _line_hits_kernel(  # type: ignore[no-untyped-def]
                 if det == 0.0:
                     continue  # the line lies in the triangle's plane: a touch, not a crossing
                 inv = 1.0 / det
-                s0, s1, s2 = o0 - v0[j, 0], o1 - v0[j, 1], o2 - v0[j, 2]
+                s0, s1, s2 = o0 - tri9[j, 0], o1 - tri9[j, 1], o2 - tri9[j, 2]
                 u = (s0 * p0 + s1 * p1 + s2 * p2) * inv
                 if u < -eps or u > 1.0 + eps:
                     continue
@@ -408,7 +430,7 @@ def _closest_kernel(pts, v0, e1, e2, lo, hi, left, start, count, out, out_tri, o
 
 
 @jit
-def _parity_flip_kernel(v0, e1, e2, normal, lo, hi, left, start, count, scale, eps, faces, out):  # type: ignore[no-untyped-def]
+def _parity_flip_kernel(tri9, normal, box, node, scale, eps, faces, out):  # type: ignore[no-untyped-def]
     """out[i]: the normal of face faces[i] points into the solid: odd crossings of the other faces
     by a ray from the face's centroid along its normal (majority of three slightly tilted rays,
     so that a ray through an edge or vertex does not decide alone)."""
@@ -421,9 +443,9 @@ def _parity_flip_kernel(v0, e1, e2, normal, lo, hi, left, start, count, scale, e
     tilt = np.array([[0.0, 0.0, 0.0], [0.211, -0.137, 0.093], [-0.173, 0.059, 0.241]])
     for i in range(faces.shape[0]):
         j = faces[i]
-        cx = v0[j, 0] + (e1[j, 0] + e2[j, 0]) / 3.0
-        cy = v0[j, 1] + (e1[j, 1] + e2[j, 1]) / 3.0
-        cz = v0[j, 2] + (e1[j, 2] + e2[j, 2]) / 3.0
+        cx = tri9[j, 0] + (tri9[j, 3] + tri9[j, 6]) / 3.0
+        cy = tri9[j, 1] + (tri9[j, 4] + tri9[j, 7]) / 3.0
+        cz = tri9[j, 2] + (tri9[j, 5] + tri9[j, 8]) / 3.0
         votes = 0
         for r in range(3):
             dx = normal[j, 0] + tilt[r, 0]
@@ -435,15 +457,10 @@ def _parity_flip_kernel(v0, e1, e2, normal, lo, hi, left, start, count, scale, e
             _line_hits_kernel(
                 orig,
                 dirs,
-                v0,
-                e1,
-                e2,
+                tri9,
                 normal,
-                lo,
-                hi,
-                left,
-                start,
-                count,
+                box,
+                node,
                 eps,
                 0.0,
                 256,
@@ -536,7 +553,8 @@ def _orient_outward(
         voters.append(fc)
     vf = np.concatenate(voters).astype(np.int64)
     inward = np.zeros(vf.size, dtype=np.bool_)
-    _parity_flip_kernel(v0, e1, e2, n, lo, hi, left, start, count, scale, BARY_EPS, vf, inward)
+    tri9, box, node = _pack(v0, e1, e2, lo, hi, left, start, count)
+    _parity_flip_kernel(tri9, n, box, node, scale, BARY_EPS, vf, inward)
     w_in = np.bincount(label[vf], weights=dbl[vf] * inward, minlength=n_comp)
     w_all = np.bincount(label[vf], weights=dbl[vf], minlength=n_comp)
     comp_flip = w_in > 0.5 * w_all
@@ -595,18 +613,14 @@ def _query(
     tri = np.full((n_t, H), -1, dtype=np.int64)
     n = np.zeros(n_t, dtype=np.int64)
     entry = np.zeros((n_t, H), dtype=np.bool_)
+    tri9, box, node = mesh.packed
     _line_hits_kernel(
         c0,
         d,
-        mesh.v0,
-        mesh.e1,
-        mesh.e2,
+        tri9,
         mesh.normal,
-        mesh.lo,
-        mesh.hi,
-        mesh.left,
-        mesh.start,
-        mesh.count,
+        box,
+        node,
         BARY_EPS,
         HIT_MERGE_M,
         H,
