@@ -197,6 +197,9 @@ def run(
     else:
         det = detect_on(residual)
     external = residual - det.offset
+    warn = model_error_note(residual_to_noise(external, det, al.valid, al.wrench))
+    if warn:
+        notes.append(warn)
     timings["detect"] = time.perf_counter() - t1
 
     say("localise")
@@ -224,13 +227,11 @@ def run(
     # per-sample track (cs export) localises every sample besides.
     preps, blocks = _prepare(al, smooth, det, s, step, residual)
     if preps:
-        inflation = _noise_inflation(
-            external,
-            det,
-            al.valid,
+        W_b, gap_b = (
             max(5, round(s.baseline_window_s / dt_s)),
             max(1, round(s.baseline_gap_s / dt_s)),
         )
+        inflation = _noise_inflation(external, det, al.valid, W_b, gap_b)
         items = blocks + (
             [_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples else []
         )
@@ -264,6 +265,7 @@ def run(
                 step,
                 s,
                 inflation,
+                _local_excess(external, det, al.valid, p, W_b, gap_b),
             )
             if sm is not None:
                 sums.append(sm)
@@ -331,6 +333,83 @@ def _noise_inflation(
         ratios[k] = max(1.0, float(np.median(chi)) / chi2_isf(0.5, ext.shape[1]))
     logN = np.log(Ns)
     return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
+
+
+#: A contact-free residual this many times the sensor noise (RMS, on some axis) is a model error
+#: worth a warning (a correct model leaves ~1-3x: q̈ from encoders, a slowly drifting offset).
+RESIDUAL_WARN_RATIO = 10.0
+
+
+def residual_to_noise(residual: Array, det: Detection, valid: np.ndarray, wrench: Array) -> Array:
+    """Per axis (C,), the contact-free residual's RMS about its median against the sensor's own
+    noise, estimated from sample-to-sample differences of the measured wrench (white noise
+    doubles their variance; the smooth motion and model error hardly change from one sample to
+    the next). NaN with too few contact-free samples."""
+    free = valid & ~det.contact
+    pair = free[1:] & free[:-1]
+    C = residual.shape[1]
+    if pair.sum() < 20:
+        return np.full(C, np.nan)
+    d = np.diff(wrench, axis=0)[pair]
+    noise = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+    r = residual[free]
+    r = r - np.median(r, axis=0)
+    rms = np.sqrt(np.mean(r**2, axis=0))
+    out: Array = rms / np.maximum(noise, 1e-12)
+    return out
+
+
+def model_error_note(ratio: Array, noise_given: bool = False) -> str | None:
+    """The one warning for a log whose contact-free residual is many times the noise, or None."""
+    if not np.isfinite(ratio).any() or np.nanmax(ratio) < RESIDUAL_WARN_RATIO:
+        return None
+    k = int(np.nanargmax(ratio))
+    axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[k % 6]
+    return (
+        f"model error: the contact-free residual is {float(ratio[k]):.0f}x the sensor noise "
+        f"({axis}), so the robot model does not explain the wrench; the uncertainties include "
+        "it, but the positions are less accurate: run `cs calibrate` on contact-free motion, "
+        "or check the URDF (masses, sensor frame) and --wrench-sign"
+    )
+
+
+def _local_excess(
+    ext: Array, det: Detection, valid: np.ndarray, p: _Prepared, W: int, gap: int
+) -> Callable[[int], float]:
+    """What the contact-free residual around one event reveals about model error that neither
+    the baseline nor the sensor noise accounts for: as a function of N, the variance (in units
+    of one raw sample's, whitened by det.cov) of a mean over N samples about its window's mean,
+    beyond what white noise gives (1/N - 1/W), measured on the event's pre-onset window and on
+    the window of the same length starting `gap` after its end (where a closed-loop arm settles
+    back from its reaction), the larger of the two; 0 where neither window is contact-free.
+
+    The contact's wrench is its residual against a level interpolated between these windows, so
+    a fluctuation of the residual about its local level on a time scale of N samples adds to its
+    error as a whole, without averaging out over the contact's N samples."""
+    n = ext.shape[0]
+    L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
+    wins = [(p.base_lo, p.base_hi), (min(p.b + gap, n), min(p.b + gap + W, n))]
+    busy = ~valid | det.contact
+    zs = []
+    for lo, hi in wins:
+        if hi - lo < max(5, W // 2) or busy[lo:hi].any():
+            continue
+        z = ext[lo:hi] @ L_inv.T
+        zs.append(z - z.mean(axis=0))
+    C = ext.shape[1]
+
+    def excess(N: int) -> float:
+        out = 0.0
+        for z in zs:
+            m = z.shape[0]
+            k = int(min(max(N, 1), m // 2))
+            cs = np.concatenate([np.zeros((1, C)), np.cumsum(z, axis=0)])
+            d = (cs[k:] - cs[:-k]) / k
+            v = float((d**2).sum(axis=1).mean()) / C
+            out = max(out, v - (1.0 / k - 1.0 / m))
+        return max(0.0, out)
+
+    return excess
 
 
 def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> Array | None:
@@ -596,6 +675,7 @@ def _summarise(
     step: int,
     s: Settings,
     inflation: Callable[[int], float],
+    excess: Callable[[int], float] = lambda _n: 0.0,
 ) -> _Summary | None:
     """One event's summary from its blocks of `step` samples, their estimates and poses;
     inflation(N): how much more a mean over N samples varies than white noise would let it."""
@@ -674,8 +754,14 @@ def _summarise(
     # white noise: `inflation` measures by how much on the log's contact-free stretches.
     n_b = max(1, p.base_hi - p.base_lo)
     n_pt, n_dir = max(1, near.size * step), max(1, int(win.sum()))
-    gain_pt = np.sqrt(min(1.0, (1.0 / n_pt + 1.0 / n_b) / var_gain) * inflation(n_pt))
-    gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
+    # Model error the log reveals around the event (`excess`, a variance in raw samples' units)
+    # adds to it whole: it does not average out over the contact.
+    gain_pt = np.sqrt(
+        min(1.0, (1.0 / n_pt + 1.0 / n_b) / var_gain) * inflation(n_pt) + excess(n_pt) / var_gain
+    )
+    gain_dir = np.sqrt(
+        min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir) + excess(n_dir) / var_gain
+    )
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
     # Where the arm reacts, the joint fits are short and their q̈ noisy: that error is not in
