@@ -13,7 +13,7 @@ from ..core.model import Arm
 from ..core.pipeline import Progress, run
 from ..core.tftree import TfSource
 from ..core.types import Recording, Result
-from ..errors import OutputError
+from ..errors import ConfigError, MissingJointError, OutputError
 from ..io.open import open_log
 from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
@@ -40,6 +40,34 @@ def arm_of(path: str | os.PathLike[str], rec: Recording, opts: Options) -> Arm:
     )
 
 
+def check_model_fits(rec: Recording, arm: Arm, opts: Options) -> None:
+    """The robot model and the settings against the log (the one place for these checks):
+    MissingJointError when none of the model's joints has data in the log (another robot's
+    model); ConfigError naming a [torque_constants] or [joints.fixed] joint the model lacks.
+    (A moving model joint the log lacks is core.columns' error.)"""
+    s = opts.settings()
+    own = [n for k, n in enumerate(arm.joint_names) if arm.mimic_leader[k] < 0]
+    have = set(rec.joint_names)
+    if own and not (set(own) & have) and not all(n in s.joints_fixed for n in own):
+        topic = rec.topics.get("joints", "joint channel")
+        raise MissingJointError(
+            f"{rec.source}: none of the robot model's joints ({', '.join(own)}) is in {topic} "
+            f"(it has: {', '.join(rec.joint_names) or 'no joints'}); the model is of another "
+            "robot: check --urdf / --robot."
+        )
+    where = opts.config or "settings"
+    for table, names in (
+        ("torque_constants", s.torque_constants),
+        ("joints.fixed", s.joints_fixed),
+    ):
+        unknown = [n for n in names if n not in arm.joint_names]
+        if unknown:
+            raise ConfigError(
+                f"{where}: [{table}] names joint(s) {', '.join(unknown)} that the robot model "
+                f"'{arm.model.name}' lacks; its joints: {', '.join(arm.joint_names)}."
+            )
+
+
 def analyse(
     path: str | os.PathLike[str],
     opts: Options,
@@ -54,6 +82,7 @@ def analyse(
     s = opts.settings()
     rec = read_log(path, opts)
     arm = arm_of(path, rec, opts)
+    check_model_fits(rec, arm, opts)
     notes: list[str] = []
     if opts.calibration is not None:
         from ..io.calibration import load_calibration
@@ -100,6 +129,7 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
         arm = arm_of(path, rec, opts)
     except errors.ModelError as err:
         return (), str(err)
+    check_model_fits(rec, arm, opts)
     q, qd, _ = joint_positions(rec, arm, s)
     if qd is not None and not np.isfinite(qd).all():
         qd = None

@@ -136,10 +136,10 @@ def info(
     )  # fmt: skip
     for note in li.notes:
         console.print(f"warning: {note}", markup=False)
-    if check and missing:
-        from ..io.open import role_error
+    if check:
+        from ..io.open import check_roles
 
-        raise role_error(missing[0], str(log), li.channels, overrides.get(missing[0]))
+        check_roles(str(log), li.channels, li.roles, overrides)
     if check and unresolved:
         from ..errors import ModelError
 

@@ -89,7 +89,10 @@ def run(
     timings["align"] = time.perf_counter() - t0
     say("offsets")
     t1 = time.perf_counter()
-    offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    try:
+        offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    except DataError as err:
+        raise DataError(_name_channels(rec, str(err))) from None
     notes += [o.text() for o in offsets]
     joint_t_ns = rec.joint_t_ns - np.int64(round(offsets[0].offset_s * 1e9))
     current_t_ns = rec.current_t_ns
@@ -117,20 +120,23 @@ def run(
         )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    al = align(
-        rec.ft_t_ns,
-        rec.wrench,
-        joint_t_ns,
-        qj,
-        qd=qdj,
-        current_t_ns=current_t_ns,
-        current=cur,
-        wrench_sign=s.wrench_sign,
-        derivative_window_s=s.derivative_window_s,
-        derivative_polyorder=s.derivative_polyorder,
-        max_joint_gap_s=s.max_joint_gap_s,
-        fuse_velocity=s.fuse_joint_velocity,
-    )
+    try:
+        al = align(
+            rec.ft_t_ns,
+            rec.wrench,
+            joint_t_ns,
+            qj,
+            qd=qdj,
+            current_t_ns=current_t_ns,
+            current=cur,
+            wrench_sign=s.wrench_sign,
+            derivative_window_s=s.derivative_window_s,
+            derivative_polyorder=s.derivative_polyorder,
+            max_joint_gap_s=s.max_joint_gap_s,
+            fuse_velocity=s.fuse_joint_velocity,
+        )
+    except DataError as err:  # name the channels the core only knows by role
+        raise DataError(_name_channels(rec, str(err))) from None
     notes += al.notes
     timings["align"] += time.perf_counter() - t1
 
@@ -197,7 +203,9 @@ def run(
     else:
         det = detect_on(residual)
     external = residual - det.offset
-    warn = model_error_note(residual_to_noise(external, det, al.valid, al.wrench))
+    warn = wrench_sign_note(al.wrench, model, det, al.valid, s.wrench_sign) or model_error_note(
+        residual_to_noise(external, det, al.valid, al.wrench)
+    )
     if warn:
         notes.append(warn)
     timings["detect"] = time.perf_counter() - t1
@@ -370,6 +378,43 @@ def model_error_note(ratio: Array, noise_given: bool = False) -> str | None:
         f"({axis}), so the robot model does not explain the wrench; the uncertainties include "
         "it, but the positions are less accurate: run `cs calibrate` on contact-free motion, "
         "or check the URDF (masses, sensor frame) and --wrench-sign"
+    )
+
+
+def wrench_sign_note(
+    wrench: Array, model: Array, det: Detection, valid: np.ndarray, sign: float
+) -> str | None:
+    """A warning when the contact-free data say the wrench has the other sign, else None.
+
+    Two tests, either enough: the wrench's variation with the arm's motion against the model's
+    (a least-squares slope near -1 instead of +1; needs the model's wrench to vary well beyond
+    the noise), and, for an arm at rest, its mean force against the model's weight (the data
+    read the weight pointing up: nearer to minus the model than to it, by far)."""
+    free = valid & ~det.contact & np.isfinite(wrench).all(axis=1) & np.isfinite(model).all(axis=1)
+    if free.sum() < 50:
+        return None
+    w, m = wrench[free], model[free]
+    L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
+    dw, dm = (w - w.mean(axis=0)) @ L_inv.T, (m - m.mean(axis=0)) @ L_inv.T
+    flipped = False
+    if float((dm**2).sum(axis=1).mean()) > 25.0:  # the model varies 5x the noise
+        slope = float((dw * dm).sum() / (dm**2).sum())
+        flipped = slope < -0.5
+    else:
+        fw, fm = w[:, :3].mean(axis=0), m[:, :3].mean(axis=0)
+        weight = float(np.linalg.norm(fm))
+        flipped = (
+            weight > 1.0
+            and float(np.linalg.norm(fw + fm)) < 0.25 * weight
+            and float(np.linalg.norm(fw - fm)) > 1.5 * weight
+        )
+    if not flipped:
+        return None
+    other = -1 if sign > 0 else 1
+    return (
+        f"wrench sign: the contact-free wrench is minus what the robot model predicts (an arm at "
+        f"rest reads its weight pointing up), so the sensor's sign is likely the other one: "
+        f"run again with --wrench-sign {other} (or wrench_sign = {other} in the settings)"
     )
 
 
@@ -834,6 +879,15 @@ def _is_plateau(f: Array, peak: float) -> bool:
 
 def _tup(v: Array) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _name_channels(rec: Recording, msg: str) -> str:
+    """A core message on 'the joint channel' / 'the F/T channel' with the log's topics named."""
+    for role, label in (("joints", "joint"), ("ft", "F/T")):
+        topic = rec.topics.get(role)
+        if topic:
+            msg = msg.replace(f"the {label} channel", f"the {label} channel {topic}")
+    return f"{rec.source}: {msg}" if rec.source and not msg.startswith(rec.source) else msg
 
 
 def check_recording(rec: Recording) -> None:

@@ -92,6 +92,10 @@ class Settings:
                         raise ValueError('must be "auto" or a number of seconds')
                     else:
                         clean[key] = float(val)
+                elif key == "wrench_sign":
+                    if isinstance(val, bool) or float(val) not in (1.0, -1.0):
+                        raise ValueError("must be 1 or -1")
+                    clean[key] = float(val)
                 elif key == "solver":
                     if val not in ("wls", "paper"):
                         raise ValueError("must be 'wls' or 'paper'")

@@ -79,9 +79,10 @@ def resolve_roles(
     channels: Iterable[ChannelInfo], overrides: Mapping[str, str | None] | None = None
 ) -> dict[str, str | None]:
     """role -> topic per CONTRACT.md: a flag, else the default topic, else the only channel of the
-    type (currents: the only JointState topic with "current" in its name; the robot description:
-    only a String topic named like one). None where nothing fits. A flag naming an absent topic
-    resolves to that topic anyway: the caller reports it.
+        type (currents: the only JointState topic with "current" in its name; the robot description:
+        only a String topic named like one; the joints never a channel named like currents, so
+    that one channel never fills two roles). None where nothing fits. A flag naming an absent topic
+        resolves to that topic anyway: the caller reports it.
     """
     chans = [c for c in channels if _decodable(c)]
     overrides = overrides or {}
@@ -100,11 +101,30 @@ def resolve_roles(
         if role == "currents":
             cands = [t for t in topics if "current" in t.lower()]
         elif role == "joints":
+            # A currents channel is never taken for the joints as well (one channel, one role).
             taken = {DEFAULT_TOPICS["currents"]} | {t for t in topics if "current" in t.lower()}
-            cands = [t for t in topics if t not in taken] if len(topics) > 1 else topics
+            taken.add(overrides.get("currents") or "")
+            cands = [t for t in topics if t not in taken]
         elif role == "robot_description":
             cands = [t for t in topics if t.rstrip("/").endswith("robot_description")]
         else:
             cands = topics
         out[role] = cands[0] if len(cands) == 1 else None
+    if (
+        out["currents"] is not None
+        and out["currents"] == out["joints"]
+        and not overrides.get("currents")
+    ):
+        out["currents"] = None  # --joint-topic named the currents channel: it is the joints'
     return out
+
+
+def shared_roles(roles: Mapping[str, str | None]) -> str | None:
+    """The first channel that fills two roles (given so by two flags), else None."""
+    seen: dict[str, str] = {}
+    for role, topic in roles.items():
+        if topic and topic in seen:
+            return topic
+        if topic:
+            seen[topic] = role
+    return None

@@ -15,7 +15,7 @@ import numpy as np
 from ..core.types import Recording
 from ..errors import CollisionSensingError, LogReadError, MissingChannelError, brief
 from . import bags, mcap_bulk, ros1_bulk, rosmsg
-from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
+from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles, shared_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
 from .scan import DecoderFactory, Scan, Storage
 
@@ -143,8 +143,13 @@ def role_error(
         return MissingChannelError(
             f"no channel {flag} in {path}; it has: {_listing(channels)}; check {opt}."
         )
+    why = ""
+    if role == "joints":
+        named = [c.topic for c in channels if c.ros_type == ROLE_TYPES[role]]
+        if named:
+            why = f" ({', '.join(named)} named like motor currents, not taken for the joints)"
     return MissingChannelError(
-        f"no {_TYPE_SHORT[role]} channel ({_ROLE_NAME[role]}) in {path}; it has: "
+        f"no {_TYPE_SHORT[role]} channel ({_ROLE_NAME[role]}) in {path}{why}; it has: "
         f"{_listing(channels)}; pass {opt}."
     )
 
@@ -163,6 +168,31 @@ def _check_type(role: str, topic: str, path: str, channels: list[ChannelInfo]) -
         raise LogReadError(
             f"channel {topic} in {path} uses message encoding {found[0].encoding!r}; cs reads "
             "ROS 2 CDR and ROS 1 messages."
+        )
+
+
+def check_roles(
+    src: str,
+    channels: list[ChannelInfo],
+    roles: Mapping[str, str | None],
+    overrides: Mapping[str, str | None],
+) -> None:
+    """The one check of the roles (cs localize, cs info --check, every reader): F/T and joints
+    present, every topic a flag names present and of the role's type, no channel in two roles;
+    MissingChannelError listing what the log has otherwise."""
+    for role in ("ft", "joints", "currents"):
+        topic, flag = roles.get(role), overrides.get(role)
+        if role == "currents" and not flag:
+            continue  # optional, and found by name only
+        if topic is None or not any(c.topic == topic for c in channels):
+            raise role_error(role, src, channels, flag)
+        _check_type(role, topic, src, channels)
+    twice = shared_roles({k: v for k, v in roles.items() if k in _FLAGS})
+    if twice is not None:
+        raise MissingChannelError(
+            f"channel {twice} in {src} is given for two roles "
+            f"({', '.join(_FLAGS[k] for k, v in roles.items() if v == twice and k in _FLAGS)}); "
+            "one channel fills one role: pass another topic."
         )
 
 
@@ -222,13 +252,7 @@ def open_log(
     n_early = len(notes)
     channels = merge_channels(infos)
     roles = resolve_roles(channels, overrides)
-    for role in ("ft", "joints"):
-        topic = roles[role]
-        if topic is None or not any(c.topic == topic for c in channels):
-            raise role_error(role, src, channels, overrides.get(role))
-        _check_type(role, topic, src, channels)
-    if roles["currents"] and current_topic:
-        _check_type("currents", roles["currents"], src, channels)
+    check_roles(src, channels, roles, overrides)
     rec = _recording(src, decoders, roles, notes, float(wrench_sign))
     for note in notes[n_early:]:
         warnings.warn(note, LogWarning, stacklevel=2)
