@@ -173,3 +173,51 @@ def test_unlocalised_detection_counts_as_found_without_position(truth_rows, tmp_
     assert np.isnan(s["position_mm_median"])
     assert ev.matches[0].onset_ms == 0.0
     assert json.loads(json.dumps(ev.to_dict()))["summary"]["position_mm_median"] is None
+
+
+def _cs(args: list[str]) -> tuple[int, str]:
+    """Exit status and stdout + stderr of `cs ARGS` through its real entry point."""
+    from .cli_run import cs
+
+    code, out, err = cs(*args)
+    return code, out + err
+
+
+def test_a_truth_csv_needs_only_the_scored_columns(truth_rows, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, rows = truth_rows
+    drop = {"log", "frame", "normal_x", "normal_y", "normal_z", "point_std_mm", "ambiguous",
+            "event", "link_point_x", "link_point_y", "link_point_z"}  # fmt: skip
+    slim = _write(
+        tmp_path / "slim.csv", [{k: v for k, v in r.items() if k not in drop} for r in rows]
+    )
+    s = evaluate_files(path, slim).summary()
+    assert (s["found"], s["missed"], s["invented"], s["link_correct"]) == (6, 0, 0, 6)
+    assert s["position_mm_median"] == 0.0
+    code, out = _cs(["evaluate", str(path), "--truth", str(slim)])
+    assert code == 0, out
+    # a scored column missing is still an error naming it
+    no_force = _write(
+        tmp_path / "nf.csv", [{k: v for k, v in r.items() if k != "force_y"} for r in rows]
+    )
+    code, out = _cs(["evaluate", str(path), "--truth", str(no_force)])
+    assert code == 1 and "missing column(s) force_y" in out
+
+
+def test_events_and_truth_of_different_logs_exit_1(truth_rows, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, rows = truth_rows
+    other = _write(tmp_path / "other.csv", [dict(r, log="other.mcap") for r in rows])
+    code, out = _cs(["evaluate", str(other), "--truth", str(path)])
+    assert code == 1
+    assert "are of log(s) other.mcap" in out and "of run.mcap: not the same log" in out
+    # the same name but another time span (another recording of the same name)
+    late = [dict(r, **{k: _shift(r[k], "100") for k in ("t_onset", "t_end", "t_peak")})
+            for r in rows]  # fmt: skip
+    code, out = _cs(["evaluate", str(_write(tmp_path / "late.csv", late)), "--truth", str(path)])
+    assert code == 1 and "they do not overlap, so they are not from the same log" in out
+    # spans overlapping but no event matching: "found 0 of 6" is not a score
+    between = [dict(r, **{k: _shift(r[k], "0.6") for k in ("t_onset", "t_end", "t_peak")})
+               for r in rows[:2]]  # fmt: skip
+    p = _write(tmp_path / "between.csv", between)
+    assert evaluate_files(p, path, tolerance_ms=1).summary()["found"] == 0  # the library scores
+    code, out = _cs(["evaluate", str(p), "--truth", str(path), "--tolerance-ms", "1"])
+    assert code == 1 and "none of the 2 events in" in out and "within 1 ms" in out

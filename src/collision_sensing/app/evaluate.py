@@ -15,6 +15,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..core.metrics import errors
 from ..core.types import Event
+from ..errors import DataError
 from ..io.tables import read_events_csv
 
 #: Default slack on the time-overlap test, ms.
@@ -210,10 +211,58 @@ def evaluate(
     return Evaluation(tuple(matches), tuple(missed), tuple(invented), float(tolerance_ms))
 
 
+#: The columns `cs evaluate` scores (the others of an events CSV may be absent).
+SCORED_COLUMNS: tuple[str, ...] = (
+    "t_onset", "t_end", "t_peak", "link",
+    "point_x", "point_y", "point_z", "force_x", "force_y", "force_z",
+)  # fmt: skip
+
+
 def evaluate_files(
-    events_csv: str | Path, truth_csv: str | Path, *, tolerance_ms: float = TOLERANCE_MS
+    events_csv: str | Path,
+    truth_csv: str | Path,
+    *,
+    tolerance_ms: float = TOLERANCE_MS,
+    strict: bool = False,
 ) -> Evaluation:
-    """`evaluate` on two CSV files."""
-    return evaluate(
-        read_events_csv(events_csv), read_events_csv(truth_csv), tolerance_ms=tolerance_ms
-    )
+    """`evaluate` on two CSV files (each needs only SCORED_COLUMNS). strict (`cs evaluate`):
+    DataError when the two are not from the same log(s) (log names, time spans) or nothing
+    matches."""
+    found = read_events_csv(events_csv, SCORED_COLUMNS)
+    truth = read_events_csv(truth_csv, SCORED_COLUMNS)
+    ev = evaluate(found, truth, tolerance_ms=tolerance_ms)
+    if strict:
+        check_comparable(ev, found, truth, events_csv, truth_csv)
+    return ev
+
+
+def check_comparable(
+    ev: Evaluation, found: list[Event], truth: list[Event], events_csv: Any, truth_csv: Any
+) -> None:
+    """DataError when the events and the truth are evidently not from the same log(s): no log
+    name in common (when both name logs), time spans that do not overlap, or no match at all."""
+    if not found or not truth:
+        return
+    logs_f = {_log_key(r.log) for r in found} - {""}
+    logs_t = {_log_key(r.log) for r in truth} - {""}
+    if logs_f and logs_t and not logs_f & logs_t:
+        raise DataError(
+            f"the events in {events_csv} are of log(s) {', '.join(sorted(logs_f))} and the "
+            f"truth in {truth_csv} of {', '.join(sorted(logs_t))}: not the same log; pass the "
+            "truth of the log the events were found in."
+        )
+    tol = ev.tolerance_ms * 1e6
+    f0, f1 = min(r.t_onset_ns for r in found), max(r.t_end_ns for r in found)
+    t0, t1 = min(r.t_onset_ns for r in truth), max(r.t_end_ns for r in truth)
+    if f0 > t1 + tol or f1 < t0 - tol:
+        raise DataError(
+            f"the events in {events_csv} span {f0 * 1e-9:.3f}-{f1 * 1e-9:.3f} s and the truth in "
+            f"{truth_csv} {t0 * 1e-9:.3f}-{t1 * 1e-9:.3f} s: they do not overlap, so they are not "
+            "from the same log."
+        )
+    if not ev.matches:
+        raise DataError(
+            f"none of the {len(found)} events in {events_csv} matches any of the {len(truth)} "
+            f"true events in {truth_csv} within {ev.tolerance_ms:g} ms; check that both are of "
+            "the same log, or raise --tolerance-ms."
+        )

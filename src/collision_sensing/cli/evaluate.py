@@ -33,7 +33,7 @@ def evaluate(
     """
     from ..app.evaluate import evaluate_files
 
-    ev = evaluate_files(events, truth, tolerance_ms=tolerance_ms)
+    ev = evaluate_files(events, truth, tolerance_ms=tolerance_ms, strict=True)
     if as_json:
         typer.echo(json.dumps(ev.to_dict(), indent=2))
         return

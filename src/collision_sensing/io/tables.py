@@ -99,15 +99,19 @@ def _f(row: dict[str, str], key: str) -> float:
     return float(v) if v else float("nan")
 
 
-def read_events_csv(path: str | os.PathLike[str]) -> list[Event]:
-    """Events from an events or truth CSV (EVENT_COLUMNS at least; extra columns ignored)."""
+def read_events_csv(
+    path: str | os.PathLike[str], required: tuple[str, ...] = EVENT_COLUMNS
+) -> list[Event]:
+    """Events from an events or truth CSV (the `required` columns at least, EVENT_COLUMNS by
+    default; extra columns ignored). A column of EVENT_COLUMNS that is not required may be
+    absent: its values are then NaN, "" or False (and `event` the row's number)."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise DataError(f"Could not read {p}: {err.strerror or err}.") from err
     reader = csv.DictReader(io.StringIO(text))
-    missing = [c for c in EVENT_COLUMNS if c not in (reader.fieldnames or [])]
+    missing = [c for c in required if c not in (reader.fieldnames or [])]
     if missing:
         raise DataError(f"{p} is not an events CSV: missing column(s) {', '.join(missing)}.")
     out = []
@@ -115,13 +119,13 @@ def read_events_csv(path: str | os.PathLike[str]) -> list[Event]:
         try:
             out.append(
                 Event(
-                    event=int(row["event"]),
-                    log=row["log"],
+                    event=int(row["event"]) if row.get("event") else i - 1,
+                    log=row.get("log") or "",
                     t_onset_ns=parse_seconds(row["t_onset"]),
                     t_end_ns=parse_seconds(row["t_end"]),
                     t_peak_ns=parse_seconds(row["t_peak"]),
-                    link=row["link"],
-                    frame=row["frame"],
+                    link=row.get("link") or "",
+                    frame=row.get("frame") or "",
                     point=(_f(row, "point_x"), _f(row, "point_y"), _f(row, "point_z")),
                     force=(_f(row, "force_x"), _f(row, "force_y"), _f(row, "force_z")),
                     normal=(_f(row, "normal_x"), _f(row, "normal_y"), _f(row, "normal_z")),
@@ -131,7 +135,7 @@ def read_events_csv(path: str | os.PathLike[str]) -> list[Event]:
                         _f(row, "link_point_z"),
                     ),
                     point_std_mm=_f(row, "point_std_mm"),
-                    ambiguous=row["ambiguous"].strip().lower() in ("true", "1", "yes"),
+                    ambiguous=(row.get("ambiguous") or "").strip().lower() in ("true", "1", "yes"),
                     direction_std_deg=_f(row, "direction_std_deg"),
                     candidates=tuple(c for c in (row.get("candidates") or "").split(";") if c),
                 )
