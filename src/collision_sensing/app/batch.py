@@ -27,7 +27,7 @@ from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,9 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     # the stream time offsets against the F/T stamps as applied (ms, positive = stamped late),
     # with their 1-sigma uncertainty (0 when set by the settings; empty when not estimated)
     "joint_offset_ms", "joint_offset_std_ms", "current_offset_ms", "current_offset_std_ms",
+    # Options.digest() of the run that made the log's outputs (--skip-existing redoes a log
+    # made with other settings)
+    "settings_hash",
 )  # fmt: skip
 EVENTS_NAME = "events.csv"
 SUMMARY_NAME = "summary.csv"
@@ -222,6 +225,8 @@ class LogResult:
     notes: tuple[str, ...] = ()
     #: per stream ("joints", "currents"): (offset ms, std ms), NaN when not estimated
     offsets_ms: tuple[tuple[str, float, float], ...] = ()
+    #: Options.digest() of the settings the outputs were made with ("" unknown)
+    settings_hash: str = ""
 
     @property
     def ok(self) -> bool:
@@ -357,6 +362,10 @@ class BatchReport:
     out_dir: Path
     interrupted: bool = False
     written: list[Path] = field(default_factory=list)
+    #: logs of earlier runs into the same folder, kept in events.csv and summary.csv
+    earlier: list[LogResult] = field(default_factory=list)
+    #: logs whose outputs existed but were made with other settings, so were redone
+    redone: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[LogResult]:
@@ -414,15 +423,29 @@ def run_batch(
             f"Could not create the output folder {out_dir}: {err.strerror or err}."
         ) from err
     items = [_Item(p, n, str(p)) for p, n in zip(logs, output_names(logs), strict=True)]
-    previous = read_summary(out_dir / SUMMARY_NAME) if skip_existing else {}
+    previous = read_summary(out_dir / SUMMARY_NAME)
+    digest = opts.digest()
     results: dict[str, LogResult] = {}
     todo: list[_Item] = []
+    redone: list[str] = []
     for it in items:
         outs = outputs_for(out_dir, it.name, plots)
+        prev = previous.get(it.name)
         if skip_existing and outs.done():
-            results[it.name] = _skipped(it, outs, previous.get(it.name))
-        else:
-            todo.append(it)
+            if prev is not None and prev.get("settings_hash") == digest:
+                results[it.name] = _skipped(it, outs, prev, digest)
+                continue
+            redone.append(it.name)
+        todo.append(it)
+    # An earlier run's logs that this one does not redo stay in the combined CSVs (merged).
+    names = {it.name for it in items}
+    earlier = [
+        _earlier(row)
+        for name, row in previous.items()
+        if name not in names
+        and row.get("status") in ("ok", "skipped")
+        and outputs_for(out_dir, name, False).events_csv.is_file()
+    ]
     workers = 0 if not todo else (1 if scheduler else min(jobs or default_jobs(), len(todo)))
     obs.start(len(items), len(results), workers)
     t_start = time.time()
@@ -437,19 +460,54 @@ def run_batch(
         interrupted = True
     finally:
         restore()
-    ordered = [results[it.name] for it in items if it.name in results]
-    report = BatchReport(ordered, len(items), out_dir, interrupted)
+    ordered = [
+        replace(results[it.name], settings_hash=results[it.name].settings_hash or digest)
+        for it in items
+        if it.name in results
+    ]
+    report = BatchReport(ordered, len(items), out_dir, interrupted, earlier=earlier, redone=redone)
     if interrupted:
         with _no_interrupts():
             unfinished = [it for it in todo if it.name not in results]
             _remove_partial(out_dir, unfinished, t_start)
-            report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
+            report.written.append(write_summary(out_dir / SUMMARY_NAME, earlier + ordered))
         return report
     for r in report.failed:  # an earlier run's outputs of a log that fails now are stale
         _remove(log_files(out_dir, r.name))
-    report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
-    report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
+    report.written.append(write_combined_events(out_dir / EVENTS_NAME, earlier + ordered, out_dir))
+    report.written.append(write_summary(out_dir / SUMMARY_NAME, earlier + ordered))
     return report
+
+
+def _earlier(row: dict[str, str]) -> LogResult:
+    """An earlier run's row of summary.csv, carried into this run's combined CSVs."""
+
+    def num(key: str) -> float:
+        try:
+            return float(row.get(key) or "nan")
+        except ValueError:
+            return math.nan
+
+    offs = tuple(
+        (stream, num(f"{key}_offset_ms"), num(f"{key}_offset_std_ms"))
+        for stream, key in (("joints", "joint"), ("currents", "current"))
+        if row.get(f"{key}_offset_ms")
+    )
+    samples = num("samples")
+    return LogResult(
+        row.get("log", ""),
+        row["name"],
+        row.get("format", ""),
+        duration_s=num("duration_s"),
+        samples=int(samples) if math.isfinite(samples) else -1,
+        events=int(num("events")) if math.isfinite(num("events")) else 0,
+        status=row.get("status", "ok"),
+        reason=row.get("reason", ""),
+        seconds=num("seconds"),
+        warnings=tuple(w for w in (row.get("warnings") or "").split("; ") if w),
+        offsets_ms=offs,
+        settings_hash=row.get("settings_hash", ""),
+    )
 
 
 def _term_as_interrupt() -> Any:
@@ -464,7 +522,7 @@ def _term_as_interrupt() -> Any:
     return lambda: signal.signal(signal.SIGTERM, old)
 
 
-def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogResult:
+def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None, digest: str) -> LogResult:
     with outs.events_csv.open(encoding="utf-8") as f:
         n_events = max(0, sum(1 for _ in csv.reader(f)) - 1)
     dur, samples, fmt = math.nan, -1, ""
@@ -495,6 +553,7 @@ def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogRes
         status="skipped",
         reason="outputs exist (--skip-existing)",
         offsets_ms=tuple(offs),
+        settings_hash=digest,
     )
 
 
@@ -787,6 +846,7 @@ def write_summary(path: Path, results: Sequence[LogResult]) -> Path:
                 r.name,
                 "; ".join(r.warnings),
                 *_offset_cells(r),
+                r.settings_hash,
             ]
         )
     return write_text(path, buf.getvalue())

@@ -61,6 +61,26 @@ class Options:
             raise ConfigError("--gravity needs three numbers 'x,y,z' in m/s².")
         return self
 
+    def digest(self) -> str:
+        """A short hash of everything here that shapes a log's outputs (the flags, and the
+        contents of the --urdf, --config and --calibration files), and of cs's version: two
+        runs with the same digest give the same outputs (`cs batch --skip-existing`)."""
+        import hashlib
+        from dataclasses import asdict
+        from pathlib import Path
+
+        from .. import __version__
+
+        h = hashlib.sha256(f"cs {__version__}\n".encode())
+        for key, val in sorted(asdict(self).items()):
+            h.update(f"{key}={val!r}\n".encode())
+            if key in ("urdf", "config", "calibration") and val:
+                try:
+                    h.update(hashlib.sha256(Path(val).read_bytes()).digest())
+                except OSError:
+                    h.update(b"unreadable")
+        return h.hexdigest()[:16]
+
     def settings(self) -> Settings:
         """Settings from the file, then the command-line flags on top."""
         s = settings_from_toml(self.config) if self.config else Settings()

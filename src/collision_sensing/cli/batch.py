@@ -282,6 +282,18 @@ def batch(
             f"{time.perf_counter() - t0:.1f} s",
             markup=False,
         )
+    if report.redone and not quiet:
+        out.print(
+            f"note: {len(report.redone)} log(s) redone: their outputs were made with other "
+            f"settings ({', '.join(report.redone)})",
+            markup=False,
+        )
+    if report.earlier and not quiet:
+        out.print(
+            f"note: {report.out_dir}'s events.csv and summary.csv also keep {len(report.earlier)} "
+            f"log(s) of earlier runs there ({', '.join(r.name for r in report.earlier)})",
+            markup=False,
+        )
     if report.failed and not report.interrupted:
         err.print(
             f"{len(report.failed)} log{'s' if len(report.failed) != 1 else ''} failed:",
