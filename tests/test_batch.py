@@ -429,3 +429,51 @@ def test_batch_takes_the_calibration_options(tmp_path):
         str(tmp_path / "c.toml"),
     )
     assert code == 2
+
+
+def test_skip_existing_redoes_other_settings_and_a_second_batch_merges(tmp_path):
+    """Issue 19: `--skip-existing` after changing --solver (or the settings file's contents)
+    redoes the logs, as summary.csv's settings_hash shows; a second batch with fewer logs into the
+    same folder keeps the earlier ones in events.csv and summary.csv, and says so."""
+    import shutil
+
+    src = REPO / "sample_logs"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for name in ("paper_static.mcap", "paper_ambiguous.mcap"):
+        shutil.copy(src / name, logs)
+    out = tmp_path / "out"
+    cfg = tmp_path / "s.toml"
+    shutil.copy(src / "paper_static.toml", cfg)
+    base = ("--out-dir", str(out), "--jobs", "1", "--config", str(cfg))
+    code, _, err = cs("batch", str(logs), *base)
+    assert code == 0, err
+    rows = _rows(out / "summary.csv")
+    assert list(rows[0])[-1] == "settings_hash"
+    first = {r["name"]: r["settings_hash"] for r in rows}
+    assert len(set(first.values())) == 1 and len(next(iter(first.values()))) == 16
+    events = (out / "events.csv").read_text().splitlines()
+    n_events = len(events) - 1
+    assert n_events >= 4
+    # the same settings: skipped
+    code, o, err = cs("batch", str(logs), *base, "--skip-existing")
+    assert code == 0 and "0 ok, 0 failed, 2 skipped" in o, o + err
+    # another solver: redone, and said so
+    code, o, err = cs("batch", str(logs), *base, "--skip-existing", "--solver", "paper")
+    assert code == 0 and "2 ok, 0 failed, 0 skipped" in o, o + err
+    assert "2 log(s) redone: their outputs were made with other settings" in o
+    second = {r["name"]: r["settings_hash"] for r in _rows(out / "summary.csv")}
+    assert second.keys() == first.keys() and not set(second.values()) & set(first.values())
+    # the settings file's contents changed (same path): redone too
+    cfg.write_text(cfg.read_text().replace("ft_force_n = 0.05", "ft_force_n = 0.06"))
+    code, o, err = cs("batch", str(logs), *base, "--skip-existing", "--solver", "paper")
+    assert code == 0 and "2 ok" in o and "redone" in o, o + err
+    # a second batch with one of the two logs: the other one stays in the combined CSVs
+    code, o, err = cs("batch", str(logs / "paper_static.mcap"), *base)
+    assert code == 0, err
+    assert "also keep 1 log(s) of earlier runs there (paper_ambiguous)" in o
+    names = [r["name"] for r in _rows(out / "summary.csv")]
+    assert sorted(names) == ["paper_ambiguous", "paper_static"]
+    merged = (out / "events.csv").read_text().splitlines()
+    assert len(merged) - 1 == n_events
+    assert any("paper_ambiguous" in ln for ln in merged[1:])
