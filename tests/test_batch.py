@@ -311,6 +311,7 @@ def test_batch_plots_one_per_log_and_event(tmp_path):
         "--out-dir",
         str(out),
         "--plots",
+        str(out),
         "--config",
         str(src / "paper_static.toml"),
         "--verbose",

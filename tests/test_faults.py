@@ -499,9 +499,13 @@ def test_outputs_get_the_usual_file_mode(tmp_path: Path, rec: Recording) -> None
 
 
 def test_output_folder_that_does_not_exist(tmp_path: Path, rec: Recording) -> None:
+    # one rule for every command (issue 19): a missing output folder is created, and said so
     log = _write(tmp_path / "x.mcap", rec)
-    code, out, err = cs("localize", str(log), "-o", str(tmp_path / "no" / "o.mcap"))
-    assert code == 1 and "does not exist" in err
+    code, out, err = cs("localize", str(log), "--config", TOML,
+                        "-o", str(tmp_path / "no" / "o.mcap"))  # fmt: skip
+    assert code == 0, err
+    assert (tmp_path / "no" / "o.mcap").is_file()
+    assert f"note: created the folder {tmp_path / 'no'} (it did not exist)" in out
     _clean(code, out, err)
 
 

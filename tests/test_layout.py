@@ -172,7 +172,7 @@ def test_localise_is_an_alias_of_localize():
 
 @pytest.mark.parametrize(
     "args",
-    [["localize", "LOG", "--plots", "-q"], ["localize", "LOG", "--csv", "-"],
+    [["localize", "LOG", "--plots", "-q"], ["localize", "LOG", "--plots", "-"],
      ["localize", "LOG", "-o", "--no-mcap"], ["export", "LOG", "--csv", "-v"],
      ["batch", "LOG", "--out-dir", "-q"], ["calibrate", "LOG", "-o", "-q"],
      ["localize", "LOG", "--config", "-q"], ["localize", "LOG", "--ft-topic", "-q"]],

@@ -78,7 +78,7 @@ def test_every_output_file_has_the_umask_mode(tmp_path: Path, umask, mask: int) 
     # it started with (as a real run's does: the umask is set before cs starts).
     batch = subprocess.run(
         [sys.executable, "-m", "collision_sensing", "batch", str(sim / "s.bag"), "--out-dir",
-         str(out / "batch"), "--plots", "--jobs", "1", "-q"],
+         str(out / "batch"), "--plots", str(out / "batch"), "--jobs", "1", "-q"],
         env={**os.environ, "PYTHONPATH": str(SRC.parent)}, capture_output=True, text=True,
     )  # fmt: skip
     assert batch.returncode == 0, batch.stderr

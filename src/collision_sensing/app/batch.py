@@ -187,12 +187,24 @@ class LogOutputs:
         return all(p.is_file() for p in (self.mcap, self.events_csv, self.timeline_png) if p)
 
 
-def outputs_for(out_dir: Path, name: str, plots: bool) -> LogOutputs:
-    """DIR/NAME.annotated.mcap, DIR/NAME.events.csv and (plots) DIR/NAME.timeline.png."""
+#: `plots` of the batch: False (none), True (into the output folder) or the pictures' folder.
+Plots = bool | str
+
+
+def plots_folder(out_dir: Path, plots: Plots) -> Path | None:
+    """Where the pictures go: None (no plots), out_dir (plots=True) or the folder given."""
+    if plots is False or plots == "":
+        return None
+    return Path(out_dir) if plots is True else Path(plots)
+
+
+def outputs_for(out_dir: Path, name: str, plots: Plots) -> LogOutputs:
+    """DIR/NAME.annotated.mcap, DIR/NAME.events.csv and (plots) PLOTS/NAME.timeline.png."""
+    pics = plots_folder(out_dir, plots)
     return LogOutputs(
         out_dir / f"{name}.annotated.mcap",
         out_dir / f"{name}.events.csv",
-        out_dir / f"{name}.timeline.png" if plots else None,
+        pics / f"{name}.timeline.png" if pics is not None else None,
     )
 
 
@@ -256,7 +268,7 @@ def _say(name: str, phase: str) -> None:
 
 
 def process_log(
-    path: str, name: str, out_dir: str, opts: Options, plots: bool = False, log: str | None = None
+    path: str, name: str, out_dir: str, opts: Options, plots: Plots = False, log: str | None = None
 ) -> LogResult:
     """Analyse one log and write its outputs under out_dir; every error becomes a failed result.
 
@@ -279,11 +291,12 @@ def process_log(
             _rec, res = analyse(path, opts, lambda phase: _say(name, phase))
             _say(name, "write")
             written += write_outputs(path, res, out=outs.mcap, opts=opts)
-            if plots:
+            pics = plots_folder(Path(out_dir), plots)
+            if pics is not None:
                 from .plots import write_plots
 
                 _say(name, "plot")
-                written += write_plots(res, Path(out_dir), name)
+                written += write_plots(res, pics, name)
             written += write_outputs(
                 path, res, out=None, events_csv=outs.events_csv, annotate=False
             )
@@ -394,7 +407,7 @@ def run_batch(
     jobs: int | None = None,
     scheduler: str | None = None,
     skip_existing: bool = False,
-    plots: bool = False,
+    plots: Plots = False,
     observer: Observer | None = None,
 ) -> BatchReport:
     """Process every log; write DIR/<name>.* per log, then DIR/events.csv and DIR/summary.csv.
@@ -407,12 +420,12 @@ def run_batch(
     """
     obs = observer or Observer()
     out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(
-            f"Could not create the output folder {out_dir}: {err.strerror or err}."
-        ) from err
+    from .process import ensure_folder
+
+    ensure_folder(out_dir)
+    pics = plots_folder(out_dir, plots)
+    if pics is not None:
+        ensure_folder(pics)
     items = [_Item(p, n, str(p)) for p, n in zip(logs, output_names(logs), strict=True)]
     previous = read_summary(out_dir / SUMMARY_NAME) if skip_existing else {}
     results: dict[str, LogResult] = {}
@@ -512,7 +525,7 @@ def _run_local(
     todo: list[_Item],
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     workers: int,
     results: dict[str, LogResult],
     obs: Observer,
@@ -570,7 +583,7 @@ def _pool_round(
     task: Any,
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     results: dict[str, LogResult],
     obs: Observer,
 ) -> tuple[bool, set[str]]:
@@ -646,7 +659,7 @@ def _run_dask(
     todo: list[_Item],
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     scheduler: str,
     results: dict[str, LogResult],
     obs: Observer,

@@ -4,6 +4,7 @@ write the annotated MCAP and the CSVs. The CLI commands and the batch runner cal
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -110,14 +111,49 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
 
 
 def default_output(path: str | os.PathLike[str]) -> Path:
-    """LOG_STEM.annotated.mcap beside the input (for a bag directory, beside the directory)."""
-    p = Path(path)
-    stem = p.name if p.is_dir() else p.stem
-    return p.resolve().parent / f"{stem}.annotated.mcap"
+    """LOG_STEM.annotated.mcap beside the input: for a bag directory, or a file inside one (its
+    .db3 or .mcap beside a metadata.yaml), beside the directory, never inside the bag."""
+    p = Path(path).resolve()
+    if p.is_dir():
+        return p.parent / f"{p.name}.annotated.mcap"
+    if (p.parent / "metadata.yaml").is_file():
+        return p.parent.parent / f"{p.parent.name}.annotated.mcap"
+    return p.parent / f"{p.stem}.annotated.mcap"
+
+
+def ensure_folder(folder: str | os.PathLike[str]) -> str | None:
+    """Create an output folder (and its parents) that does not exist yet: the one rule of every
+    command. A note saying it was created, or None when it was there; OutputError if it cannot
+    be made."""
+    d = Path(folder)
+    if d.is_dir():
+        return None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(
+            f"Could not create the output folder {d}: {err.strerror or err}."
+        ) from err
+    return f"created the folder {d} (it did not exist)"
+
+
+def ensure_folders(
+    files: Sequence[Path | None] = (), dirs: Sequence[Path | None] = ()
+) -> list[str]:
+    """ensure_folder for the folders of output files and for output folders ('-', standard
+    output, has none); the notes."""
+    want = [Path(f).parent for f in files if f is not None and str(f) != "-"]
+    want += [Path(d) for d in dirs if d is not None]
+    notes: list[str] = []
+    for d in dict.fromkeys(want):
+        note = ensure_folder(d)
+        if note:
+            notes.append(note)
+    return notes
 
 
 def check_output(out: Path, inputs: list[Path]) -> None:
-    """Refuse to write over an input, or into a folder that does not exist."""
+    """Refuse to write over an input, or inside an input bag folder."""
     o = out.resolve()
     for i in inputs:
         r = i.resolve()
@@ -126,8 +162,6 @@ def check_output(out: Path, inputs: list[Path]) -> None:
                 f"refusing to write {out}: it is (inside) the input {i}; "
                 "choose another output path."
             )
-    if not o.parent.is_dir():
-        raise OutputError(f"cannot write {out}: the folder {o.parent} does not exist.")
 
 
 def write_outputs(
@@ -148,7 +182,10 @@ def write_outputs(
     """
     extra = () if opts is None else (opts.urdf, opts.config)
     inputs = [Path(path)] + [Path(p) for p in extra if p]
+    if (Path(path).parent / "metadata.yaml").is_file():  # a file of a ROS 2 bag: the bag too
+        inputs.append(Path(path).parent)
     targets = [t for t in (out if annotate else None, events_csv, samples_csv) if t is not None]
+    targets = [t for t in targets if str(t) != "-"]  # standard output
     for k, t in enumerate(targets):
         check_output(t, inputs)
         if any(t.resolve() == u.resolve() for u in targets[:k]):
@@ -159,7 +196,8 @@ def write_outputs(
         _write_all(path, res, written, out if annotate else None, events_csv, samples_csv, tf_rate)
     except BaseException:
         for p in written:
-            p.unlink(missing_ok=True)
+            if str(p) != "-":
+                p.unlink(missing_ok=True)
         raise
     return written
 

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import sys
 import warnings
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from typer.core import TyperCommand
 
 from .. import __version__
 from ..errors import CollisionSensingError
@@ -59,6 +60,21 @@ def _show_warning(
     err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
 
 
+class Command(TyperCommand):
+    """Every command's --help the same way: a flag shows no `<bool>` and says it is off by default
+    (the other options declare the default they show in cli/options.py or beside them)."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params: list[Any] = super().get_params(ctx)
+        for p in params:  # typer's options (its own click), duck-typed
+            if getattr(p, "is_flag", False) and not getattr(p, "secondary_opts", ()):
+                if p.metavar is None:
+                    p.metavar = ""
+                if p.show_default in (None, True) and not p.default:
+                    p.show_default = "off"
+        return params
+
+
 for _command in (
     info.info,
     localize.localize,
@@ -69,9 +85,9 @@ for _command in (
     calibrate.calibrate,
     batch.batch,
 ):
-    app.command()(_command)
+    app.command(cls=Command)(_command)
 # The spelling the prose uses, accepted too (not listed twice in --help).
-app.command("localise", hidden=True)(localize.localize)
+app.command("localise", hidden=True, cls=Command)(localize.localize)
 
 
 def main(argv: list[str] | None = None) -> None:

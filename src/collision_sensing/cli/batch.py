@@ -168,7 +168,8 @@ def batch(
             "--out-dir",
             "-d",
             callback=value_not_option,
-            help="Folder for the outputs: per log NAME.annotated.mcap and "
+            help="Folder for the outputs (a missing folder is created): per log "
+            "NAME.annotated.mcap and "
             "NAME.events.csv (NAME: the log's stem, made unique), then events.csv (all events, with "
             "the log column) and summary.csv (one row per log).",
             show_default=False,
@@ -176,15 +177,15 @@ def batch(
     ],
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+        typer.Option("--jobs", "-j", min=1, help="Worker processes.", show_default="the CPU count"),
     ] = None,
     glob: Annotated[
         list[str] | None,
         typer.Option(
             "--glob",
             help="In folders, take the files and bag directories whose name matches this "
-            "pattern (repeatable; a pattern with '/' matches the path below the folder). Default: "
-            "*.mcap, *.bag, *.db3 and every ROS 2 bag directory, not *.annotated.mcap.",
+            "pattern (repeatable; a pattern with '/' matches the path below the folder).",
+            show_default="*.mcap, *.bag, *.db3 and every ROS 2 bag directory, not *.annotated.mcap",
         ),
     ] = None,
     skip_existing: Annotated[
@@ -200,15 +201,19 @@ def batch(
             "--scheduler",
             help="Run on a Dask distributed cluster at this address "
             "(tcp://HOST:PORT; extra 'cluster'); its workers must see the same paths.",
+            show_default="none: local worker processes",
         ),
     ] = None,
     plots: Annotated[
-        bool,
+        Path | None,
         typer.Option(
             "--plots",
-            help="Also write NAME.timeline.png and NAME.event<k>.png per log (extra 'plot').",
+            callback=value_not_option,
+            help="Also write NAME.timeline.png and NAME.event<k>.png per log into this folder "
+            "(--out-dir itself is fine; extra 'plot').",
+            show_default="none",
         ),
-    ] = False,
+    ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -239,7 +244,7 @@ def batch(
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
                          wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
                          auto_calibrate=auto_calibrate)  # fmt: skip
-    if plots:
+    if plots is not None:
         from ..app.plots import require_matplotlib
 
         require_matplotlib()
@@ -249,7 +254,12 @@ def batch(
             f"no logs found in {', '.join(map(str, logs))} (looked for "
             f"{', '.join(glob) if glob else '*.mcap, *.bag, *.db3, ROS 2 bag folders'})."
         )
+    from ..app.process import ensure_folders
+
+    created = ensure_folders(dirs=[out_dir, plots])
     err = Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
+    for note in created if not quiet else ():
+        err.print(f"note: {note}", markup=False)
     live = sys.stderr.isatty() and not quiet
     obs: _Live | _Plain = _Live(err, verbose, scheduler) if live else _Plain(err, verbose, quiet)
     t0 = time.perf_counter()
@@ -261,7 +271,7 @@ def batch(
             jobs=jobs,
             scheduler=scheduler,
             skip_existing=skip_existing,
-            plots=plots,
+            plots=False if plots is None else str(plots),
             observer=obs,
         )
     finally:

@@ -4,6 +4,7 @@ offsets from the contact-free motion in logs; print them before and after, write
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -43,7 +44,7 @@ def calibrate(
             "-o",
             "--output",
             callback=value_not_option,
-            help="Calibration file to write (TOML); required.",
+            help="Calibration file to write (TOML; a missing folder is created); required.",
             show_default=False,
         ),
     ] = None,
@@ -95,7 +96,10 @@ def calibrate(
                          xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, wrench_sign=wrench_sign,
                          gravity=gravity)  # fmt: skip
-    con = Console(highlight=False)
+    from ..app.process import ensure_folders
+
+    con = Console(highlight=False, soft_wrap=not sys.stdout.isatty())
+    created = ensure_folders([out])
     with con.status("reading logs") as spinner:
         cal = calibrate_logs(
             logs, opts, out, derivative_window_s=derivative_window, progress=spinner.update
@@ -127,7 +131,7 @@ def calibrate(
         con.print("combinations the data determine:")
         for c in cal.combinations:
             con.print(f"  {c}")
-    for note in cal.notes:
+    for note in [*created, *cal.notes]:
         con.print(f"note: {note}")
     if not all(cal.consistent):
         con.print("[yellow]warning:[/yellow] some bodies are not physically consistent (see notes)")

@@ -31,7 +31,9 @@ from .options import (
     UrdfOpt,
     XacroArgOpt,
     build_options,
+    is_stdout,
     value_not_option,
+    value_or_stdout,
 )
 
 
@@ -109,12 +111,19 @@ def localize(
             "-o",
             "--output",
             callback=value_not_option,
-            help="Annotated MCAP to write (default: LOG_STEM.annotated.mcap beside LOG).",
+            help="Annotated MCAP to write (a missing folder is created).",
+            show_default="LOG_STEM.annotated.mcap beside LOG (beside a ROS 2 bag's folder)",
         ),
     ] = None,
     csv: Annotated[
         Path | None,
-        typer.Option("--csv", callback=value_not_option, help="Also write the events CSV here."),
+        typer.Option(
+            "--csv",
+            callback=value_or_stdout,
+            help="Also write the events CSV here ('-': standard output; the table then goes to "
+            "standard error).",
+            show_default="none",
+        ),
     ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
@@ -150,6 +159,7 @@ def localize(
             callback=value_not_option,
             help="Write pictures into this folder: LOG_STEM.timeline.png and "
             "LOG_STEM.event<k>.png per event (needs matplotlib, extra 'plot').",
+            show_default="none",
         ),
     ] = None,
     rows: Annotated[
@@ -163,7 +173,13 @@ def localize(
 ) -> None:
     """Find, isolate and localise the collisions in LOG; print them, write the annotated MCAP
     (and the events CSV with --csv)."""
-    from ..app.process import analyse, default_output, notes_for_user, write_outputs
+    from ..app.process import (
+        analyse,
+        default_output,
+        ensure_folders,
+        notes_for_user,
+        write_outputs,
+    )
 
     if plots is not None:
         from ..app.plots import require_matplotlib
@@ -179,6 +195,7 @@ def localize(
     with phase_progress(f"{log.name}", quiet) as say:
         rec, res = analyse(log, opts, say)
         say("write")
+        created = ensure_folders([None if no_mcap else out, csv], [plots])
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap, opts=opts)
         if plots is not None:
             from ..app.batch import log_stem
@@ -188,8 +205,8 @@ def localize(
             written += write_plots(res, plots, log_stem(log))
     if quiet:
         return
-    console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
-    for note in notes_for_user(rec, res, verbose):
+    console = text_console(stderr=is_stdout(csv))
+    for note in [*created, *notes_for_user(rec, res, verbose)]:
         console.print(f"note: {note}", markup=False)
     n = len(res.events)
     t = res.aligned.t_ns
@@ -208,14 +225,33 @@ def localize(
             "time: " + ", ".join(f"{k} {v:.2f} s" for k, v in res.timings.items()), markup=False
         )
     for p in written:
-        console.print(f"wrote {p}", markup=False)
+        if not is_stdout(p):
+            console.print(f"wrote {p}", markup=False)
+
+
+def text_console(stderr: bool = False) -> Console:
+    """A console for the notes and the table: on a terminal, its width; otherwise (piped) no
+    hard wrapping of a line of text, and tables laid out 140 columns wide."""
+    stream = sys.stderr if stderr else sys.stdout
+    tty = stream.isatty()
+    return Console(highlight=False, stderr=stderr, width=None if tty else 140, soft_wrap=not tty)
 
 
 def export(
     log: LogArg,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--output",
+            callback=value_or_stdout,
+            help="Per-sample CSV to write ('-': standard output); required.",
+            show_default=False,
+        ),
+    ] = None,
     csv: Annotated[
-        Path, typer.Option("--csv", callback=value_not_option, help="Per-sample CSV to write.")
-    ],
+        Path | None, typer.Option("--csv", callback=value_or_stdout, hidden=True)
+    ] = None,  # CONTRACT.md's spelling, still accepted
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -230,8 +266,13 @@ def export(
 ) -> None:
     """Write the per-sample time series of LOG (raw and compensated wrench, contact flag,
     localisation) as CSV."""
-    from ..app.process import analyse, write_outputs
+    from ..app.process import analyse, ensure_folders, write_outputs
 
+    if output is not None and csv is not None:
+        raise typer.BadParameter("give -o/--output once (--csv is its old spelling).")
+    target = output or csv
+    if target is None:
+        raise typer.BadParameter("missing the per-sample CSV to write: -o/--output SAMPLES.csv.")
     opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
                          xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
@@ -239,6 +280,9 @@ def export(
     with phase_progress(f"{log.name}") as say:
         _, res = analyse(log, opts, say, track_samples=True)
         say("write")
-        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts)
-    for p in written:
-        typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)")
+        created = ensure_folders([target])
+        written = write_outputs(log, res, out=None, samples_csv=target, annotate=False, opts=opts)
+    for note in created:
+        typer.echo(f"note: {note}", err=True)
+    for p in written:  # to standard error when the CSV went to standard output
+        typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)", err=is_stdout(target))

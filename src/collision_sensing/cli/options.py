@@ -27,6 +27,19 @@ def value_not_option(value: Any) -> Any:
     return value
 
 
+def value_or_stdout(value: Any) -> Any:
+    """As value_not_option, but '-' is taken: standard output (for outputs that make sense
+    there: the events CSV, the per-sample CSV)."""
+    if isinstance(value, str | Path) and str(value) == "-":
+        return value
+    return value_not_option(value)
+
+
+def is_stdout(path: Path | None) -> bool:
+    """Whether an output option says '-' (standard output)."""
+    return path is not None and str(path) == "-"
+
+
 LogArg = Annotated[
     Path, typer.Argument(help="Log: .mcap, ROS 1 .bag, ROS 2 bag directory or .db3.")
 ]
@@ -35,7 +48,8 @@ UrdfOpt = Annotated[
     typer.Option(
         "--urdf",
         callback=value_not_option,
-        help="Robot model (URDF file); default: the log's /robot_description.",
+        help="Robot model (URDF or .xacro file).",
+        show_default="the log's /robot_description",
     ),
 ]
 RobotOpt = Annotated[
@@ -44,6 +58,7 @@ RobotOpt = Annotated[
         "--robot",
         callback=value_not_option,
         help="A built-in robot model: " + ", ".join(BUILTIN) + ".",
+        show_default="none",
     ),
 ]
 ConfigOpt = Annotated[
@@ -53,6 +68,7 @@ ConfigOpt = Annotated[
         callback=value_not_option,
         help="Settings file (TOML): torque constants, noise levels, filters, thresholds, "
         "gravity, wrench sign. See the README's 'Settings' section for a documented example.",
+        show_default="none: every setting at its default",
     ),
 ]
 FtOpt = Annotated[
@@ -60,7 +76,8 @@ FtOpt = Annotated[
     typer.Option(
         "--ft-topic",
         callback=value_not_option,
-        help="Topic of the F/T sensor (WrenchStamped); default: found in the log (see cs info).",
+        help="Topic of the F/T sensor (WrenchStamped).",
+        show_default="/ft_sensor, else the only WrenchStamped topic",
     ),
 ]
 JointOpt = Annotated[
@@ -68,7 +85,8 @@ JointOpt = Annotated[
     typer.Option(
         "--joint-topic",
         callback=value_not_option,
-        help="Topic of the joint states (JointState); default: found in the log.",
+        help="Topic of the joint states (JointState).",
+        show_default="/joint_states, else the only JointState topic",
     ),
 ]
 CurrentOpt = Annotated[
@@ -76,7 +94,8 @@ CurrentOpt = Annotated[
     typer.Option(
         "--current-topic",
         callback=value_not_option,
-        help="Topic of the motor currents (JointState, A in effort); default: found in the log.",
+        help="Topic of the motor currents (JointState, A in effort).",
+        show_default="/motor_currents, else the only JointState topic named *current*",
     ),
 ]
 SolverOpt = Annotated[
@@ -84,8 +103,9 @@ SolverOpt = Annotated[
     typer.Option(
         "--solver",
         callback=value_not_option,
-        help="Localisation solver: wls (weighted least squares, default) or paper (the "
-        "paper's compatibility solution).",
+        help="Localisation solver: wls (weighted least squares) or paper (the paper's "
+        "compatibility solution).",
+        show_default="wls, or the settings' solver",
     ),
 ]
 SignOpt = Annotated[
@@ -93,6 +113,7 @@ SignOpt = Annotated[
     typer.Option(
         "--wrench-sign",
         help="-1 for sensors that publish the wrench on the robot instead of on the sensor.",
+        show_default="1, or the settings' wrench_sign",
     ),
 ]
 CalibrationOpt = Annotated[
@@ -101,6 +122,7 @@ CalibrationOpt = Annotated[
         "--calibration",
         callback=value_not_option,
         help="Inertial calibration from `cs calibrate` (refused for another URDF).",
+        show_default="none: the URDF's inertias",
     ),
 ]
 AutoCalOpt = Annotated[
@@ -114,7 +136,9 @@ AutoCalOpt = Annotated[
 GravityOpt = Annotated[
     str | None,
     typer.Option(
-        "--gravity", help="Gravity in the URDF root frame, m/s², as 'x,y,z' (default 0,0,-9.81)."
+        "--gravity",
+        help="Gravity in the URDF root frame, m/s², as 'x,y,z'.",
+        show_default="0,0,-9.81, or the settings' gravity",
     ),
 ]
 PackagePathOpt = Annotated[
@@ -124,12 +148,17 @@ PackagePathOpt = Annotated[
         help="Folder where package://NAME/... mesh URIs are looked for (holding the folder NAME, "
         "or the package itself); repeatable; searched before the settings' [robot] package_path, "
         "ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and the URDF's folder.",
+        metavar="DIR",
+        show_default="none",
     ),
 ]
 XacroArgOpt = Annotated[
     list[str] | None,
     typer.Option(
-        "--xacro-arg", help="An argument for a .xacro --urdf, as name:=value; repeatable."
+        "--xacro-arg",
+        help="An argument for a .xacro --urdf, as name:=value; repeatable.",
+        metavar="NAME:=VALUE",
+        show_default="none",
     ),
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")]

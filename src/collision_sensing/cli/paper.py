@@ -15,9 +15,10 @@ def paper(
         Path,
         typer.Option(
             "--out-dir",
+            "-d",
             callback=value_not_option,
             help="Folder for experiment1.csv, experiment2.csv, "
-            "figure8.png, figure9.png and report.md.",
+            "figure8.png, figure9.png and report.md (a missing folder is created).",
         ),
     ] = Path("paper_out"),
     noise_force: Annotated[
@@ -44,6 +45,7 @@ def paper(
 ) -> None:
     """Reproduce the paper's experiments 1 and 2 on the built-in paper arm, both solvers."""
     from ..app.paper import run_paper, write_paper
+    from ..app.process import ensure_folders
 
     res = run_paper(
         noise_force_n=noise_force,
@@ -52,5 +54,7 @@ def paper(
         samples=samples,
         noise_joint_nm=noise_joint,
     )
+    for note in ensure_folders(dirs=[out_dir]):
+        typer.echo(f"note: {note}")
     for path in write_paper(res, out_dir):
         typer.echo(f"wrote {path}")

@@ -67,7 +67,12 @@ def simulate(
     ] = "paper-arm",
     urdf: Annotated[
         Path | None,
-        typer.Option(help="URDF file of the robot to simulate.", exists=True, dir_okay=False),
+        typer.Option(
+            help="URDF file of the robot to simulate.",
+            exists=True,
+            dir_okay=False,
+            show_default="none: the built-in --robot",
+        ),
     ] = None,
     sensor_link: Annotated[
         str | None,
@@ -82,13 +87,17 @@ def simulate(
     fmt: Annotated[
         _Format | None,
         typer.Option(
-            "--format", help="Log format (default: from OUT's suffix; no suffix: ROS 2 bag)."
+            "--format",
+            help="Log format.",
+            show_default="from OUT's suffix; no suffix: ROS 2 bag",
         ),
     ] = None,
     duration: Annotated[
         float | None,
         typer.Option(
-            help="Length of the log, s (default per scenario: 6-8 s, no-collision 30 s).", min=1.0
+            help="Length of the log, s.",
+            min=1.0,
+            show_default="the scenario's: 6-8 s, no-collision 30 s",
         ),
     ] = None,
     control: Annotated[
@@ -97,14 +106,16 @@ def simulate(
             help="How the arm is driven: servo (a stiff computed-torque position servo, the "
             "default), impedance (joint impedance with gravity and Coriolis compensation), or "
             "kinematic (the arm follows its trajectory whatever the contacts do). Closed loop, a "
-            "contact moves the arm and the controller pushes back. Default: the scenario's."
+            "contact moves the arm and the controller pushes back.",
+            show_default="the scenario's",
         ),
     ] = None,
     joint_latency_ms: Annotated[
         float | None,
         typer.Option(
             help="Joint states stamped this late against the F/T stamps, ms (receipt "
-            "stamping; negative: early). Default: the scenario's (0)."
+            "stamping; negative: early).",
+            show_default="the scenario's (0)",
         ),
     ] = None,
     joint_jitter_ms: Annotated[
@@ -112,13 +123,19 @@ def simulate(
     ] = 0.0,
     current_latency_ms: Annotated[
         float | None,
-        typer.Option(help="Motor currents stamped this late against the F/T stamps, ms."),
+        typer.Option(
+            help="Motor currents stamped this late against the F/T stamps, ms.",
+            show_default="the scenario's (0)",
+        ),
     ] = None,
     current_jitter_ms: Annotated[
         float, typer.Option(help="1-sigma jitter of the current stamps' latency, ms.", min=0.0)
     ] = 0.0,
     drift_ramp: Annotated[
-        float | None, typer.Option(help="F/T offset ramp, N/s (along (1,-1,1)/sqrt 3).")
+        float | None,
+        typer.Option(
+            help="F/T offset ramp, N/s (along (1,-1,1)/sqrt 3).", show_default="the scenario's (0)"
+        ),
     ] = None,
     drift_sine: Annotated[
         float, typer.Option(help="F/T offset sinusoid amplitude, N (with --drift-period).")
@@ -173,10 +190,15 @@ def simulate(
             drift_step_at,
         ),
     )
+    from ..app.process import ensure_folders
+
+    for note in ensure_folders([out]):
+        typer.echo(f"note: {note}")
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
+    n = len(sim.truth)
     typer.echo(
         f"wrote {log} ({sim.scenario.name}, {sim.scenario.duration_s:g} s, "
-        f"{len(sim.truth)} collisions, seed {seed})"
+        f"{n} collision{'' if n == 1 else 's'}, seed {seed})"
     )
     typer.echo(f"wrote {truth}")
     typer.echo(f"wrote {toml}")

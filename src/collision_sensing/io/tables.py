@@ -10,6 +10,7 @@ import csv
 import io
 import math
 import os
+import sys
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
@@ -55,7 +56,13 @@ def _num(x: float) -> str:
 
 
 def _atomic_write(path: Path, text: str | Iterable[str]) -> Path:
-    """Write text (or its pieces, one after another) atomically (io.atomic)."""
+    """Write text (or its pieces, one after another) atomically (io.atomic); the path '-' is
+    standard output."""
+    if str(path) == "-":
+        for piece in [text] if isinstance(text, str) else text:
+            sys.stdout.write(piece)
+        sys.stdout.flush()
+        return path
     with atomic_write(path, "w") as f:
         for piece in [text] if isinstance(text, str) else text:
             f.write(piece)
