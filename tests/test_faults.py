@@ -575,11 +575,18 @@ def test_log_cut_off_at_the_end_is_read_up_to_the_damage(
     _clean(code, out, err)
     assert code == 0
     warn = [ln for ln in err.splitlines() if "cut off" in ln]
-    assert warn and "% of the file" in warn[0] and "x." in warn[0], err
-    used = float(warn[0].split("(")[-1].split("%")[0])
-    assert 50 < used <= 100  # of the cut file, up to its last complete chunk
-    n = int(re.search(r"collisions? \((\d+) F/T samples", out).group(1))
+    # issue 19: the warning states the time read, not a share of the bytes
+    assert warn and "% of the file" not in warn[0] and "x." in warn[0], err
+    m = re.search(r"the first ([\d.]+) s of messages \(t = ([\d.]+) to ([\d.]+) s\)", warn[0])
+    assert m, warn[0]
+    read_s, t0, t1 = (float(g) for g in m.groups())
+    assert read_s == pytest.approx(t1 - t0, abs=0.06)
+    full_s = (rec.ft_t_ns[-1] - rec.ft_t_ns[0]) * 1e-9
+    assert 0.4 * full_s < read_s < 0.9 * full_s
+    n = int(re.search(r"collisions? \((\d+) F/T samples, ([\d.]+) s", out).group(1))
     assert 0.4 * rec.ft_t_ns.size < n < 0.9 * rec.ft_t_ns.size
+    table_s = float(re.search(r"F/T samples, ([\d.]+) s from", out).group(1))
+    assert abs(table_s - read_s) < 0.15  # the table's span: what was analysed of what was read
 
 
 # --- hostile mesh files: refused in bounded time and memory, with a clear message ---------------

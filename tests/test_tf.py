@@ -16,7 +16,6 @@ from collision_sensing.app.options import Options
 from collision_sensing.app.process import analyse, write_outputs
 from collision_sensing.core.model import build_arm
 from collision_sensing.core.tftree import robot_tf, tf_samples
-from collision_sensing.errors import LogReadError
 from collision_sensing.io import write_annotated, write_log
 from collision_sensing.io.tfmsg import TF_STATIC_QOS
 from collision_sensing.robots import builtin_urdf
@@ -290,13 +289,36 @@ def test_input_tf_lacking_the_robot_gets_only_the_missing_frames(tmp_path: Path)
         tree.between("ft_sensor", link, int(tf.t_ns[0]))
 
 
-def test_annotated_input_is_refused(tmp_path: Path) -> None:
+def test_annotated_input_replaces_its_collision_channels(tmp_path: Path) -> None:
+    # issue 19: a run on an annotated MCAP leaves out its /collision/* channels (with a note)
+    # instead of writing them twice; everything else of the input is copied as it is
+    from mcap.reader import make_reader
+
     log = SAMPLES / "paper_static.mcap"
-    out, _rows = _localize(log, SAMPLES / "paper_static.toml", tmp_path)
+    out, rows = _localize(log, SAMPLES / "paper_static.toml", tmp_path)
     (tmp_path / "again").mkdir()
-    with pytest.raises(LogReadError, match="already an annotated MCAP"):
-        _localize(out, SAMPLES / "paper_static.toml", tmp_path / "again")
-    assert not list((tmp_path / "again").iterdir())
+    opts = Options(config=str(SAMPLES / "paper_static.toml"))
+    _rec, res = analyse(out, opts)
+    again = tmp_path / "again" / "out.mcap"
+    with pytest.warns(UserWarning, match="already an annotated MCAP: its /collision/events, "
+                      "/collision/external_wrench, /collision/markers channel"):  # fmt: skip
+        write_outputs(out, res, out=again, opts=opts)
+    with open(again, "rb") as f:
+        summ = make_reader(f).get_summary()
+    assert summ is not None
+    topics = [c.topic for c in summ.channels.values()]
+    assert len(topics) == len(set(topics))  # every channel once
+    first, second = _messages(out), _messages(again)
+    assert set(first) == set(second)
+    for topic, msgs in first.items():
+        if topic.startswith("/collision/"):  # this run's: the same analysis, the same count
+            assert len(second[topic]) == len(msgs), topic
+        else:
+            assert second[topic] == msgs, topic
+    assert len(rows) == len(res.events) == 4
+    with open(again, "rb") as f:
+        names = [m.name for m in make_reader(f).iter_metadata()]
+    assert names.count("collision_sensing/stream_offsets") == 1
 
 
 def test_tf_static_is_latched_for_ros2_and_ros1(tmp_path: Path) -> None:

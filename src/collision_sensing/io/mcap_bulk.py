@@ -23,7 +23,7 @@ from ..errors import LogReadError, brief
 from . import mcap_raw as raw
 from .channels import ChannelInfo
 from .rosmsg import gather, rows_view
-from .scan import DecoderFactory, Scan, Scanner, index_gaps
+from .scan import DecoderFactory, Scan, Scanner, index_gaps, span_read
 
 #: Check each chunk's CRC (when the writer stored one): catches damage the layout checks miss.
 VERIFY_CRC = True
@@ -470,13 +470,14 @@ def scan_mcap(
     out = sc.out
     if not out.complete:
         used = out.bytes_used
-        pct = 100.0 * used / size if size else 0.0
         read = f"read {out.n_chunks} complete chunk(s) and {out.n_messages} message(s)"
         if damaged or cut_at is not None:
             why = "is damaged" if damaged else "is cut off"
+            # the time read, not a share of the bytes (which says little: chunks, attachments
+            # and the summary differ in size from the time they hold)
             out.notes.append(
-                f"{p} {why} after byte {used} of {size}: {read} ({pct:.1f}% of the file); "
-                "the rest was dropped."
+                f"{p} {why} after byte {used} of {size}: {read}{span_read(out)}; the rest was "
+                "dropped."
             )
         else:
             out.notes.append(f"{p} ends without a footer (cut off after a whole record?): {read}.")

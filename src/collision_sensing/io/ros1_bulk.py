@@ -19,7 +19,7 @@ from ..errors import LogReadError, brief
 from .channels import ChannelInfo
 from .ros1_write import MAGIC
 from .rosmsg import gather
-from .scan import DecoderFactory, Scan, Scanner, index_gaps
+from .scan import DecoderFactory, Scan, Scanner, index_gaps, span_read
 
 OP_MSG_DATA = 0x02
 OP_BAG_HEADER = 0x03
@@ -337,9 +337,7 @@ def scan_ros1(
             why = "is damaged" if damaged else "is cut off"
             sc.out.notes.append(
                 f"{p} {why} after byte {pos} of {size}: read {sc.out.n_chunks} complete chunk(s) "
-                f"and {sc.out.n_messages} message(s) ({100.0 * pos / max(size, 1):.1f}% of the "
-                "file); "
-                "the rest was dropped."
+                f"and {sc.out.n_messages} message(s){span_read(sc.out)}; the rest was dropped."
             )
         if not sc.out.complete and index_pos == 0:
             sc.out.complete = not (damaged or cut)

@@ -79,6 +79,20 @@ class Scan:
     connections: dict[int, dict[str, bytes]] = field(default_factory=dict)
 
 
+def span_read(out: Scan) -> str:
+    """', the first 4.1 s of messages (t = 12.000 to 16.100 s)': the log time the part read
+    spans, or '' when it holds no message."""
+    firsts = [c.t_first_ns for c in out.channels.values() if c.t_first_ns is not None]
+    lasts = [c.t_last_ns for c in out.channels.values() if c.t_last_ns is not None]
+    if not firsts or not lasts:
+        return ""
+    t0, t1 = min(firsts), max(lasts)
+    return (
+        f", the first {(t1 - t0) * 1e-9:.1f} s of messages "
+        f"(t = {t0 * 1e-9:.3f} to {t1 * 1e-9:.3f} s)"
+    )
+
+
 class Scanner:
     """The part of a scan every format shares: registering channels, counting and delivering
     located payloads. A format's scanner subclasses it and fills `out`."""

@@ -39,6 +39,8 @@ from .scan import Storage
 TOPIC_WRENCH = "/collision/external_wrench"
 TOPIC_EVENTS = "/collision/events"
 TOPIC_MARKERS = "/collision/markers"
+#: The annotated MCAP's channels all start so; an input's own are replaced, not duplicated.
+COLLISION_PREFIX = "/collision/"
 EVENT_TYPE = "collision_sensing/msg/CollisionEvent"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
@@ -519,8 +521,16 @@ def _copy_mcap(path: Path, w: McapWriter, notes: list[str]) -> str:
     return profile
 
 
-def _copy_mcap_remap(path: Path, w: McapWriter, notes: list[str]) -> str:
-    """Message-level copy with new schema/channel ids (for a split bag file whose ids clash)."""
+def _copy_mcap_remap(
+    path: Path,
+    w: McapWriter,
+    notes: list[str],
+    drop_topics: set[str] = frozenset(),  # type: ignore[assignment]
+    drop_metadata: set[str] = frozenset(),  # type: ignore[assignment]
+) -> str:
+    """Message-level copy with new schema/channel ids (for a split bag file whose ids clash),
+    leaving out the channels on drop_topics (with their messages) and the Metadata records
+    named in drop_metadata."""
     from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
@@ -545,6 +555,8 @@ def _copy_mcap_remap(path: Path, w: McapWriter, notes: list[str]) -> str:
                         by_schema[body] = sid
                         found = sid
                     sid_map[rec.id] = found
+                elif isinstance(rec, Channel) and rec.topic in drop_topics:
+                    continue
                 elif isinstance(rec, Channel):
                     cid = max(w.channels, default=0) + 1
                     sid = sid_map.get(rec.schema_id, 0)
@@ -564,7 +576,7 @@ def _copy_mcap_remap(path: Path, w: McapWriter, notes: list[str]) -> str:
                             rec.log_time, rec.create_time, rec.name, rec.media_type, rec.data
                         )
                     )
-                elif isinstance(rec, Metadata):
+                elif isinstance(rec, Metadata) and rec.name not in drop_metadata:
                     batch.flush()
                     w.add_metadata_body(raw.metadata_body(rec.name, rec.metadata))
         except Exception as err:  # a cut-off split file: keep what came before the damage
@@ -685,8 +697,9 @@ def _copy_ros1(path: Path, w: McapWriter, notes: list[str]) -> None:
 # --------------------------------------------------------------------------- the input's own
 
 
-def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> None:
-    """LogReadError when the input already has the tool's channels (they would be duplicated)."""
+def _annotated_topics(sources: list[tuple[Storage, Path]]) -> list[str]:
+    """The input's /collision/* channels: an annotated MCAP's own (a new run replaces them)."""
+    ours: set[str] = set()
     for storage, p in sources:
         if storage is not Storage.MCAP:
             continue
@@ -696,12 +709,8 @@ def _refuse_annotated(input_path: Any, sources: list[tuple[Storage, Path]]) -> N
             except Exception:
                 summ = None
         topics = {c.topic for c in summ.channels.values()} if summ is not None else set()
-        ours = sorted(topics & {TOPIC_WRENCH, TOPIC_EVENTS, TOPIC_MARKERS})
-        if ours:
-            raise LogReadError(
-                f"{input_path} is already an annotated MCAP (it has {', '.join(ours)}); "
-                "run cs on the original log instead (its channels would be written twice)."
-            )
+        ours |= {t for t in topics if t.startswith(COLLISION_PREFIX)}
+    return sorted(ours)
 
 
 def _missing_frames(
@@ -750,14 +759,14 @@ def write_annotated(
     the marker geometry on the helper thread while the input is copied), written as /tf_static
     and /tf unless the input has its own /tf (then only the robot frames its tree lacks are
     added, with a note).
-    An input that is itself an annotated MCAP (it has /collision/events) is refused: run on the
-    original log. Raises LogReadError for an unreadable input, OutputError when the output
-    cannot be written.
+    An input that is itself an annotated MCAP: its /collision/* channels (and the Metadata records
+    named in `metadata`) are left out, with a note, so they are not written twice. Raises
+    LogReadError for an unreadable input, OutputError when the output cannot be written.
     """
     from .open import detect
 
     fmt, sources, comp = detect(input_path)
-    _refuse_annotated(input_path, sources)
+    drop = _annotated_topics(sources)
     target = Path(output_path)
     src_paths = {Path(p).resolve() for _, p in sources} | {Path(input_path).resolve()}
     if target.resolve() in src_paths:
@@ -770,6 +779,12 @@ def write_annotated(
         raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
     wr = wr.reshape(-1, 6)
     notes: list[str] = []
+    if drop:
+        notes.append(
+            f"{input_path} is already an annotated MCAP: its {', '.join(drop)} channel(s)"
+            f"{' and metadata ' + ', '.join(metadata) if metadata else ''} are left out and "
+            "replaced by this run's."
+        )
     only: set[str] | None = None
     if tf is not None:
         robot = (
@@ -819,7 +834,9 @@ def write_annotated(
                         _prepare, encoding, t, wr, frame, evs, tf, marker_geometry, only, part
                     )
                 for storage, p in sources:
-                    if storage is Storage.MCAP:
+                    if storage is Storage.MCAP and drop:  # message by message, leaving ours
+                        _copy_mcap_remap(p, w, notes, set(drop), set(metadata or ()))
+                    elif storage is Storage.MCAP:
                         _copy_mcap(p, w, notes)
                     elif storage is Storage.SQLITE:
                         _copy_sqlite(p, w, comp, notes)
