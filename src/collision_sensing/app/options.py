@@ -74,6 +74,12 @@ class Options:
         return s
 
 
+def counted(n: int, noun: str) -> str:
+    """'1 collision', '4 collisions', '0 events': a count with its noun in agreement (the one
+    rule of every message that counts)."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def parse_gravity(text: str | None) -> tuple[float, float, float] | None:
     """'x,y,z' in m/s² -> a 3-tuple (None stays None); ConfigError for anything else."""
     if text is None:

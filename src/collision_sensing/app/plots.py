@@ -19,6 +19,7 @@ from ..core.model import Arm, Primitive
 from ..core.types import Event, Result
 from ..errors import CollisionSensingError
 from ..io.atomic import atomic_write
+from .options import counted
 
 #: Timeline figure: inches and dots per inch (1000 x 640 px).
 TIMELINE_SIZE_IN = (10.0, 6.4)
@@ -115,7 +116,7 @@ def timeline_figure(res: Result, title: str) -> Any:
             fontsize=7,
         )
     n = len(res.events)
-    fig.suptitle(f"{title}: {n} collision{'s' if n != 1 else ''}", fontsize=11)
+    fig.suptitle(f"{title}: {counted(n, 'collision')}", fontsize=11)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.09, hspace=0.12)
     return fig
 

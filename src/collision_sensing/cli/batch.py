@@ -24,6 +24,7 @@ from rich.progress import (
 from rich.text import Text
 
 from ..app.batch import BatchError, LogResult, Observer
+from ..app.options import counted
 from .options import (
     AutoCalOpt,
     CalibrationOpt,
@@ -40,6 +41,7 @@ from .options import (
     UrdfOpt,
     XacroArgOpt,
     build_options,
+    text_console,
     value_not_option,
 )
 
@@ -98,7 +100,7 @@ class _Live(Observer):
 
     def start(self, total: int, skipped: int, workers: int) -> None:
         self.live.start()
-        where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "nothing to do"
+        where = counted(workers, "worker") if workers else "nothing to do"
         if workers and self.scheduler:
             where = f"Dask at {self.scheduler}"
         self.bar = self.bars.add_task(
@@ -142,7 +144,7 @@ def _print_result(console: Console, r: LogResult, verbose: bool, show_failed: bo
             console.print(f"[red]failed[/red] {escape(r.log)}: {escape(r.reason)}", highlight=False)
     elif verbose:
         console.print(
-            f"[green]ok[/green]     {escape(r.log)}: {r.events} events, {r.samples} samples, "
+            f"[green]ok[/green]     {escape(r.log)}: {counted(r.events, 'event')}, {r.samples} samples, "
             f"{r.seconds:.1f} s",
             highlight=False,
         )
@@ -276,7 +278,7 @@ def batch(
         )
     finally:
         obs.stop()
-    out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    out = text_console(width=160)
     n_ok = len(report.results) - len(report.failed) - len(report.skipped)
     if report.interrupted:
         err.print(
@@ -287,14 +289,14 @@ def batch(
         )
     elif not quiet:
         out.print(
-            f"batch: {report.total} logs: {n_ok} ok, {len(report.failed)} failed, "
-            f"{len(report.skipped)} skipped; {report.events} events; "
+            f"batch: {counted(report.total, 'log')}: {n_ok} ok, {len(report.failed)} failed, "
+            f"{len(report.skipped)} skipped; {counted(report.events, 'event')}; "
             f"{time.perf_counter() - t0:.1f} s",
             markup=False,
         )
     if report.failed and not report.interrupted:
         err.print(
-            f"{len(report.failed)} log{'s' if len(report.failed) != 1 else ''} failed:",
+            f"{counted(len(report.failed), 'log')} failed:",
             markup=False,
         )
         for r in report.failed:

@@ -4,12 +4,10 @@ offsets from the contact-free motion in logs; print them before and after, write
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from .options import (
@@ -23,6 +21,7 @@ from .options import (
     UrdfOpt,
     XacroArgOpt,
     build_options,
+    text_console,
     value_not_option,
 )
 
@@ -98,7 +97,7 @@ def calibrate(
                          gravity=gravity)  # fmt: skip
     from ..app.process import ensure_folders
 
-    con = Console(highlight=False, soft_wrap=not sys.stdout.isatty())
+    con = text_console()
     created = ensure_folders([out])
     with con.status("reading logs") as spinner:
         cal = calibrate_logs(

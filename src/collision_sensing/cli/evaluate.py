@@ -8,8 +8,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
+
+from .options import text_console
 
 
 def _f(x: float, fmt: str = ".2f") -> str:
@@ -37,9 +38,7 @@ def evaluate(
     if as_json:
         typer.echo(json.dumps(ev.to_dict(), indent=2))
         return
-    console = Console(highlight=False)
-    if not console.is_terminal:  # a pipe or a file: no need to squeeze the table into 80 columns
-        console = Console(highlight=False, width=160)
+    console = text_console(width=160)  # piped: no need to squeeze the table into 80 columns
     table = Table(title=f"{len(ev.matches)} matched events")
     for col in ("truth", "event", "true link", "link", "size %", "dir °", "pos %", "pos mm",
                 "onset ms"):  # fmt: skip

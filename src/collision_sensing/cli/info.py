@@ -3,7 +3,6 @@ robot model), with a hint for each missing role."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -11,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from ..app.options import counted
 from ..errors import CollisionSensingError, LogReadError, brief
 from .options import (
     ConfigOpt,
@@ -22,6 +22,7 @@ from .options import (
     RobotOpt,
     UrdfOpt,
     XacroArgOpt,
+    text_console,
 )
 
 _ROLE_LABEL = {
@@ -80,7 +81,7 @@ def info(
         why = li.notes[0].removeprefix(str(log)).removeprefix(":").strip()
         raise LogReadError(f"{log} has no readable channels: it {why}" if why.startswith("is ")
                            else f"{log} has no readable channels: {why}")  # fmt: skip
-    console = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    console = text_console(width=160)
     console.print(f"[bold]{li.path}[/bold]  {FORMAT_NAMES.get(li.format, li.format)}", markup=True)
     if len(li.files) > 1 or li.files[0] != str(log):
         console.print("storage: " + ", ".join(Path(f).name for f in li.files), markup=False)
@@ -250,5 +251,5 @@ def _print_annotation(console: Console, ann: Any, error: str) -> None:
     console.print(f"annotated by cs: {chans}", markup=False)
     n = len(ann.events)
     shown = f" (the first {MAX_ROWS})" if n > MAX_ROWS else ""
-    console.print(events_table(ann.events, f"{n} collision{'s' if n != 1 else ''}{shown}",
+    console.print(events_table(ann.events, f"{counted(n, 'collision')}{shown}",
                                MAX_ROWS))  # fmt: skip

@@ -10,9 +10,11 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from ..app.options import counted
 from ..core.types import Event, Result
 from .options import (
     AutoCalOpt,
@@ -32,6 +34,7 @@ from .options import (
     XacroArgOpt,
     build_options,
     is_stdout,
+    text_console,
     value_not_option,
     value_or_stdout,
 )
@@ -81,7 +84,8 @@ def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0,
         ("±mm", "right"),
         ("ambiguous", "left"),
     ):
-        t.add_column(col, justify=just)  # type: ignore[arg-type]
+        # escaped: '[s]' and '[mm]' are units, not Rich markup (which hid them)
+        t.add_column(escape(col), justify=just)  # type: ignore[arg-type]
     for e in events[: max_rows or None]:
         t.add_row(
             str(e.event),
@@ -210,7 +214,7 @@ def localize(
         console.print(f"note: {note}", markup=False)
     n = len(res.events)
     t = res.aligned.t_ns
-    console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
+    console.print(events_table(res, f"{log.name}: {counted(n, 'collision')} "
                                f"({t.size} F/T samples, {(t[-1] - t[0]) * 1e-9:.1f} s from "
                                f"t = {t[0] * 1e-9:.3f} s)", rows))  # fmt: skip
     if rows and n > rows:
@@ -227,14 +231,6 @@ def localize(
     for p in written:
         if not is_stdout(p):
             console.print(f"wrote {p}", markup=False)
-
-
-def text_console(stderr: bool = False) -> Console:
-    """A console for the notes and the table: on a terminal, its width; otherwise (piped) no
-    hard wrapping of a line of text, and tables laid out 140 columns wide."""
-    stream = sys.stderr if stderr else sys.stdout
-    tty = stream.isatty()
-    return Console(highlight=False, stderr=stderr, width=None if tty else 140, soft_wrap=not tty)
 
 
 def export(

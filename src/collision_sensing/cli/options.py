@@ -3,10 +3,12 @@ turns them into the application's `Options` (whose `validate` holds every rule b
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.console import Console
 
 from ..app.options import Options, parse_gravity
 from ..errors import ConfigError
@@ -162,6 +164,26 @@ XacroArgOpt = Annotated[
     ),
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")]
+
+
+class _TextConsole(Console):
+    """Soft-wrapped text (when so made), tables still laid out to the width."""
+
+    def print(self, *objects: Any, **kwargs: Any) -> None:
+        if "soft_wrap" not in kwargs and any(not isinstance(o, str) for o in objects):
+            kwargs["soft_wrap"] = False
+        super().print(*objects, **kwargs)
+
+
+def text_console(stderr: bool = False, width: int = 140) -> Console:
+    """A console for the notes and the table: on a terminal, its width; otherwise (piped) no
+    hard wrapping of a line of text (a note stays one line for grep and for the reader's own
+    terminal to wrap), and tables laid out `width` columns wide."""
+    stream = sys.stderr if stderr else sys.stdout
+    tty = stream.isatty()
+    return _TextConsole(
+        highlight=False, stderr=stderr, width=None if tty else width, soft_wrap=not tty
+    )
 
 
 def _s(p: Path | None) -> str | None:

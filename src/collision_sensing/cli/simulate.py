@@ -190,6 +190,7 @@ def simulate(
             drift_step_at,
         ),
     )
+    from ..app.options import counted
     from ..app.process import ensure_folders
 
     for note in ensure_folders([out]):
@@ -198,7 +199,7 @@ def simulate(
     n = len(sim.truth)
     typer.echo(
         f"wrote {log} ({sim.scenario.name}, {sim.scenario.duration_s:g} s, "
-        f"{n} collision{'' if n == 1 else 's'}, seed {seed})"
+        f"{counted(n, 'collision')}, seed {seed})"
     )
     typer.echo(f"wrote {truth}")
     typer.echo(f"wrote {toml}")
