@@ -70,8 +70,8 @@ def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0,
     with no t0_ns, the absolute stamps. The CSV keeps the absolute stamps either way.
     """
     events = res.events if isinstance(res, Result) else list(res)
-    if t0_ns is None and isinstance(res, Result) and res.aligned.t_ns.size:
-        t0_ns = int(res.aligned.t_ns[0])
+    if t0_ns is None and isinstance(res, Result):
+        t0_ns = res.time_origin_ns  # the plots' origin too
     t = Table(title=title, title_justify="left")
     for col, just in (
         ("#", "right"),

@@ -241,3 +241,8 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     offsets: tuple[StreamOffset, ...] = ()
+
+    @property
+    def time_origin_ns(self) -> int:
+        """The time origin of the events table and of the plots: the first F/T sample's stamp."""
+        return int(self.aligned.t_ns[0]) if self.aligned.t_ns.size else 0
