@@ -173,3 +173,40 @@ def test_several_gaps_each_mark_their_samples(path):
     span = (t_ft >= tj[0] + 80_000_000) & (t_ft <= tj[-1] - 80_000_000)
     assert (a.valid == (span & ~inside)).all()
     assert any("2 gaps" in n for n in a.notes)
+
+
+def test_local_fits_kernel_numpy_and_polyfit_agree():
+    """`local_fits` (compiled and numpy paths) against np.polyfit on each sample's own window:
+    centred where the segment allows, else the segment's first or last samples."""
+    from collision_sensing.core import _align_kernel
+    from collision_sensing.core.align import local_fits
+
+    if _align_kernel.window_fits is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(4)
+    n, g, h = 2, 400, 0.002
+    x = np.cumsum(rng.normal(size=(n, g)), axis=1) * 1e-3
+    at = np.sort(rng.choice(g, 120, replace=False))
+    bounds = np.array([0, 97, 230, 251, g])  # one segment shorter than the window
+    k = np.searchsorted(bounds[1:-1], at, side="right")
+    seg_lo, seg_hi = bounds[k], bounds[k + 1]
+    half = np.where(at % 2 == 0, 12, 5)
+    out = []
+    for use in (True, False):
+        align_mod.USE_KERNEL = use
+        try:
+            out.append(local_fits(x, n, at, seg_lo, seg_hi, half, 3, h, 0.0))
+        finally:
+            align_mod.USE_KERNEL = True
+    for a, b in zip(*out, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max())
+    for i in range(at.size):
+        lo = max(seg_lo[i], at[i] - half[i])
+        hi = min(seg_hi[i] - 1, lo + 2 * half[i])
+        lo = max(seg_lo[i], hi - 2 * half[i])
+        t = (np.arange(lo, hi + 1) - at[i]) * h
+        for j in range(n):
+            p = np.polyfit(t, x[j, lo : hi + 1], min(3, t.size - 1))
+            ref = [np.polyval(np.polyder(p, d), 0.0) for d in range(3)]
+            for d in range(3):
+                assert out[0][d][j, i] == pytest.approx(ref[d], rel=1e-7, abs=1e-9 * 10**d)

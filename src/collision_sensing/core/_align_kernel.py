@@ -1,4 +1,4 @@
-"""Compiled read-off loops for `align` (numba): stamps onto the grid, the grid onto the F/T stamps.
+"""Compiled loops for `align` (numba): stamps onto the grid, the grid onto the F/T stamps, local fits.
 
 Same mathematics as the numpy paths in `align` (kept as the fallback when numba is not installed
 and as a cross-check in tests). Each is one pass over sorted stamps with a pointer that only moves
@@ -88,6 +88,36 @@ def _interp(tc: Any, v: Any, t: Any, out: Any) -> None:  # pragma: no cover - co
             out[r, k] = v[j, k] + w * (v[j + 1, k] - v[j, k])
 
 
+def _window_fits(
+    x: Any, n: int, at: Any, shape: Any, lo: Any, m: Any, cq: Any, cd: Any, use_qd: bool, out: Any
+) -> None:  # pragma: no cover - compiled
+    # q, q̇, q̈ (3, n, k) at grid samples at (k,): sample i takes the fit whose coefficients are
+    # cq[s], cd[s] (S, 3, M) with s = shape[i], over its m[s] samples from at[i] + lo[s]; rows
+    # x[:n] are q, x[n:2n] logged q̇ (used when use_qd).
+    for i in range(at.shape[0]):
+        s = shape[i]
+        a = at[i] + lo[s]
+        w = m[s]
+        for j in range(n):
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for o in range(w):
+                v = x[j, a + o]
+                s0 += cq[s, 0, o] * v
+                s1 += cq[s, 1, o] * v
+                s2 += cq[s, 2, o] * v
+            if use_qd:
+                for o in range(w):
+                    v = x[n + j, a + o]
+                    s0 += cd[s, 0, o] * v
+                    s1 += cd[s, 1, o] * v
+                    s2 += cd[s, 2, o] * v
+            out[0, j, i] = s0
+            out[1, j, i] = s1
+            out[2, j, i] = s2
+
+
 def _jit(fn: Any) -> Any:
     return numba.njit(cache=True, fastmath=False, nogil=True)(fn) if AVAILABLE else None
 
@@ -95,3 +125,4 @@ def _jit(fn: Any) -> Any:
 onto_grid: Any = _jit(_onto_grid)
 hermite: Any = _jit(_hermite)
 interp: Any = _jit(_interp)
+window_fits: Any = _jit(_window_fits)

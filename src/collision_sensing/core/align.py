@@ -333,14 +333,40 @@ def local_fits(
     lo = np.maximum(seg_lo, at - half)
     hi = np.minimum(seg_hi - 1, lo + L)
     lo = np.maximum(seg_lo, hi - L)
-    key = np.stack([lo - at, hi - at], axis=1)
-    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    # one int64 key per window shape (np.unique on rows sorts a structured view: 10x slower)
+    span = int(np.max(L, initial=0)) + 1
+    key = (lo - at + span) * (2 * span + 1) + (hi - at + span)
+    uniq, inv = np.unique(key, return_inverse=True)
     inv = inv.reshape(-1)
-    out = tuple(np.empty((n, at.size)) for _ in range(3 if sigma is None else 4))
+    u_lo = uniq // (2 * span + 1) - span
+    u_hi = uniq % (2 * span + 1) - span
+    nout = 3 if sigma is None else 4
+    coeffs = [fit_coeffs(int(a), int(b), polyorder, h, r) for a, b in zip(u_lo, u_hi, strict=True)]
+    if USE_KERNEL and _align_kernel.window_fits is not None:
+        mw = int(np.max(u_hi - u_lo)) + 1
+        cq_all = np.zeros((uniq.size, 3, mw))
+        cd_all = np.zeros((uniq.size, 3, mw))
+        for s_, (cq, cd) in enumerate(coeffs):
+            cq_all[s_, :, : cq.shape[1]] = cq
+            cd_all[s_, :, : cd.shape[1]] = cd
+        res3 = np.empty((3, n, at.size))
+        _align_kernel.window_fits(
+            np.ascontiguousarray(x), n, at, inv.astype(np.int64), u_lo.astype(np.int64),
+            (u_hi - u_lo + 1).astype(np.int64), cq_all, cd_all, r > 0, res3,
+        )  # fmt: skip
+        out: tuple[Array, ...] = (res3[0], res3[1], res3[2])
+        if sigma is not None:
+            vq = (cq_all[:, 2] ** 2).sum(axis=1)  # (S,)
+            vd = (cd_all[:, 2] ** 2).sum(axis=1)
+            var = sigma[0][:, None] ** 2 * vq[None] + sigma[1][:, None] ** 2 * vd[None]  # (n, S)
+            out += (var[:, inv],)
+        return out
+    out = tuple(np.empty((n, at.size)) for _ in range(nout))
     order = np.argsort(inv, kind="stable")
-    cuts = np.searchsorted(inv[order], np.arange(1, uniq.shape[0]))
-    for (a, b), shape_rows in zip(uniq, np.split(order, cuts), strict=True):
-        cq, cd = fit_coeffs(int(a), int(b), polyorder, h, r)
+    cuts = np.searchsorted(inv[order], np.arange(1, uniq.size))
+    for (a, b), (cq, cd), shape_rows in zip(
+        zip(u_lo, u_hi, strict=True), coeffs, np.split(order, cuts), strict=True
+    ):
         offs = np.arange(a, b + 1)[None]
         # In pieces of LOCAL_FIT_ROWS samples: the gathered windows (n, k, m) stay in cache
         # instead of a multi-GB array on a long log with many contacts.

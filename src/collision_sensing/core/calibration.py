@@ -47,8 +47,22 @@ MAX_CONDITION = 1e4
 #: fit needs q̈ noise well below the F/T noise (inertia times q̈ noise shows in the torques) and
 #: calibration motion is slow; at 0.5 s a cubic's bias stays negligible for periods above ~2 s.
 DERIVATIVE_WINDOW_S = 0.5
-#: ... and the cubic fit that window was chosen for (the pipeline's quintic would add q̈ noise here).
+#: ... and the order of the fit that window was chosen for: a cubic through the logged q̇ when they
+#: are differentiated alone (the pipeline's quintic would add q̈ noise here). A fit through q (q
+#: and q̇ fused, or q alone) is one order higher, a quartic, so that its q̇ is the same cubic: with
+#: a cubic in q, q̈ at a window's centre is the slope of a line through q̇ (the quadratic's), which
+#: over 0.5 s attenuates q̈ by 1-3.5 % on calibration motion and biased the identified parameters
+#: by up to 120 sigma (issue 14). See `polyorder`.
 DERIVATIVE_POLYORDER = 3
+
+
+def polyorder(fuse_velocity: bool, has_velocity: bool) -> int:
+    """The order of calibration's joint fit for `align`: DERIVATIVE_POLYORDER through logged q̇
+    differentiated alone, one more through q (fused with q̇, or alone), so that q̈ is exact for the
+    same motions (quartic q) either way."""
+    return DERIVATIVE_POLYORDER + (0 if has_velocity and not fuse_velocity else 1)
+
+
 #: Detect-and-fit rounds at most.
 ROUNDS = 4
 
@@ -101,7 +115,7 @@ def prepare(
     al = align(
         rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj, wrench_sign=s.wrench_sign,
         derivative_window_s=max(derivative_window_s, s.derivative_window_s),
-        derivative_polyorder=DERIVATIVE_POLYORDER,
+        derivative_polyorder=polyorder(s.fuse_joint_velocity, qdj is not None),
         max_joint_gap_s=s.max_joint_gap_s,
         fuse_velocity=s.fuse_joint_velocity,
     )  # fmt: skip
