@@ -29,11 +29,13 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import CollisionSensingError, OutputError
 from ..io.atomic import TMP_SUFFIX, write_text
-from .options import Options
+
+if TYPE_CHECKING:  # annotations only: importing the settings loads numpy (cs --help start-up)
+    from .options import Options
 
 #: Files a directory walk picks up when no --glob is given (ROS 2 bag directories always).
 LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".db3")

@@ -4,6 +4,7 @@ robot model), with a hint for each missing role."""
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -69,8 +70,11 @@ def info(
     from ..io.open import FORMAT_NAMES, inspect_log
 
     overrides = {"ft": ft_topic, "joints": joint_topic, "currents": current_topic}
+    t_start = time.perf_counter()
     try:
-        li = inspect_log(log, overrides)
+        # Without --check an MCAP is listed from its summary and indexes (no data read); --check
+        # streams the whole log (what finds damage an index cannot show) and decodes it.
+        li = inspect_log(log, overrides, index=not check, description=urdf is None)
     except CollisionSensingError:
         raise
     except Exception as err:  # whatever a dependency raises on a broken file: one line, exit 1
@@ -130,10 +134,10 @@ def info(
     _print_annotation(console, ann, ann_error)
     # the shared --urdf/--config options are paths; the model loaders take strings
     urdf_s, config_s = (None if p is None else str(p) for p in (urdf, config))
-    unresolved = _print_geometry(
-        console, log, urdf_s, config_s, package_path, xacro_arg,
-        bool(li.roles.get("robot_description")) and li.roles.get("robot_description") in present,
-    )  # fmt: skip
+    rd = li.roles.get("robot_description")
+    in_log = bool(rd) and rd in present
+    unresolved = _print_geometry(console, log, urdf_s, config_s, package_path, xacro_arg,
+                                 (li.urdf or "") if in_log else None)  # fmt: skip
     for note in li.notes:
         console.print(f"warning: {note}", markup=False)
     if check and missing:
@@ -163,6 +167,13 @@ def info(
             console.print(f"time offsets: not estimated ({why})", markup=False)
         for o in offsets:
             console.print(f"time offset of {o.text()}", markup=False)
+        size = sum(Path(f).stat().st_size for f in li.files)
+        console.print(
+            f"checked: read and decoded the whole log ({size / 1e6:.1f} MB) in "
+            f"{time.perf_counter() - t_start:.1f} s (without --check, cs info reads only an "
+            "MCAP's summary and indexes)",
+            markup=False,
+        )
 
 
 def _print_geometry(
@@ -172,10 +183,10 @@ def _print_geometry(
     config: str | None,
     package_path: list[Path] | None,
     xacro_arg: list[str] | None,
-    in_log: bool,
+    described: str | None,
 ) -> str:
     """Each link's collision geometry of the robot model (--urdf, else the log's
-    /robot_description): primitives, meshes with their triangle counts and whether they resolved.
+    /robot_description, `described`): primitives, meshes with their triangle counts and whether they resolved.
     Returns the first unresolved mesh's message ('' when all resolved)."""
     from ..app.config import package_paths_from_toml
     from ..core.urdf import load_urdf
@@ -194,10 +205,8 @@ def _print_geometry(
             else:
                 text = Path(urdf).read_text(encoding="utf-8")
             origin = urdf
-        elif in_log:
-            from ..io.open import open_log
-
-            text, origin = open_log(log).urdf or "", f"{log} /robot_description"
+        elif described is not None:
+            text, origin = described, f"{log} /robot_description"
         else:
             return ""
         model = load_urdf(text, origin=origin)

@@ -6,14 +6,15 @@ import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from ..core.types import Event, Result
+if TYPE_CHECKING:  # numpy and the core load when a command runs, not for `cs --help`
+    from ..core.types import Event, Result
 from .options import (
     AutoCalOpt,
     CalibrationOpt,
@@ -64,6 +65,8 @@ def events_table(res: Result | Sequence[Event], title: str, max_rows: int = 0,
     Onsets are in seconds from t0_ns (for a Result: its first F/T sample, the plots' origin too);
     with no t0_ns, the absolute stamps. The CSV keeps the absolute stamps either way.
     """
+    from ..core.types import Result
+
     events = res.events if isinstance(res, Result) else list(res)
     if t0_ns is None and isinstance(res, Result) and res.aligned.t_ns.size:
         t0_ns = int(res.aligned.t_ns[0])

@@ -4,13 +4,15 @@ turns them into the application's `Options` (whose `validate` holds every rule b
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from ..app.options import Options, parse_gravity
 from ..errors import ConfigError
 from ..robots import BUILTIN
+
+if TYPE_CHECKING:  # loaded when a command runs: `cs --help` must not import numpy and the core
+    from ..app.options import Options
 
 
 def value_not_option(value: Any) -> Any:
@@ -157,6 +159,8 @@ def build_options(
 ) -> Options:
     """The command's flags as validated Options: a rule broken is bad usage (exit 2), as Typer's
     own checks are; a malformed --gravity is a ConfigError (exit 1)."""
+    from ..app.options import Options, parse_gravity
+
     opts = Options(
         urdf=_s(urdf),
         robot=robot,

@@ -14,11 +14,42 @@ too (Foxglove and the mcap readers take it; rosbags' AnyReader reads only ros2-p
 
 from __future__ import annotations
 
-from .channels import ChannelInfo, resolve_roles
-from .logwrite import DEFAULT_TOPICS, write_log
-from .open import LogInfo, LogWarning, inspect_log, list_channels, open_log
-from .tables import read_events_csv, read_samples_csv, write_events_csv, write_samples_csv
-from .writer import write_annotated
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .channels import ChannelInfo, resolve_roles
+    from .logwrite import DEFAULT_TOPICS, write_log
+    from .open import LogInfo, LogWarning, inspect_log, list_channels, open_log
+    from .tables import read_events_csv, read_samples_csv, write_events_csv, write_samples_csv
+    from .writer import write_annotated
+
+#: Where each public name lives: loaded on first use, so that importing one io module (say
+#: io.atomic) does not load every reader and writer (and numba with them): start-up time.
+_WHERE = {
+    "ChannelInfo": "channels",
+    "resolve_roles": "channels",
+    "DEFAULT_TOPICS": "logwrite",
+    "write_log": "logwrite",
+    "LogInfo": "open",
+    "LogWarning": "open",
+    "inspect_log": "open",
+    "list_channels": "open",
+    "open_log": "open",
+    "read_events_csv": "tables",
+    "read_samples_csv": "tables",
+    "write_events_csv": "tables",
+    "write_samples_csv": "tables",
+    "write_annotated": "writer",
+}
+
+
+def __getattr__(name: str) -> Any:
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f".{where}", __name__), name)
+
 
 __all__ = [
     "DEFAULT_TOPICS",

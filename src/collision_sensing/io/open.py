@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.types import Recording
 from ..errors import CollisionSensingError, LogReadError, MissingChannelError, brief
-from . import bags, mcap_bulk, ros1_bulk, rosmsg
+from . import bags, mcap_bulk, mcap_index, ros1_bulk, rosmsg
 from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
 from .scan import DecoderFactory, Scan, Storage
@@ -46,6 +46,10 @@ class LogInfo:
     channels: list[ChannelInfo]
     roles: dict[str, str | None]
     notes: list[str] = field(default_factory=list)
+    #: The robot description's text (inspect_log(description=True)), None without one.
+    urdf: str | None = None
+    #: Listed from the MCAP summaries and indexes alone (no data read).
+    from_index: bool = False
 
 
 #: A log's storage files, each with its format.
@@ -98,15 +102,30 @@ def _wrap(path: Path, err: Exception) -> LogReadError:
 
 
 def inspect_log(
-    path: str | os.PathLike[str], overrides: Mapping[str, str | None] | None = None
+    path: str | os.PathLike[str],
+    overrides: Mapping[str, str | None] | None = None,
+    *,
+    index: bool = True,
+    description: bool = False,
 ) -> LogInfo:
-    """Format, channels (topic, type, encoding, count, rate, span) and roles of a log."""
+    """Format, channels (topic, type, encoding, count, rate, span) and roles of a log.
+
+    index: an MCAP file with a summary and chunk indexes is listed from them without reading its
+    data (`mcap_index`); False streams every file (what finds damage no index shows).
+    description: also decode the robot description (LogInfo.urdf), from the chunks that hold it.
+    """
     fmt, sources, _comp = detect(path)
     notes: list[str] = []
     infos: list[ChannelInfo] = []
+    decoders: dict[str, Decoder] = {}
+    make = _description_factory(decoders) if description else None
+    from_index = True
     for storage, f in sources:
         try:
-            sc = scan(storage, f, decode=False)
+            sc = mcap_index.scan_indexed(f, make) if index and storage is Storage.MCAP else None
+            if sc is None:
+                from_index = False
+                sc = scan(storage, f, make, decode=make is not None)
             notes.extend(sc.notes)
             infos.extend(sc.channels.values())
         except CollisionSensingError:
@@ -114,14 +133,36 @@ def inspect_log(
         except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
     channels = merge_channels(infos)
+    roles = resolve_roles(channels, overrides)
+    rd = decoders.get(roles["robot_description"] or "")
     return LogInfo(
         str(path),
         fmt,
         [str(f) for _, f in sources],
         channels,
-        resolve_roles(channels, overrides),
+        roles,
         notes,
+        urdf=rd.text if isinstance(rd, StringDecoder) else None,
+        from_index=from_index,
     )
+
+
+def _description_factory(decoders: dict[str, Decoder]) -> DecoderFactory:
+    """Decoders for the string channels the robot description role may take, only."""
+
+    def make(info: ChannelInfo) -> Decoder | None:
+        if info.ros_type != rosmsg.STRING or not info.topic.rstrip("/").endswith(
+            "robot_description"
+        ):
+            return None
+        if info.topic not in decoders:
+            dec = decoder_for(info.topic, info.msgtype, info.encoding)
+            if dec is None:
+                return None
+            decoders[info.topic] = dec
+        return decoders[info.topic]
+
+    return make
 
 
 def list_channels(path: str | os.PathLike[str]) -> list[ChannelInfo]:
