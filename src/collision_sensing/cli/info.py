@@ -3,7 +3,6 @@ robot model), with a hint for each missing role."""
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Annotated, Any

@@ -15,6 +15,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from ..app.options import counted
+
 if TYPE_CHECKING:  # numpy and the core load when a command runs, not for `cs --help`
     from ..core.types import Event, Result
 from .options import (
