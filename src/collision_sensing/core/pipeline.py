@@ -89,7 +89,10 @@ def run(
     timings["align"] = time.perf_counter() - t0
     say("offsets")
     t1 = time.perf_counter()
-    offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    try:
+        offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    except DataError as err:
+        raise DataError(_name_channels(rec, str(err))) from None
     notes += [o.text() for o in offsets]
     joint_t_ns = rec.joint_t_ns - np.int64(round(offsets[0].offset_s * 1e9))
     current_t_ns = rec.current_t_ns
@@ -117,20 +120,23 @@ def run(
         )
     timings["offsets"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    al = align(
-        rec.ft_t_ns,
-        rec.wrench,
-        joint_t_ns,
-        qj,
-        qd=qdj,
-        current_t_ns=current_t_ns,
-        current=cur,
-        wrench_sign=s.wrench_sign,
-        derivative_window_s=s.derivative_window_s,
-        derivative_polyorder=s.derivative_polyorder,
-        max_joint_gap_s=s.max_joint_gap_s,
-        fuse_velocity=s.fuse_joint_velocity,
-    )
+    try:
+        al = align(
+            rec.ft_t_ns,
+            rec.wrench,
+            joint_t_ns,
+            qj,
+            qd=qdj,
+            current_t_ns=current_t_ns,
+            current=cur,
+            wrench_sign=s.wrench_sign,
+            derivative_window_s=s.derivative_window_s,
+            derivative_polyorder=s.derivative_polyorder,
+            max_joint_gap_s=s.max_joint_gap_s,
+            fuse_velocity=s.fuse_joint_velocity,
+        )
+    except DataError as err:  # name the channels the core only knows by role
+        raise DataError(_name_channels(rec, str(err))) from None
     notes += al.notes
     timings["align"] += time.perf_counter() - t1
 
@@ -197,6 +203,11 @@ def run(
     else:
         det = detect_on(residual)
     external = residual - det.offset
+    warn = wrench_sign_note(al.wrench, model, det, al.valid, s.wrench_sign) or model_error_note(
+        residual_to_noise(external, det, al.valid, al.wrench)
+    )
+    if warn:
+        notes.append(warn)
     timings["detect"] = time.perf_counter() - t1
 
     say("localise")
@@ -224,13 +235,11 @@ def run(
     # per-sample track (cs export) localises every sample besides.
     preps, blocks = _prepare(al, smooth, det, s, step, residual)
     if preps:
-        inflation = _noise_inflation(
-            external,
-            det,
-            al.valid,
+        W_b, gap_b = (
             max(5, round(s.baseline_window_s / dt_s)),
             max(1, round(s.baseline_gap_s / dt_s)),
         )
+        inflation = _noise_inflation(external, det, al.valid, W_b, gap_b)
         items = blocks + (
             [_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples else []
         )
@@ -264,6 +273,7 @@ def run(
                 step,
                 s,
                 inflation,
+                _local_excess(external, det, al.valid, p, W_b, gap_b),
             )
             if sm is not None:
                 sums.append(sm)
@@ -331,6 +341,120 @@ def _noise_inflation(
         ratios[k] = max(1.0, float(np.median(chi)) / chi2_isf(0.5, ext.shape[1]))
     logN = np.log(Ns)
     return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
+
+
+#: A contact-free residual this many times the sensor noise (RMS, on some axis) is a model error
+#: worth a warning (a correct model leaves ~1-3x: q̈ from encoders, a slowly drifting offset).
+RESIDUAL_WARN_RATIO = 10.0
+
+
+def residual_to_noise(residual: Array, det: Detection, valid: np.ndarray, wrench: Array) -> Array:
+    """Per axis (C,), the contact-free residual's RMS about its median against the sensor's own
+    noise, estimated from sample-to-sample differences of the measured wrench (white noise
+    doubles their variance; the smooth motion and model error hardly change from one sample to
+    the next). NaN with too few contact-free samples."""
+    free = valid & ~det.contact
+    pair = free[1:] & free[:-1]
+    C = residual.shape[1]
+    if pair.sum() < 20:
+        return np.full(C, np.nan)
+    d = np.diff(wrench, axis=0)[pair]
+    noise = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+    r = residual[free]
+    r = r - np.median(r, axis=0)
+    rms = np.sqrt(np.mean(r**2, axis=0))
+    out: Array = rms / np.maximum(noise, 1e-12)
+    return out
+
+
+def model_error_note(ratio: Array, noise_given: bool = False) -> str | None:
+    """The one warning for a log whose contact-free residual is many times the noise, or None."""
+    if not np.isfinite(ratio).any() or np.nanmax(ratio) < RESIDUAL_WARN_RATIO:
+        return None
+    k = int(np.nanargmax(ratio))
+    axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[k % 6]
+    return (
+        f"model error: the contact-free residual is {float(ratio[k]):.0f}x the sensor noise "
+        f"({axis}), so the robot model does not explain the wrench; the uncertainties include "
+        "it, but the positions are less accurate: run `cs calibrate` on contact-free motion, "
+        "or check the URDF (masses, sensor frame) and --wrench-sign"
+    )
+
+
+def wrench_sign_note(
+    wrench: Array, model: Array, det: Detection, valid: np.ndarray, sign: float
+) -> str | None:
+    """A warning when the contact-free data say the wrench has the other sign, else None.
+
+    Two tests, either enough: the wrench's variation with the arm's motion against the model's
+    (a least-squares slope near -1 instead of +1; needs the model's wrench to vary well beyond
+    the noise), and, for an arm at rest, its mean force against the model's weight (the data
+    read the weight pointing up: nearer to minus the model than to it, by far)."""
+    free = valid & ~det.contact & np.isfinite(wrench).all(axis=1) & np.isfinite(model).all(axis=1)
+    if free.sum() < 50:
+        return None
+    w, m = wrench[free], model[free]
+    L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
+    dw, dm = (w - w.mean(axis=0)) @ L_inv.T, (m - m.mean(axis=0)) @ L_inv.T
+    flipped = False
+    if float((dm**2).sum(axis=1).mean()) > 25.0:  # the model varies 5x the noise
+        slope = float((dw * dm).sum() / (dm**2).sum())
+        flipped = slope < -0.5
+    else:
+        fw, fm = w[:, :3].mean(axis=0), m[:, :3].mean(axis=0)
+        weight = float(np.linalg.norm(fm))
+        flipped = (
+            weight > 1.0
+            and float(np.linalg.norm(fw + fm)) < 0.25 * weight
+            and float(np.linalg.norm(fw - fm)) > 1.5 * weight
+        )
+    if not flipped:
+        return None
+    other = -1 if sign > 0 else 1
+    return (
+        f"wrench sign: the contact-free wrench is minus what the robot model predicts (an arm at "
+        f"rest reads its weight pointing up), so the sensor's sign is likely the other one: "
+        f"run again with --wrench-sign {other} (or wrench_sign = {other} in the settings)"
+    )
+
+
+def _local_excess(
+    ext: Array, det: Detection, valid: np.ndarray, p: _Prepared, W: int, gap: int
+) -> Callable[[int], float]:
+    """What the contact-free residual around one event reveals about model error that neither
+    the baseline nor the sensor noise accounts for: as a function of N, the variance (in units
+    of one raw sample's, whitened by det.cov) of a mean over N samples about its window's mean,
+    beyond what white noise gives (1/N - 1/W), measured on the event's pre-onset window and on
+    the window of the same length starting `gap` after its end (where a closed-loop arm settles
+    back from its reaction), the larger of the two; 0 where neither window is contact-free.
+
+    The contact's wrench is its residual against a level interpolated between these windows, so
+    a fluctuation of the residual about its local level on a time scale of N samples adds to its
+    error as a whole, without averaging out over the contact's N samples."""
+    n = ext.shape[0]
+    L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
+    wins = [(p.base_lo, p.base_hi), (min(p.b + gap, n), min(p.b + gap + W, n))]
+    busy = ~valid | det.contact
+    zs = []
+    for lo, hi in wins:
+        if hi - lo < max(5, W // 2) or busy[lo:hi].any():
+            continue
+        z = ext[lo:hi] @ L_inv.T
+        zs.append(z - z.mean(axis=0))
+    C = ext.shape[1]
+
+    def excess(N: int) -> float:
+        out = 0.0
+        for z in zs:
+            m = z.shape[0]
+            k = int(min(max(N, 1), m // 2))
+            cs = np.concatenate([np.zeros((1, C)), np.cumsum(z, axis=0)])
+            d = (cs[k:] - cs[:-k]) / k
+            v = float((d**2).sum(axis=1).mean()) / C
+            out = max(out, v - (1.0 / k - 1.0 / m))
+        return max(0.0, out)
+
+    return excess
 
 
 def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> Array | None:
@@ -596,6 +720,7 @@ def _summarise(
     step: int,
     s: Settings,
     inflation: Callable[[int], float],
+    excess: Callable[[int], float] = lambda _n: 0.0,
 ) -> _Summary | None:
     """One event's summary from its blocks of `step` samples, their estimates and poses;
     inflation(N): how much more a mean over N samples varies than white noise would let it."""
@@ -674,8 +799,14 @@ def _summarise(
     # white noise: `inflation` measures by how much on the log's contact-free stretches.
     n_b = max(1, p.base_hi - p.base_lo)
     n_pt, n_dir = max(1, near.size * step), max(1, int(win.sum()))
-    gain_pt = np.sqrt(min(1.0, (1.0 / n_pt + 1.0 / n_b) / var_gain) * inflation(n_pt))
-    gain_dir = np.sqrt(min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir))
+    # Model error the log reveals around the event (`excess`, a variance in raw samples' units)
+    # adds to it whole: it does not average out over the contact.
+    gain_pt = np.sqrt(
+        min(1.0, (1.0 / n_pt + 1.0 / n_b) / var_gain) * inflation(n_pt) + excess(n_pt) / var_gain
+    )
+    gain_dir = np.sqrt(
+        min(1.0, (1.0 / n_dir + 1.0 / n_b) / var_gain) * inflation(n_dir) + excess(n_dir) / var_gain
+    )
     point_std = float(_nanmedian(est.point_std_mm[near]) * gain_pt)
     dir_std = float(_nanmedian(est.direction_std_deg[near]) * gain_dir)
     # Where the arm reacts, the joint fits are short and their q̈ noisy: that error is not in
@@ -748,6 +879,15 @@ def _is_plateau(f: Array, peak: float) -> bool:
 
 def _tup(v: Array) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _name_channels(rec: Recording, msg: str) -> str:
+    """A core message on 'the joint channel' / 'the F/T channel' with the log's topics named."""
+    for role, label in (("joints", "joint"), ("ft", "F/T")):
+        topic = rec.topics.get(role)
+        if topic:
+            msg = msg.replace(f"the {label} channel", f"the {label} channel {topic}")
+    return f"{rec.source}: {msg}" if rec.source and not msg.startswith(rec.source) else msg
 
 
 def check_recording(rec: Recording) -> None:
