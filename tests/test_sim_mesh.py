@@ -127,6 +127,6 @@ def test_cs_simulate_takes_package_path(tmp_path):
     assert not out.exists()
     code, stdout, err = cs(*base, "--package-path", str(erd_share()), "--control", "kinematic")
     assert code == 0, err
-    assert "1 collisions" in stdout
+    assert "1 collision," in stdout
     truth = (tmp_path / "ur5.truth.csv").read_text().splitlines()
     assert len(truth) == 2
