@@ -480,12 +480,13 @@ def align(
     derivative_window_s: float = 0.161,
     derivative_polyorder: int = 5,
     max_joint_gap_s: float = 0.1,
-    fuse_velocity: bool = True,
+    fuse_velocity: bool = False,
 ) -> Aligned:
     """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`.
 
     fuse_velocity: with logged velocities, fit q and q̇ together, each weighted by its measured
-    noise (else q̇, q̈ from the logged q̇ alone, as before issue 14)."""
+    noise (else q̇, q̈ from the logged q̇ alone, as before issue 14); the default is the settings'
+    (`[alignment] fuse_joint_velocity`)."""
     notes: list[str] = []
     t, w, n1 = clean_stamps(ft_t_ns, wrench, "F/T")
     notes += n1

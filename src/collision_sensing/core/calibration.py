@@ -47,20 +47,26 @@ MAX_CONDITION = 1e4
 #: fit needs q̈ noise well below the F/T noise (inertia times q̈ noise shows in the torques) and
 #: calibration motion is slow; at 0.5 s a cubic's bias stays negligible for periods above ~2 s.
 DERIVATIVE_WINDOW_S = 0.5
-#: ... and the order of the fit that window was chosen for: a cubic through the logged q̇ when they
-#: are differentiated alone (the pipeline's quintic would add q̈ noise here). A fit through q (q
-#: and q̇ fused, or q alone) is one order higher, a quartic, so that its q̇ is the same cubic: with
-#: a cubic in q, q̈ at a window's centre is the slope of a line through q̇ (the quadratic's), which
-#: over 0.5 s attenuates q̈ by 1-3.5 % on calibration motion and biased the identified parameters
-#: by up to 120 sigma (issue 14). See `polyorder`.
+#: ... and the order of the fit that window was chosen for when the logged q̇ are differentiated
+#: alone: a cubic (the pipeline's quintic would add q̈ noise here). See `polyorder` for q.
 DERIVATIVE_POLYORDER = 3
+#: The order of the polynomial through q when q and the logged q̇ are fitted together (its q̇ a
+#: quintic). A cubic in q, as before issue 14, made q̈ at a window's centre the slope of a line
+#: through q̇: over 0.5 s it attenuated q̈ by 1-3.5 % on calibration motion and biased identified
+#: parameters by up to 120 sigma. Measured against the simulator's true q̈ on 60 s of calibration
+#: motion (2e-5 rad, 2e-3 rad/s noise, 0.5 s): order 4 gives error RMS 0.00045 rad/s² and a gain
+#: 3e-4 low, order 6 0.00095 rad/s² and 4e-6 (q̇ alone, cubic: 0.0023 and 5e-4). Noise averages
+#: out over a calibration log, a bias does not: order 6.
+FUSED_POLYORDER = 6
 
 
 def polyorder(fuse_velocity: bool, has_velocity: bool) -> int:
     """The order of calibration's joint fit for `align`: DERIVATIVE_POLYORDER through logged q̇
-    differentiated alone, one more through q (fused with q̇, or alone), so that q̈ is exact for the
-    same motions (quartic q) either way."""
-    return DERIVATIVE_POLYORDER + (0 if has_velocity and not fuse_velocity else 1)
+    differentiated alone, FUSED_POLYORDER through q and q̇ together, and through q alone one more
+    than through q̇ (a cubic in q has q̈ attenuated as above)."""
+    if not has_velocity:
+        return DERIVATIVE_POLYORDER + 1
+    return FUSED_POLYORDER if fuse_velocity else DERIVATIVE_POLYORDER
 
 
 #: Detect-and-fit rounds at most.

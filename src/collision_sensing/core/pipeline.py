@@ -297,6 +297,7 @@ def stream_offsets(
             "derivative_window_s": s.derivative_window_s,
             "derivative_polyorder": s.derivative_polyorder,
             "max_joint_gap_s": s.max_joint_gap_s,
+            "fuse_velocity": s.fuse_joint_velocity,
         },
     )
     return (j,) if c is None else (j, c)
