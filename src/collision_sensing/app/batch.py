@@ -27,13 +27,15 @@ from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import CollisionSensingError, OutputError
 from ..io.atomic import TMP_SUFFIX, write_text
-from .options import Options
+
+if TYPE_CHECKING:  # annotations only: importing the settings loads numpy (cs --help start-up)
+    from .options import Options
 
 #: Files a directory walk picks up when no --glob is given (ROS 2 bag directories always).
 LOG_SUFFIXES: tuple[str, ...] = (".mcap", ".bag", ".db3")
@@ -45,6 +47,9 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     # the stream time offsets against the F/T stamps as applied (ms, positive = stamped late),
     # with their 1-sigma uncertainty (0 when set by the settings; empty when not estimated)
     "joint_offset_ms", "joint_offset_std_ms", "current_offset_ms", "current_offset_std_ms",
+    # Options.digest() of the run that made the log's outputs (--skip-existing redoes a log
+    # made with other settings)
+    "settings_hash",
 )  # fmt: skip
 EVENTS_NAME = "events.csv"
 SUMMARY_NAME = "summary.csv"
@@ -187,12 +192,24 @@ class LogOutputs:
         return all(p.is_file() for p in (self.mcap, self.events_csv, self.timeline_png) if p)
 
 
-def outputs_for(out_dir: Path, name: str, plots: bool) -> LogOutputs:
-    """DIR/NAME.annotated.mcap, DIR/NAME.events.csv and (plots) DIR/NAME.timeline.png."""
+#: `plots` of the batch: False (none), True (into the output folder) or the pictures' folder.
+Plots = bool | str
+
+
+def plots_folder(out_dir: Path, plots: Plots) -> Path | None:
+    """Where the pictures go: None (no plots), out_dir (plots=True) or the folder given."""
+    if plots is False or plots == "":
+        return None
+    return Path(out_dir) if plots is True else Path(plots)
+
+
+def outputs_for(out_dir: Path, name: str, plots: Plots) -> LogOutputs:
+    """DIR/NAME.annotated.mcap, DIR/NAME.events.csv and (plots) PLOTS/NAME.timeline.png."""
+    pics = plots_folder(out_dir, plots)
     return LogOutputs(
         out_dir / f"{name}.annotated.mcap",
         out_dir / f"{name}.events.csv",
-        out_dir / f"{name}.timeline.png" if plots else None,
+        pics / f"{name}.timeline.png" if pics is not None else None,
     )
 
 
@@ -222,6 +239,8 @@ class LogResult:
     notes: tuple[str, ...] = ()
     #: per stream ("joints", "currents"): (offset ms, std ms), NaN when not estimated
     offsets_ms: tuple[tuple[str, float, float], ...] = ()
+    #: Options.digest() of the settings the outputs were made with ("" unknown)
+    settings_hash: str = ""
 
     @property
     def ok(self) -> bool:
@@ -256,7 +275,7 @@ def _say(name: str, phase: str) -> None:
 
 
 def process_log(
-    path: str, name: str, out_dir: str, opts: Options, plots: bool = False, log: str | None = None
+    path: str, name: str, out_dir: str, opts: Options, plots: Plots = False, log: str | None = None
 ) -> LogResult:
     """Analyse one log and write its outputs under out_dir; every error becomes a failed result.
 
@@ -279,11 +298,12 @@ def process_log(
             _rec, res = analyse(path, opts, lambda phase: _say(name, phase))
             _say(name, "write")
             written += write_outputs(path, res, out=outs.mcap, opts=opts)
-            if plots:
+            pics = plots_folder(Path(out_dir), plots)
+            if pics is not None:
                 from .plots import write_plots
 
                 _say(name, "plot")
-                written += write_plots(res, Path(out_dir), name)
+                written += write_plots(res, pics, name)
             written += write_outputs(
                 path, res, out=None, events_csv=outs.events_csv, annotate=False
             )
@@ -357,6 +377,10 @@ class BatchReport:
     out_dir: Path
     interrupted: bool = False
     written: list[Path] = field(default_factory=list)
+    #: logs of earlier runs into the same folder, kept in events.csv and summary.csv
+    earlier: list[LogResult] = field(default_factory=list)
+    #: logs whose outputs existed but were made with other settings, so were redone
+    redone: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[LogResult]:
@@ -394,7 +418,7 @@ def run_batch(
     jobs: int | None = None,
     scheduler: str | None = None,
     skip_existing: bool = False,
-    plots: bool = False,
+    plots: Plots = False,
     observer: Observer | None = None,
 ) -> BatchReport:
     """Process every log; write DIR/<name>.* per log, then DIR/events.csv and DIR/summary.csv.
@@ -407,22 +431,36 @@ def run_batch(
     """
     obs = observer or Observer()
     out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(
-            f"Could not create the output folder {out_dir}: {err.strerror or err}."
-        ) from err
+    from .process import ensure_folder
+
+    ensure_folder(out_dir)
+    pics = plots_folder(out_dir, plots)
+    if pics is not None:
+        ensure_folder(pics)
     items = [_Item(p, n, str(p)) for p, n in zip(logs, output_names(logs), strict=True)]
-    previous = read_summary(out_dir / SUMMARY_NAME) if skip_existing else {}
+    previous = read_summary(out_dir / SUMMARY_NAME)
+    digest = opts.digest()
     results: dict[str, LogResult] = {}
     todo: list[_Item] = []
+    redone: list[str] = []
     for it in items:
         outs = outputs_for(out_dir, it.name, plots)
+        prev = previous.get(it.name)
         if skip_existing and outs.done():
-            results[it.name] = _skipped(it, outs, previous.get(it.name))
-        else:
-            todo.append(it)
+            if prev is not None and prev.get("settings_hash") == digest:
+                results[it.name] = _skipped(it, outs, prev, digest)
+                continue
+            redone.append(it.name)
+        todo.append(it)
+    # An earlier run's logs that this one does not redo stay in the combined CSVs (merged).
+    names = {it.name for it in items}
+    earlier = [
+        _earlier(row)
+        for name, row in previous.items()
+        if name not in names
+        and row.get("status") in ("ok", "skipped")
+        and outputs_for(out_dir, name, False).events_csv.is_file()
+    ]
     workers = 0 if not todo else (1 if scheduler else min(jobs or default_jobs(), len(todo)))
     obs.start(len(items), len(results), workers)
     t_start = time.time()
@@ -437,19 +475,54 @@ def run_batch(
         interrupted = True
     finally:
         restore()
-    ordered = [results[it.name] for it in items if it.name in results]
-    report = BatchReport(ordered, len(items), out_dir, interrupted)
+    ordered = [
+        replace(results[it.name], settings_hash=results[it.name].settings_hash or digest)
+        for it in items
+        if it.name in results
+    ]
+    report = BatchReport(ordered, len(items), out_dir, interrupted, earlier=earlier, redone=redone)
     if interrupted:
         with _no_interrupts():
             unfinished = [it for it in todo if it.name not in results]
             _remove_partial(out_dir, unfinished, t_start)
-            report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
+            report.written.append(write_summary(out_dir / SUMMARY_NAME, earlier + ordered))
         return report
     for r in report.failed:  # an earlier run's outputs of a log that fails now are stale
         _remove(log_files(out_dir, r.name))
-    report.written.append(write_combined_events(out_dir / EVENTS_NAME, ordered, out_dir))
-    report.written.append(write_summary(out_dir / SUMMARY_NAME, ordered))
+    report.written.append(write_combined_events(out_dir / EVENTS_NAME, earlier + ordered, out_dir))
+    report.written.append(write_summary(out_dir / SUMMARY_NAME, earlier + ordered))
     return report
+
+
+def _earlier(row: dict[str, str]) -> LogResult:
+    """An earlier run's row of summary.csv, carried into this run's combined CSVs."""
+
+    def num(key: str) -> float:
+        try:
+            return float(row.get(key) or "nan")
+        except ValueError:
+            return math.nan
+
+    offs = tuple(
+        (stream, num(f"{key}_offset_ms"), num(f"{key}_offset_std_ms"))
+        for stream, key in (("joints", "joint"), ("currents", "current"))
+        if row.get(f"{key}_offset_ms")
+    )
+    samples = num("samples")
+    return LogResult(
+        row.get("log", ""),
+        row["name"],
+        row.get("format", ""),
+        duration_s=num("duration_s"),
+        samples=int(samples) if math.isfinite(samples) else -1,
+        events=int(num("events")) if math.isfinite(num("events")) else 0,
+        status=row.get("status", "ok"),
+        reason=row.get("reason", ""),
+        seconds=num("seconds"),
+        warnings=tuple(w for w in (row.get("warnings") or "").split("; ") if w),
+        offsets_ms=offs,
+        settings_hash=row.get("settings_hash", ""),
+    )
 
 
 def _term_as_interrupt() -> Any:
@@ -464,7 +537,7 @@ def _term_as_interrupt() -> Any:
     return lambda: signal.signal(signal.SIGTERM, old)
 
 
-def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogResult:
+def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None, digest: str) -> LogResult:
     with outs.events_csv.open(encoding="utf-8") as f:
         n_events = max(0, sum(1 for _ in csv.reader(f)) - 1)
     dur, samples, fmt = math.nan, -1, ""
@@ -495,6 +568,7 @@ def _skipped(it: _Item, outs: LogOutputs, prev: dict[str, str] | None) -> LogRes
         status="skipped",
         reason="outputs exist (--skip-existing)",
         offsets_ms=tuple(offs),
+        settings_hash=digest,
     )
 
 
@@ -512,7 +586,7 @@ def _run_local(
     todo: list[_Item],
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     workers: int,
     results: dict[str, LogResult],
     obs: Observer,
@@ -570,7 +644,7 @@ def _pool_round(
     task: Any,
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     results: dict[str, LogResult],
     obs: Observer,
 ) -> tuple[bool, set[str]]:
@@ -646,7 +720,7 @@ def _run_dask(
     todo: list[_Item],
     out_dir: Path,
     opts: Options,
-    plots: bool,
+    plots: Plots,
     scheduler: str,
     results: dict[str, LogResult],
     obs: Observer,
@@ -787,6 +861,7 @@ def write_summary(path: Path, results: Sequence[LogResult]) -> Path:
                 r.name,
                 "; ".join(r.warnings),
                 *_offset_cells(r),
+                r.settings_hash,
             ]
         )
     return write_text(path, buf.getvalue())

@@ -14,8 +14,8 @@ import numpy as np
 
 from ..core.types import Recording
 from ..errors import CollisionSensingError, LogReadError, MissingChannelError, brief
-from . import bags, mcap_bulk, ros1_bulk, rosmsg
-from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles
+from . import bags, mcap_bulk, mcap_index, ros1_bulk, rosmsg
+from .channels import ROLE_TYPES, ChannelInfo, merge_channels, resolve_roles, shared_roles
 from .decode import Decoder, JointDecoder, StringDecoder, WrenchDecoder, decoder_for
 from .scan import DecoderFactory, Scan, Storage
 
@@ -46,6 +46,10 @@ class LogInfo:
     channels: list[ChannelInfo]
     roles: dict[str, str | None]
     notes: list[str] = field(default_factory=list)
+    #: The robot description's text (inspect_log(description=True)), None without one.
+    urdf: str | None = None
+    #: Listed from the MCAP summaries and indexes alone (no data read).
+    from_index: bool = False
 
 
 #: A log's storage files, each with its format.
@@ -98,15 +102,30 @@ def _wrap(path: Path, err: Exception) -> LogReadError:
 
 
 def inspect_log(
-    path: str | os.PathLike[str], overrides: Mapping[str, str | None] | None = None
+    path: str | os.PathLike[str],
+    overrides: Mapping[str, str | None] | None = None,
+    *,
+    index: bool = True,
+    description: bool = False,
 ) -> LogInfo:
-    """Format, channels (topic, type, encoding, count, rate, span) and roles of a log."""
+    """Format, channels (topic, type, encoding, count, rate, span) and roles of a log.
+
+    index: an MCAP file with a summary and chunk indexes is listed from them without reading its
+    data (`mcap_index`); False streams every file (what finds damage no index shows).
+    description: also decode the robot description (LogInfo.urdf), from the chunks that hold it.
+    """
     fmt, sources, _comp = detect(path)
     notes: list[str] = []
     infos: list[ChannelInfo] = []
+    decoders: dict[str, Decoder] = {}
+    make = _description_factory(decoders) if description else None
+    from_index = True
     for storage, f in sources:
         try:
-            sc = scan(storage, f, decode=False)
+            sc = mcap_index.scan_indexed(f, make) if index and storage is Storage.MCAP else None
+            if sc is None:
+                from_index = False
+                sc = scan(storage, f, make, decode=make is not None)
             notes.extend(sc.notes)
             infos.extend(sc.channels.values())
         except CollisionSensingError:
@@ -114,14 +133,36 @@ def inspect_log(
         except Exception as err:  # any dependency's error on a damaged file: one line
             raise _wrap(f, err) from err
     channels = merge_channels(infos)
+    roles = resolve_roles(channels, overrides)
+    rd = decoders.get(roles["robot_description"] or "")
     return LogInfo(
         str(path),
         fmt,
         [str(f) for _, f in sources],
         channels,
-        resolve_roles(channels, overrides),
+        roles,
         notes,
+        urdf=rd.text if isinstance(rd, StringDecoder) else None,
+        from_index=from_index,
     )
+
+
+def _description_factory(decoders: dict[str, Decoder]) -> DecoderFactory:
+    """Decoders for the string channels the robot description role may take, only."""
+
+    def make(info: ChannelInfo) -> Decoder | None:
+        if info.ros_type != rosmsg.STRING or not info.topic.rstrip("/").endswith(
+            "robot_description"
+        ):
+            return None
+        if info.topic not in decoders:
+            dec = decoder_for(info.topic, info.msgtype, info.encoding)
+            if dec is None:
+                return None
+            decoders[info.topic] = dec
+        return decoders[info.topic]
+
+    return make
 
 
 def list_channels(path: str | os.PathLike[str]) -> list[ChannelInfo]:
@@ -143,8 +184,13 @@ def role_error(
         return MissingChannelError(
             f"no channel {flag} in {path}; it has: {_listing(channels)}; check {opt}."
         )
+    why = ""
+    if role == "joints":
+        named = [c.topic for c in channels if c.ros_type == ROLE_TYPES[role]]
+        if named:
+            why = f" ({', '.join(named)} named like motor currents, not taken for the joints)"
     return MissingChannelError(
-        f"no {_TYPE_SHORT[role]} channel ({_ROLE_NAME[role]}) in {path}; it has: "
+        f"no {_TYPE_SHORT[role]} channel ({_ROLE_NAME[role]}) in {path}{why}; it has: "
         f"{_listing(channels)}; pass {opt}."
     )
 
@@ -163,6 +209,31 @@ def _check_type(role: str, topic: str, path: str, channels: list[ChannelInfo]) -
         raise LogReadError(
             f"channel {topic} in {path} uses message encoding {found[0].encoding!r}; cs reads "
             "ROS 2 CDR and ROS 1 messages."
+        )
+
+
+def check_roles(
+    src: str,
+    channels: list[ChannelInfo],
+    roles: Mapping[str, str | None],
+    overrides: Mapping[str, str | None],
+) -> None:
+    """The one check of the roles (cs localize, cs info --check, every reader): F/T and joints
+    present, every topic a flag names present and of the role's type, no channel in two roles;
+    MissingChannelError listing what the log has otherwise."""
+    for role in ("ft", "joints", "currents"):
+        topic, flag = roles.get(role), overrides.get(role)
+        if role == "currents" and not flag:
+            continue  # optional, and found by name only
+        if topic is None or not any(c.topic == topic for c in channels):
+            raise role_error(role, src, channels, flag)
+        _check_type(role, topic, src, channels)
+    twice = shared_roles({k: v for k, v in roles.items() if k in _FLAGS})
+    if twice is not None:
+        raise MissingChannelError(
+            f"channel {twice} in {src} is given for two roles "
+            f"({', '.join(_FLAGS[k] for k, v in roles.items() if v == twice and k in _FLAGS)}); "
+            "one channel fills one role: pass another topic."
         )
 
 
@@ -222,13 +293,7 @@ def open_log(
     n_early = len(notes)
     channels = merge_channels(infos)
     roles = resolve_roles(channels, overrides)
-    for role in ("ft", "joints"):
-        topic = roles[role]
-        if topic is None or not any(c.topic == topic for c in channels):
-            raise role_error(role, src, channels, overrides.get(role))
-        _check_type(role, topic, src, channels)
-    if roles["currents"] and current_topic:
-        _check_type("currents", roles["currents"], src, channels)
+    check_roles(src, channels, roles, overrides)
     rec = _recording(src, decoders, roles, notes, float(wrench_sign))
     for note in notes[n_early:]:
         warnings.warn(note, LogWarning, stacklevel=2)

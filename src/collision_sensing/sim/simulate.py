@@ -15,6 +15,7 @@ import numpy as np
 from ..core.model import Arm, build_arm
 from ..core.types import EVENT_COLUMNS, Array, Event, Recording
 from ..core.urdf import load_urdf
+from ..io.tables import seconds_str
 from .closedloop import ClosedLoop, ClosedLoopResult
 from .control import ControlSettings, resolve
 from .geometry import contact_links, line_entries
@@ -90,6 +91,8 @@ def simulate(
     control: str | ControlSettings | None = None,
     record_grid: bool = False,
     sensors: dict[str, Any] | None = None,
+    package_paths: tuple[str, ...] = (),
+    urdf_path: str | None = None,
 ) -> Simulation:
     """Simulate the named scenario for the arm above `sensor_link` in the URDF text `urdf`.
 
@@ -99,9 +102,18 @@ def simulate(
     full ControlSettings; None keeps the scenario's (closed loop, servo, unless the scenario says
     otherwise). record_grid keeps the integrator's per-step record (closed loop; for tests).
     sensors: SensorModel fields replacing the scenario's (e.g. joint_latency, ft_extra_drift).
+    Mesh collision geometry (package:// URIs) is resolved as `cs localize` does (io.meshes):
+    package_paths (--package-path), ROS_PACKAGE_PATH, AMENT_PREFIX_PATH, then urdf_path's folder
+    and its parents; the contacts are then sampled on the meshes (sim/geometry.py).
     """
     rng = np.random.default_rng(seed)
-    arm = build_arm(load_urdf(urdf), sensor_link)
+    model = load_urdf(urdf)
+    if model.mesh_primitives():
+        from ..io.meshes import PackageLookup, resolve_meshes
+
+        lookup = PackageLookup.from_env(package_paths, (), urdf_path)
+        model = resolve_meshes(model, lookup, origin=urdf_path or "URDF")
+    arm = build_arm(model, sensor_link)
     if isinstance(control, str):
         mode = control
     elif control is not None:
@@ -312,13 +324,6 @@ def _tup(v: Array) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def ns_to_s_text(t_ns: int) -> str:
-    """Integer ns as exact decimal seconds text ('1700000000.123456789')."""
-    sign = "-" if t_ns < 0 else ""
-    a = abs(int(t_ns))
-    return f"{sign}{a // 1_000_000_000}.{a % 1_000_000_000:09d}"
-
-
 def _num(x: float) -> str:
     """Exact text of a float computed without transcendental functions (same on every CPU)."""
     return repr(float(x))
@@ -345,9 +350,9 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
             (
                 e.event,
                 log_name,
-                ns_to_s_text(e.t_onset_ns),
-                ns_to_s_text(e.t_end_ns),
-                ns_to_s_text(e.t_peak_ns),
+                seconds_str(e.t_onset_ns),
+                seconds_str(e.t_end_ns),
+                seconds_str(e.t_peak_ns),
                 e.link,
                 e.frame,
                 *map(_sig, e.point),
@@ -359,8 +364,8 @@ def truth_csv_text(sim: Simulation, log_name: str) -> str:
                 "true" if e.ambiguous else "false",
                 _sig(e.direction_std_deg),
                 ";".join(e.candidates),
-                ns_to_s_text(te.t_hold_start_ns),
-                ns_to_s_text(te.t_hold_end_ns),
+                seconds_str(te.t_hold_start_ns),
+                seconds_str(te.t_hold_end_ns),
                 _sig(te.slide_mm),
             )
         )
