@@ -114,8 +114,9 @@ def test_batch_summary_has_the_offsets_at_the_end(tmp_path: Path) -> None:
 
     assert SUMMARY_COLUMNS[:10] == ("log", "format", "duration_s", "samples", "events", "status",
                                     "reason", "seconds", "name", "warnings")  # fmt: skip
-    assert SUMMARY_COLUMNS[10:] == ("joint_offset_ms", "joint_offset_std_ms", "current_offset_ms",
-                                    "current_offset_std_ms")  # fmt: skip
+    assert SUMMARY_COLUMNS[10:14] == ("joint_offset_ms", "joint_offset_std_ms", "current_offset_ms",
+                                      "current_offset_std_ms")  # fmt: skip
+    assert SUMMARY_COLUMNS[14:] == ("settings_hash",)  # later extensions append after them
     r = LogResult("a.mcap", "a", offsets_ms=(("joints", 8.01234, 0.125), ("currents", np.nan,
                                                                            np.nan)))  # fmt: skip
     with open(write_summary(tmp_path / "summary.csv", [r]), encoding="utf-8") as f:
