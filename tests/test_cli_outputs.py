@@ -110,3 +110,19 @@ def test_counts_agree_with_their_nouns():
                     and isinstance(node.orelse, ast.Constant)):  # fmt: skip
                 pair = {node.body.value, node.orelse.value}
                 assert pair != {"s", ""}, f"{f}:{node.lineno}: use counted()"
+
+
+def test_cs_info_on_an_annotated_mcap_shows_the_events_on_the_tables_time_base(tmp_path):
+    out = tmp_path / "a.mcap"
+    code, so_loc, err = cs("localize", str(SAMPLES / "paper_async.bag"), "--config",
+                           str(SAMPLES / "paper_async.toml"), "-o", str(out))  # fmt: skip
+    assert code == 0, err
+    code, so_info, err = cs("info", str(out))
+    assert code == 0, err
+
+    def rows(text: str) -> list[list[str]]:
+        return [[c.strip() for c in ln.split("│")[1:-1]] for ln in text.splitlines()
+                if ln.startswith("│") and "link" in ln and "primitive" not in ln]  # fmt: skip
+
+    assert rows(so_info) == rows(so_loc) and len(rows(so_loc)) == 2  # the same rows, onsets too
+    assert "onsets from t = 1700000000.000 s" in so_info

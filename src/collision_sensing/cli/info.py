@@ -251,5 +251,6 @@ def _print_annotation(console: Console, ann: Any, error: str) -> None:
     console.print(f"annotated by cs: {chans}", markup=False)
     n = len(ann.events)
     shown = f" (the first {MAX_ROWS})" if n > MAX_ROWS else ""
-    console.print(events_table(ann.events, f"{counted(n, 'collision')}{shown}",
-                               MAX_ROWS))  # fmt: skip
+    since = "" if ann.t0_ns is None else f", onsets from t = {ann.t0_ns * 1e-9:.3f} s"
+    console.print(events_table(ann.events, f"{counted(n, 'collision')}{shown}{since}",
+                               MAX_ROWS, t0_ns=ann.t0_ns))  # fmt: skip

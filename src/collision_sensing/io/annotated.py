@@ -10,6 +10,7 @@ from typing import Any
 
 from ..core.types import Event
 from . import tfmsg
+from .rosmsg import WRENCH as WRENCH_TYPE
 from .writer import EVENT_TYPE, TOPIC_EVENTS, TOPIC_MARKERS, TOPIC_WRENCH, _store
 
 #: The channels the annotated MCAP adds (the /tf pair only when the input had no tree).
@@ -18,10 +19,13 @@ TOOL_TOPICS = (TOPIC_WRENCH, TOPIC_EVENTS, TOPIC_MARKERS, tfmsg.TOPIC_TF_STATIC,
 
 @dataclass(frozen=True)
 class Annotation:
-    """The tool's channels found in a file (topic -> message count) and its events."""
+    """The tool's channels found in a file (topic -> message count) and its events; t0_ns: the
+    first F/T sample's stamp (the first /collision/external_wrench message's), the time origin
+    of `cs localize`'s table, or None."""
 
     channels: dict[str, int]
     events: list[Event]
+    t0_ns: int | None = None
 
 
 def _ns(t: Any) -> int:
@@ -74,4 +78,11 @@ def read_annotation(path: str | os.PathLike[str]) -> Annotation | None:
             store = _store(enc)
             de = store.deserialize_ros1 if enc == "ros1" else store.deserialize_cdr
             events.append(_event(de(m.data, EVENT_TYPE)))
-    return Annotation(found, events)
+        t0_ns = None
+        for _s, ch, m in reader.iter_messages(topics=[TOPIC_WRENCH], log_time_order=True):
+            enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
+            store = _store(enc)
+            de = store.deserialize_ros1 if enc == "ros1" else store.deserialize_cdr
+            t0_ns = _ns(de(m.data, WRENCH_TYPE).header.stamp)
+            break
+    return Annotation(found, events, t0_ns)
