@@ -48,7 +48,7 @@ def test_urdf_file_needs_a_sensor_link(tmp_path: Path) -> None:
     code, text = _run(["simulate", str(out), "--urdf", str(urdf), "--sensor-link", "ft_sensor",
                        "--duration", "2", "--seed", "4"])  # fmt: skip
     assert code == 0, text
-    assert "1 collisions" in text
+    assert "1 collision," in text  # issue 19: the noun agrees with the count
 
 
 def test_unknown_robot_and_scenario_are_usage_errors(tmp_path: Path) -> None:
