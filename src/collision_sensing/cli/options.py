@@ -5,14 +5,16 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 
-from ..app.options import Options, parse_gravity
 from ..errors import ConfigError
 from ..robots import BUILTIN
+
+if TYPE_CHECKING:  # loaded when a command runs: `cs --help` must not import numpy and the core
+    from ..app.options import Options
 
 
 def value_not_option(value: Any) -> Any:
@@ -208,6 +210,8 @@ def build_options(
 ) -> Options:
     """The command's flags as validated Options: a rule broken is bad usage (exit 2), as Typer's
     own checks are; a malformed --gravity is a ConfigError (exit 1)."""
+    from ..app.options import Options, parse_gravity
+
     opts = Options(
         urdf=_s(urdf),
         robot=robot,
