@@ -11,7 +11,6 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from ..app.options import counted
 from ..errors import CollisionSensingError, LogReadError, brief
 from .options import (
     ConfigOpt,
@@ -250,6 +249,7 @@ def _annotation(log: Path) -> tuple[Any, str]:
 
 def _print_annotation(console: Console, ann: Any, error: str) -> None:
     """For an annotated MCAP written by cs: its own channels, and the events it holds."""
+    from ..app.options import counted
     from .localize import MAX_ROWS, events_table
 
     if error:

@@ -14,7 +14,6 @@ from rich.markup import escape
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from ..app.options import counted
 
 if TYPE_CHECKING:  # numpy and the core load when a command runs, not for `cs --help`
     from ..core.types import Event, Result
@@ -218,6 +217,8 @@ def localize(
         console.print(f"note: {note}", markup=False)
     n = len(res.events)
     t = res.aligned.t_ns
+    from ..app.options import counted
+
     console.print(events_table(res, f"{log.name}: {counted(n, 'collision')} "
                                f"({t.size} F/T samples, {(t[-1] - t[0]) * 1e-9:.1f} s from "
                                f"t = {t[0] * 1e-9:.3f} s)", rows))  # fmt: skip
@@ -284,5 +285,9 @@ def export(
         written = write_outputs(log, res, out=None, samples_csv=target, annotate=False, opts=opts)
     for note in created:
         typer.echo(f"note: {note}", err=True)
+    rows = res.aligned.t_ns.size
     for p in written:  # to standard error when the CSV went to standard output
-        typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)", err=is_stdout(target))
+        if is_stdout(p):
+            typer.echo(f"wrote {rows} rows to standard output", err=True)
+        else:
+            typer.echo(f"wrote {p} ({rows} rows)")
