@@ -14,7 +14,6 @@ from rich.markup import escape
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-
 if TYPE_CHECKING:  # numpy and the core load when a command runs, not for `cs --help`
     from ..core.types import Event, Result
 from .options import (
