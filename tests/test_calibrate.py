@@ -340,8 +340,10 @@ def test_the_determined_combinations_are_the_base_parameters(world):
 
 def test_a_six_joint_arm_calibrates_to_the_exact_model():
     from .fixtures import UR5, erd_urdf
+    from .mesh_robots import erd_share
 
     nominal = erd_urdf(UR5).read_text()
+    pkg = (str(erd_share()),)  # the UR5's collision meshes (package://example-robot-data)
     # Every link's mass and inertia 10-20 % off, every CoM 15 % further out plus 1 cm per axis.
     root = ET.fromstring(nominal)
     rng = np.random.default_rng(1)
@@ -363,12 +365,12 @@ def test_a_six_joint_arm_calibrates_to_the_exact_model():
         warnings.simplefilter("ignore")
         arm, true_arm = build_arm(load_urdf(nominal), "world"), build_arm(load_urdf(true), "world")
     assert arm.n_joints == 6
-    sim = simulate("no-collision", urdf=true, sensor_link="world", seed=1, duration_s=60.0,
-                   control="kinematic")  # fmt: skip
+    sim = simulate("no-collision", urdf=true, sensor_link="world", package_paths=pkg, seed=1,
+                   duration_s=60.0, control="kinematic")  # fmt: skip
     cal = calibrate([sim.recording], arm)
     assert cal.consistent.all()
-    held = simulate("no-collision", urdf=true, sensor_link="world", seed=2, duration_s=10.0,
-                    control="kinematic")  # fmt: skip
+    held = simulate("no-collision", urdf=true, sensor_link="world", package_paths=pkg, seed=2,
+                    duration_s=10.0, control="kinematic")  # fmt: skip
     before = _residual_rms(held.recording, arm) / NOISE
     after = _residual_rms(held.recording, cal.apply(arm)) / NOISE
     exact = _residual_rms(held.recording, true_arm) / NOISE

@@ -19,6 +19,7 @@ from collision_sensing.core.settings import Settings
 from collision_sensing.robots import builtin_urdf
 from collision_sensing.sim.simulate import simulate
 
+from .mesh_robots import erd_share
 from .pin_reference import reference_robots
 from .reaction import reacting_simulation
 
@@ -113,7 +114,13 @@ def test_free_motion_compensation_near_the_sensor_noise(robot):
     # the encoders resolve (UR5: 11 % of q̈'s power above 20 Hz; compensated 0.47 N, 0.33 N m
     # RMS against 0.05 N, 0.002 N m with the true q̈): that needs q̈ from the joint torques.
     sim = simulate(
-        "no-collision", urdf=urdf, sensor_link=link, seed=5, duration_s=6.0, control="kinematic"
+        "no-collision",
+        urdf=urdf,
+        sensor_link=link,
+        seed=5,
+        duration_s=6.0,
+        control="kinematic",
+        package_paths=(str(erd_share()),),  # its collision meshes (package://example-robot-data)
     )
     assert np.abs(sim.qd).max() > 0.3
     res, ev = _run(sim)
