@@ -131,7 +131,17 @@ def clean_stamps(
     return t_ns, values, notes
 
 
-def _uniform_grid(t_ns: np.ndarray) -> tuple[np.ndarray, float]:
+def _uniform_grid(
+    t_ns: np.ndarray, at: tuple[int, float] | None = None
+) -> tuple[np.ndarray, float]:
+    """The grid from the first to (at least) the last stamp at the median step; at = (origin ns,
+    step ns): the points origin + round(k step) from the first at or before t_ns[0] instead (a
+    stretch of a log then gets the whole log's grid points)."""
+    if at is not None:
+        o, dt = at
+        k0 = int(np.floor((t_ns[0] - o) / dt))
+        k1 = int(np.ceil((t_ns[-1] - o) / dt - 1e-9)) + 1
+        return o + np.round(np.arange(k0, k1) * dt).astype(np.int64), dt * 1e-9
     dt = float(np.median(np.diff(t_ns))) if t_ns.size > 1 else 1e6
     n = int(np.ceil((t_ns[-1] - t_ns[0]) / dt - 1e-9)) + 1  # reaches the last stamp
     return t_ns[0] + np.round(np.arange(n) * dt).astype(np.int64), dt * 1e-9
@@ -196,9 +206,21 @@ def _end_fit(xw: Array, polyorder: int, deriv: int, h: float, at: np.ndarray) ->
     return out
 
 
-def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...]) -> list[Array]:
+def _savgol(
+    x: Array,
+    win: int,
+    polyorder: int,
+    h: float,
+    derivs: tuple[int, ...],
+    anchor: int | None = None,
+) -> list[Array]:
     """Savitzky-Golay fits of the rows of x (c, N) on a uniform grid of step h s, one (c, N) per
     derivative order in derivs, as `savgol_filter(..., mode="interp")` computes them.
+
+    anchor: the index of x's first column on a grid shared with other stretches of the same
+    log: the FFT frames then lie on that grid and no constant is taken out, so that every
+    sample farther than a frame from the stretch's ends comes out to the bit as from the whole
+    log (windowed processing).
 
     The centred fits are one convolution per order, done by FFT in overlapping frames (overlap-
     save) that stay in cache, with one forward transform shared by all orders; within half a
@@ -207,18 +229,22 @@ def _savgol(x: Array, win: int, polyorder: int, h: float, derivs: tuple[int, ...
     """
     c, n = x.shape
     half = win // 2
-    nfft = max(4096, 1 << (4 * win - 1).bit_length())
+    # (anchored: short frames, so that a stretch's ends reach little of it)
+    nfft = max(4096 if anchor is None else 256, 1 << (4 * win - 1).bit_length())
     hop = nfft - (win - 1)
-    nb = -(-n // hop)
-    x0 = x.mean(axis=1, keepdims=True)  # a fit keeps constants: out with them, for the rounding
+    pre = 0 if anchor is None else anchor % hop
+    nb = -(-(n + pre) // hop)
+    # a fit keeps constants: out with them, for the rounding
+    x0 = x.mean(axis=1, keepdims=True) if anchor is None else np.zeros((c, 1))
     xp = np.zeros((c, (nb - 1) * hop + nfft))
-    np.subtract(x, x0, out=xp[:, half : half + n])
+    np.subtract(x, x0, out=xp[:, pre + half : pre + half + n])
     spec = np.fft.rfft(sliding_window_view(xp, nfft, axis=1)[:, ::hop], axis=2)  # (c, nb, f)
     out = []
     for d in derivs:
         k = np.fft.rfft(_savgol_coeffs(win, polyorder, d, h), n=nfft)
         # the last hop samples of each frame are the linear convolution: together, all of it
-        y = np.fft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)[:, :n]
+        y = np.fft.irfft(spec * k, n=nfft, axis=2)[:, :, win - 1 :].reshape(c, nb * hop)
+        y = y[:, pre : pre + n]
         if d == 0:
             y += x0
         y[:, :half] = _end_fit(x[:, :win], polyorder, d, h, np.arange(half))
@@ -455,11 +481,15 @@ def align(
     derivative_polyorder: int = 5,
     max_joint_gap_s: float = 0.1,
     fuse_velocity: bool = True,
+    grid_at: tuple[int, float] | None = None,
+    joint_noise: tuple[Array, Array] | None = None,
 ) -> Aligned:
     """Align joints (T_j, n) and currents (T_c, m) onto the F/T stamps (T,); see `Aligned`.
 
     fuse_velocity: with logged velocities, fit q and q̇ together, each weighted by its measured
-    noise (else q̇, q̈ from the logged q̇ alone, as before issue 14)."""
+    noise (else q̇, q̈ from the logged q̇ alone, as before issue 14).
+    grid_at (origin ns, step ns) and joint_noise (σ_q, σ_q̇): measured on the whole log, for a
+    stretch of it (windowed processing; see `_uniform_grid`)."""
     notes: list[str] = []
     t, w, n1 = clean_stamps(ft_t_ns, wrench, "F/T")
     notes += n1
@@ -474,7 +504,8 @@ def align(
 
     # A uniform grid at the joint rate over the joint data's span (a cubic extrapolated past
     # them would bend q̈); the fit runs there, and q, q̇, q̈ are then read off at the F/T stamps.
-    grid, h = _uniform_grid(tj)
+    grid, h = _uniform_grid(tj, grid_at)
+    anchor = None if grid_at is None else round((grid[0] - grid_at[0]) / grid_at[1])
     if not ((t >= tj[0]) & (t <= tj[-1])).any():
         raise DataError("the joint data do not overlap the F/T data in time.")
     win = max(derivative_polyorder + 2, round(derivative_window_s / h) | 1)
@@ -486,18 +517,18 @@ def align(
     on_grid = _onto_grid(tj, np.ascontiguousarray(jv.T), grid)
     r = 0.0
     raw = np.ascontiguousarray(jv.T)
-    sig_q = noise_sigma(raw[:cols], 4)
+    sig_q = noise_sigma(raw[:cols], 4) if joint_noise is None else joint_noise[0]
     sig_qd = np.zeros(cols)
     if qd is None:
-        q_s, qd_s, qdd_s = _savgol(on_grid, win, derivative_polyorder, h, (0, 1, 2))
+        q_s, qd_s, qdd_s = _savgol(on_grid, win, derivative_polyorder, h, (0, 1, 2), anchor)
     elif not fuse_velocity:
-        (q_s,) = _savgol(on_grid[:cols], win, derivative_polyorder, h, (0,))
-        qd_s, qdd_s = _savgol(on_grid[cols:], win, derivative_polyorder, h, (0, 1))
+        (q_s,) = _savgol(on_grid[:cols], win, derivative_polyorder, h, (0,), anchor)
+        qd_s, qdd_s = _savgol(on_grid[cols:], win, derivative_polyorder, h, (0, 1), anchor)
     else:
         # q and the logged q̇ in one weighted fit, each by its own noise (measured on the raw
         # samples): q̇ carries the fast part of q̈ far better than twice-differentiated q does in
         # short windows, and q the slow part (issue 14's measurements, METHOD.md section 5).
-        sig_qd = noise_sigma(raw[cols:], 3)
+        sig_qd = noise_sigma(raw[cols:], 3) if joint_noise is None else joint_noise[1]
         sq, sd = float(np.median(sig_q)), float(np.median(sig_qd))
         r = sq / sd if sd > 0 and sq > 0 else (0.0 if sd > 0 else 1e3 * h)
         half = win // 2

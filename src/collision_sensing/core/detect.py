@@ -52,6 +52,8 @@ class Detection:
     statistic: Array
     threshold: float
     contact: np.ndarray
+    #: the covariance (C, C) of the jump statistic's mean difference, as used
+    cov_jump: Array | None = None
 
 
 def robust_cov(x: Array, floor: Array | None = None) -> Array:
@@ -90,8 +92,14 @@ def tracker_window(iteration: int, offset_window_s: float) -> float:
     return offset_window_s if iteration == 0 else min(offset_window_s, FOLLOW_WINDOW_S)
 
 
-def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) -> Array:
-    """Offset (T, C): medians of contact-free rows per block of `window_s`, linearly interpolated."""
+def block_offset(
+    t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float, origin_ns: int | None = None
+) -> Array:
+    """Offset (T, C): medians of contact-free rows per block of `window_s`, linearly interpolated.
+
+    origin_ns: blocks on the fixed time grid origin_ns + k window_s (so that a stretch of the log
+    gets the same blocks as the whole log: windowed processing); None: n_blocks equal blocks of
+    rows over the span."""
     n = x.shape[0]
     if not free.any():
         return np.zeros_like(x)
@@ -99,7 +107,16 @@ def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) 
     n_blocks = max(1, int(span_s // window_s))
     if n_blocks < 2:
         return np.broadcast_to(np.median(x[free], axis=0), x.shape).copy()
-    edges = np.linspace(0, n, n_blocks + 1).astype(np.int64)
+    if origin_ns is None:
+        edges = np.linspace(0, n, n_blocks + 1).astype(np.int64)
+    else:
+        w_ns = window_s * 1e9
+        k0 = int(np.floor((t_ns[0] - origin_ns) / w_ns))
+        k1 = int(np.floor((t_ns[-1] - origin_ns) / w_ns)) + 1
+        at = origin_ns + np.round(np.arange(k0 + 1, k1) * w_ns).astype(np.int64)
+        edges = np.concatenate([[0], np.searchsorted(t_ns, at), [n]]).astype(np.int64)
+        edges = np.unique(edges)
+        n_blocks = edges.size - 1
     med = np.zeros((n_blocks, x.shape[1]))
     ok = np.zeros(n_blocks, dtype=bool)
     min_rows = np.maximum(10, np.diff(edges) // 10)
@@ -111,7 +128,12 @@ def block_offset(t_ns: np.ndarray, x: Array, free: np.ndarray, window_s: float) 
     if c.size == 1:
         return np.broadcast_to(m[0], x.shape).copy()
     out = np.empty_like(x)
-    _k.interp_rows(t_ns.astype(float), c, np.ascontiguousarray(m), out)
+    if origin_ns is None:
+        _k.interp_rows(t_ns.astype(float), c, np.ascontiguousarray(m), out)
+    else:  # element by element, whatever the arrays' alignment (windowed processing)
+        tf = t_ns.astype(float)
+        for j in range(x.shape[1]):
+            out[:, j] = np.interp(tf, c, m[:, j])
     return out
 
 
@@ -119,6 +141,17 @@ def _inv_chol(cov: Array) -> Array:
     """Inverse of the lower Cholesky factor of cov (so that x^T cov^-1 x = |L^-1 x|^2)."""
     L = np.linalg.cholesky(cov)
     out: Array = np.ascontiguousarray(np.tril(np.linalg.solve(L, np.eye(L.shape[0]))))
+    return out
+
+
+#: Windowed processing rounds the residual to multiples of 2^-EXACT_BITS (6e-8 N, N m) so that
+#: its prefix sums are exact (while below 2^(53 - EXACT_BITS), 5e8): differences of them, the
+#: detection's means, then do not depend on where the arrays start.
+EXACT_BITS = 24
+
+
+def _exact_sums(e: Array) -> Array:
+    out: Array = np.round(e * 2.0**EXACT_BITS) * 2.0**-EXACT_BITS
     return out
 
 
@@ -145,15 +178,23 @@ def detect(
     onset_search_s: float = 0.1,
     offset_window_s: float = 5.0,
     iterations: int = 2,
+    fixed: tuple[Array, Array, float, int] | None = None,
 ) -> Detection:
     """Find contacts in a residual (T, C) sampled at t_ns (T,); valid (T,) marks analysable samples.
 
     noise_cov (C, C): the sensor's per-sample noise covariance when known; the residual's spread is
     still estimated (it also holds model error) but never taken below it. noise_floor (C,): the
     smallest variances allowed otherwise. See the module docstring for the method.
+    fixed: (cov, cov_jump, dt_s, origin_ns) measured on the whole log beforehand, for windowed
+    processing: every result then depends only on samples nearby (a few offset windows): the
+    covariances and sample period are taken as given, the offset's blocks lie on the fixed grid
+    from origin_ns and all `iterations` run.
     """
     n, n_c = residual.shape
     dt_s = float(np.median(np.diff(t_ns))) * 1e-9 if n > 1 else 1e-3
+    origin: int | None = None
+    if fixed is not None:
+        dt_s, origin = fixed[2], fixed[3]
     k = max(1, round(detect_window_s / dt_s))
     W = max(5, round(baseline_window_s / dt_s))
     gap = max(1, round(baseline_gap_s / dt_s))
@@ -173,15 +214,19 @@ def detect(
     prev_events: np.ndarray | None = None
     need = max(3, W // 4)
     for it in range(iterations):
-        offset = block_offset(t_ns, residual, free, tracker_window(it, offset_window_s))
+        offset = block_offset(t_ns, residual, free, tracker_window(it, offset_window_s), origin)
         e = np.ascontiguousarray(residual - offset)
+        if fixed is not None:
+            e = _exact_sums(e)
         cs = np.empty((n + 1, n_c))
         _k.prefix(e, cs)
         # The residual holds sensor noise and model error (q̈ from noisy encoders, inertials):
         # estimate its spread, never below the sensor's own noise when that is known.
         floor = noise_floor if noise_cov is None else np.diag(noise_cov)
         rows = np.flatnonzero(free)
-        if rows.size > 10:
+        if fixed is not None:
+            cov = fixed[0]
+        elif rows.size > 10:
             ef = _subsample(e, rows, COV_ROWS)
             cov = robust_cov(ef - np.median(ef, axis=0), floor)
         else:
@@ -190,7 +235,9 @@ def detect(
         # coloured model error makes the real spread larger, so measure it where possible (on
         # evenly spread contact-free samples).
         cov_j = cov * (1.0 / k + 1.0 / W)
-        if rows.size > 10 * W:
+        if fixed is not None:
+            cov_j = fixed[1]
+        elif rows.size > 10 * W:
             r = rows[:: max(1, rows.size // COV_ROWS)]
             jump = np.empty((r.size, n_c))
             _k.jump_rows(cs, r, k, W, gap, jump)
@@ -233,18 +280,19 @@ def detect(
         events, triggers = ev[:n_ev], trig[:n_ev]
         baselines = base[:n_ev] + offset[np.maximum(0, events[:, 0] - 1)]
         if (
-            prev_events is not None
+            fixed is None
+            and prev_events is not None
             and prev_events.shape == events.shape
             and (np.abs(prev_events - events).max(initial=0) <= 1)
         ):
             break  # the same contacts again: offset and noise will not change
         prev_events = events
         new_free = valid & ~_spans(n, events, gap + k)
-        if np.array_equal(new_free, free):
+        if fixed is None and np.array_equal(new_free, free):
             break
         free = new_free
     contact = _spans(n, events, 0)
-    return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact)
+    return Detection(events, triggers, offset, baselines, cov, stat, thr_on, contact, cov_j)
 
 
 def rebase(

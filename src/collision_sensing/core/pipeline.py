@@ -53,6 +53,29 @@ def _lowpass(fc_hz: float, fs_hz: float) -> tuple[tuple[Array, Array] | None, fl
     return ba, noise_gain(*ba)
 
 
+@dataclass(frozen=True, eq=False)
+class Globals:
+    """What the pipeline measures on the whole log, fixed beforehand for windowed processing
+    (core/windows.py): with these given, every output sample and event depends only on the
+    samples within a few offset windows of it.
+
+    offsets: the stream offsets as applied; cov, cov_jump (6, 6): the residual's per-sample noise
+    covariance and the detection jump's; dt_s: the F/T sample period; origin_ns: the origin of
+    the detection offset's block grid; grid_at (origin ns, step ns): the joints' uniform grid;
+    joint_noise (σ_q, σ_q̇); current_sigma: per-joint current (or effort) noise; inflation (9,):
+    model-error variance ratios at N = 4 .. 1024 samples (see `inflation_ratios`)."""
+
+    offsets: tuple[StreamOffset, ...]
+    cov: Array
+    cov_jump: Array
+    dt_s: float
+    origin_ns: int
+    grid_at: tuple[int, float]
+    joint_noise: tuple[Array, Array]
+    current_sigma: Array | None
+    inflation: Array
+
+
 def run(
     rec: Recording,
     arm: Arm,
@@ -60,13 +83,17 @@ def run(
     progress: Progress | None = None,
     *,
     track_samples: bool = False,
+    fixed: Globals | None = None,
 ) -> Result:
     """The whole pipeline on one recording (see the module docstring and METHOD.md section 5).
 
     track_samples: localise every contact sample for `Result.track` (the per-sample CSV); without
     it the track holds what the event summaries localised (block means, a few milliseconds apart,
-    at each block's middle sample)."""
+    at each block's middle sample). fixed: the whole log's measurements when `rec` is a window
+    of it (core/windows.py; the reaction-aware breakpoints are not supported then)."""
     s = settings or Settings()
+    if fixed is not None and s.breakpoints:
+        raise ValueError("windowed processing does not support [alignment] breakpoints")
     say = progress or (lambda _phase: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -89,7 +116,7 @@ def run(
     timings["align"] = time.perf_counter() - t0
     say("offsets")
     t1 = time.perf_counter()
-    offsets = stream_offsets(rec, arm, s, qj, qdj, cur)
+    offsets = stream_offsets(rec, arm, s, qj, qdj, cur) if fixed is None else fixed.offsets
     notes += [o.text() for o in offsets]
     joint_t_ns = rec.joint_t_ns - np.int64(round(offsets[0].offset_s * 1e9))
     current_t_ns = rec.current_t_ns
@@ -130,6 +157,8 @@ def run(
         derivative_polyorder=s.derivative_polyorder,
         max_joint_gap_s=s.max_joint_gap_s,
         fuse_velocity=s.fuse_joint_velocity,
+        grid_at=None if fixed is None else fixed.grid_at,
+        joint_noise=None if fixed is None else fixed.joint_noise,
     )
     notes += al.notes
     timings["align"] += time.perf_counter() - t1
@@ -159,6 +188,9 @@ def run(
             merge_gap_s=s.merge_gap_s,
             onset_search_s=s.onset_search_s,
             offset_window_s=s.offset_window_s,
+            fixed=None
+            if fixed is None
+            else (fixed.cov, fixed.cov_jump, fixed.dt_s, fixed.origin_ns),
         )
 
     # The arm reacts to a contact: q̈ bursts at its onset and end. A centred fit smears that burst
@@ -206,10 +238,14 @@ def run(
         -np.ones(n, dtype=np.int64), np.full((n, 3), np.nan), np.full((n, 3), np.nan)
     )
     events: list[Event] = []
-    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
+    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9 if fixed is None else fixed.dt_s
     lowpass, var_gain = _lowpass(s.contact_lowpass_hz, 1.0 / dt_s)
     step = _localise_step(s.contact_lowpass_hz if lowpass is not None else 0.0, dt_s)
-    cur_sigma = _current_sigma(al.current, det.contact & al.valid, s)
+    cur_sigma = (
+        _current_sigma(al.current, det.contact & al.valid, s)
+        if fixed is None
+        else fixed.current_sigma
+    )
     log_name = PurePath(rec.source).name if rec.source else ""
     # Zero-phase low-pass around the contacts (linear: filtering then taking each event's
     # pre-onset level off equals filtering each event's own wrench), with LOWPASS_CONTEXT time
@@ -222,15 +258,22 @@ def run(
     # summaries localise the means of blocks of `step` samples (1/(4 fc) of the low-pass):
     # averaging a nearly linear problem's data first loses nothing and costs 1/step; the
     # per-sample track (cs export) localises every sample besides.
-    preps, blocks = _prepare(al, smooth, det, s, step, residual)
+    preps, blocks = _prepare(
+        al, smooth, det, s, step, residual, None if fixed is None else fixed.origin_ns
+    )
     if preps:
-        inflation = _noise_inflation(
-            external,
-            det,
-            al.valid,
-            max(5, round(s.baseline_window_s / dt_s)),
-            max(1, round(s.baseline_gap_s / dt_s)),
+        ratios = (
+            inflation_ratios(
+                external,
+                det,
+                al.valid,
+                max(5, round(s.baseline_window_s / dt_s)),
+                max(1, round(s.baseline_gap_s / dt_s)),
+            )
+            if fixed is None
+            else fixed.inflation
         )
+        inflation = _inflation_of(ratios)
         items = blocks + (
             [_Block(p.sub, p.w, p.fn, al.q[p.sub]) for p in preps] if track_samples else []
         )
@@ -302,15 +345,23 @@ def stream_offsets(
     return (j,) if c is None else (j, c)
 
 
-def _noise_inflation(
-    ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int
-) -> Callable[[int], float]:
+#: The contact-free stretch lengths (samples) at which the noise inflation is measured.
+INFLATION_NS = 4 * 2 ** np.arange(9)
+
+
+def _inflation_of(ratios: Array) -> Callable[[int], float]:
+    """The noise inflation as a function of N, interpolated in log N (see `inflation_ratios`)."""
+    logN = np.log(INFLATION_NS)
+    return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
+
+
+def inflation_ratios(ext: Array, det: Detection, valid: np.ndarray, W: int, gap: int) -> Array:
     """How much the mean of N contact-free samples, against the mean of the W samples ending
     `gap` before them, varies beyond what white noise of covariance det.cov allows (a variance
-    ratio, at least 1), as a function of N; measured on up to INFLATION_ROWS evenly spread
-    stretches of the log at N = 4 .. 1024 samples and interpolated in log N."""
+    ratio, at least 1), at N = INFLATION_NS; measured on up to INFLATION_ROWS evenly spread
+    stretches of the log."""
     n = ext.shape[0]
-    Ns = 4 * 2 ** np.arange(9)
+    Ns = INFLATION_NS
     busy = ~valid | det.contact
     cb = np.concatenate([[0], np.cumsum(busy)])
     cs = np.empty((n + 1, ext.shape[1]))
@@ -329,8 +380,34 @@ def _noise_inflation(
         chi = ((d @ L_inv.T) ** 2).sum(axis=1) / (1.0 / N + 1.0 / W)
         # the median of a chi-square with C dof, for robustness to the odd blip
         ratios[k] = max(1.0, float(np.median(chi)) / chi2_isf(0.5, ext.shape[1]))
-    logN = np.log(Ns)
-    return lambda N: float(np.interp(np.log(max(N, 1)), logN, ratios))
+    return ratios
+
+
+def globals_of(res: Result, s: Settings) -> Globals:
+    """The whole-log measurements of a `run` on a log (or on a stretch of it long enough to stand
+    for it), to process the log in windows with (core/windows.py)."""
+    al, det = res.aligned, res.detection
+    fit = al.fit
+    if fit is None or det.cov_jump is None:
+        raise ValueError("the run has no joint fit or jump covariance to take globals from")
+    dt_s = float(np.median(np.diff(al.t_ns))) * 1e-9
+    return Globals(
+        offsets=res.offsets,
+        cov=det.cov,
+        cov_jump=det.cov_jump,
+        dt_s=dt_s,
+        origin_ns=int(al.t_ns[0]),
+        grid_at=(int(fit.grid[0]), fit.h * 1e9),
+        joint_noise=(fit.sigma_q, fit.sigma_qd),
+        current_sigma=_current_sigma(al.current, det.contact & al.valid, s),
+        inflation=inflation_ratios(
+            res.external,
+            det,
+            al.valid,
+            max(5, round(s.baseline_window_s / dt_s)),
+            max(1, round(s.baseline_gap_s / dt_s)),
+        ),
+    )
 
 
 def _current_sigma(current: Array | None, contact: np.ndarray, s: Settings) -> Array | None:
@@ -380,7 +457,13 @@ class _Block:
 
 
 def bias_under_contacts(
-    al: Aligned, residual: Array, det: Detection, s: Settings, idx: np.ndarray, eid: np.ndarray
+    al: Aligned,
+    residual: Array,
+    det: Detection,
+    s: Settings,
+    idx: np.ndarray,
+    eid: np.ndarray,
+    origin_ns: int | None = None,
 ) -> Array:
     """The residual's level without the contact at samples idx (K,) of events eid (K,), (K, C):
     the pre-onset level (det.baseline, the mean of the baseline window ending baseline_gap_s
@@ -388,7 +471,10 @@ def bias_under_contacts(
     the end,
     linearly interpolated in time between the two windows' middles. When the window after the
     contact is not contact-free and analysable (another contact, a gap, the log's end), the
-    offset tracker's change over the contact (det.offset) stands in for it."""
+    offset tracker's change over the contact (det.offset) stands in for it.
+
+    origin_ns (windowed processing): times from that origin and each window's mean summed on its
+    own, so that the result does not depend on where the arrays start."""
     ev = det.events
     n = al.t_ns.size
     i0, i1 = np.maximum(0, ev[:, 0] - 1), np.minimum(ev[:, 1], n - 1)
@@ -401,9 +487,16 @@ def bias_under_contacts(
     busy = np.concatenate([[0], np.cumsum(~al.valid | det.contact)])
     ok = (post_hi - post_lo >= W) & (busy[post_hi] - busy[post_lo] == 0)
     finite = np.where(np.isfinite(residual), residual, 0.0)  # unanalysable samples may be NaN
-    cs = np.concatenate([np.zeros((1, residual.shape[1])), np.cumsum(finite, axis=0)])
-    post = (cs[post_hi] - cs[post_lo]) / np.maximum(1, post_hi - post_lo)[:, None]
-    t = (al.t_ns - al.t_ns[0]).astype(float) * 1e-9
+    if origin_ns is None:
+        cs = np.concatenate([np.zeros((1, residual.shape[1])), np.cumsum(finite, axis=0)])
+        post = (cs[post_hi] - cs[post_lo]) / np.maximum(1, post_hi - post_lo)[:, None]
+    else:
+        post = np.stack(
+            [finite[a:b].sum(axis=0) if b > a else np.zeros(finite.shape[1])
+             for a, b in zip(post_lo, post_hi, strict=True)]
+        ).reshape(-1, finite.shape[1]) / np.maximum(1, post_hi - post_lo)[:, None]  # fmt: skip
+    t0 = al.t_ns[0] if origin_ns is None else origin_ns
+    t = (al.t_ns - t0).astype(float) * 1e-9
     t_pre = 0.5 * (t[pre_lo] + t[pre_hi - 1])
     t_post = 0.5 * (t[np.maximum(post_lo, 0) % n] + t[np.maximum(post_hi - 1, 0) % n])
     drift = det.offset[np.maximum(ev[:, 1] - 1, 0)] - det.offset[ev[:, 0]]
@@ -417,7 +510,13 @@ def bias_under_contacts(
 
 
 def _prepare(
-    al: Aligned, smooth: Array, det: Detection, s: Settings, step: int, residual: Array
+    al: Aligned,
+    smooth: Array,
+    det: Detection,
+    s: Settings,
+    step: int,
+    residual: Array,
+    origin_ns: int | None = None,
 ) -> tuple[list[_Prepared], list[_Block]]:
     """The events worth localising (peak force at least min_force_n) and their blocks of `step`
     samples (means of the used ones, placed at their middle sample), all events at once."""
@@ -432,7 +531,7 @@ def _prepare(
     # The contact's own wrench: the (low-passed) residual against the level just before it and
     # the level just after it, interpolated in time (a drifting sensor offset and slowly varying
     # model error are not frozen at their pre-onset value under a long contact).
-    w = smooth[idx] - bias_under_contacts(al, residual, det, s, idx, eid)
+    w = smooth[idx] - bias_under_contacts(al, residual, det, s, idx, eid, origin_ns)
     fn = np.linalg.norm(w[:, :3], axis=1)
     peak = np.maximum.reduceat(fn, first)
     use = (fn >= np.maximum(s.min_force_n, 0.2 * peak)[eid]) & (peak >= s.min_force_n)[eid]
