@@ -276,7 +276,7 @@ def process_log(
         try:
             _say(name, "read")
             fmt = detect(path)[0]
-            _rec, res = analyse(path, opts, lambda phase: _say(name, phase))
+            _rec, res = analyse(path, opts, lambda phase: _say(name, phase), full=bool(plots))
             _say(name, "write")
             written += write_outputs(path, res, out=outs.mcap, opts=opts)
             if plots:
@@ -304,7 +304,7 @@ def process_log(
                 seconds=time.perf_counter() - t0,
                 warnings=_unique(one_line(str(w.message)) for w in caught),
             )
-    t = res.aligned.t_ns
+    t = res.ft_t_ns
     return LogResult(
         shown,
         name,

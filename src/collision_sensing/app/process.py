@@ -11,9 +11,10 @@ import numpy as np
 
 from ..core.model import Arm
 from ..core.pipeline import Progress, run
+from ..core.settings import Settings
 from ..core.tftree import TfSource
 from ..core.types import Recording, Result
-from ..errors import OutputError
+from ..errors import DataError, OutputError
 from ..io.open import open_log
 from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
@@ -21,11 +22,22 @@ from .config import load_arm
 from .options import Options
 
 
-def read_log(path: str | os.PathLike[str], opts: Options) -> Recording:
-    """The log's recording, with the topics the options name."""
+def read_log(
+    path: str | os.PathLike[str], opts: Options, log_time: tuple[int, int] | None = None
+) -> Recording:
+    """The log's recording, with the topics the options name (log_time: a window of it)."""
     return open_log(
-        path, ft_topic=opts.ft_topic, joint_topic=opts.joint_topic, current_topic=opts.current_topic
+        path,
+        ft_topic=opts.ft_topic,
+        joint_topic=opts.joint_topic,
+        current_topic=opts.current_topic,
+        log_time=log_time,
     )
+
+
+#: A window's chunks are read this much wider in log time than its F/T stamps (receipt delays,
+#: the joint and current context), ns.
+LOG_TIME_SLACK_NS = 4_000_000_000
 
 
 def arm_of(path: str | os.PathLike[str], rec: Recording, opts: Options) -> Arm:
@@ -46,12 +58,21 @@ def analyse(
     progress: Progress | None = None,
     *,
     track_samples: bool = False,
+    full: bool = False,
 ) -> tuple[Recording, Result]:
     """Read a log and run the pipeline on it (track_samples: localise every contact sample, for
-    the per-sample CSV)."""
+    the per-sample CSV).
+
+    A log longer than the window setting (window_s, plus the windows' margins) is read and
+    processed in windows (core/windows.py) when it is an indexed MCAP and neither breakpoints
+    nor auto-calibration are asked for; the Recording returned is then the first window's, and
+    the Result holds in `aligned` only the rows the outputs need unless full or track_samples."""
     say = progress or (lambda _p: None)
     say("read")
     s = opts.settings()
+    win = _windowed(path, opts, s)
+    if win is not None:
+        return _analyse_windowed(path, opts, s, win, progress, track_samples or full)
     rec = read_log(path, opts)
     arm = arm_of(path, rec, opts)
     notes: list[str] = []
@@ -69,6 +90,60 @@ def analyse(
     if notes:
         res = replace(res, notes=(*res.notes, *notes))
     return rec, res
+
+
+def _windowed(path: str | os.PathLike[str], opts: Options, s: Settings) -> tuple[int, int] | None:
+    """The log time span of a log to process in windows, else None."""
+    from ..core.windows import margin_s
+    from ..io.open import log_span
+
+    if not s.window_s > 0 or s.breakpoints or opts.auto_calibrate:
+        return None
+    span = log_span(path)
+    if span is None or (span[1] - span[0]) * 1e-9 <= s.window_s + 2 * margin_s(s):
+        return None
+    return span
+
+
+def _analyse_windowed(
+    path: str | os.PathLike[str],
+    opts: Options,
+    s: Settings,
+    span: tuple[int, int],
+    progress: Progress | None,
+    full: bool,
+) -> tuple[Recording, Result]:
+    from ..core.pipeline import globals_of
+    from ..core.windows import assemble, slice_recording, windows
+
+    say = progress or (lambda _p: None)
+    probe_hi = span[0] + round(s.window_s * 1e9)
+    first = read_log(path, opts, (span[0], probe_hi + LOG_TIME_SLACK_NS))
+    if first.n_ft < 2:
+        raise DataError(f"{path}: no F/T samples in the first {s.window_s:g} s of the log.")
+    # F/T stamps against log time (receipt delays, another clock): the windows are in stamps
+    d = int(first.ft_t_ns[0]) - span[0]
+    arm = arm_of(path, first, opts)
+    if opts.calibration is not None:
+        from ..io.calibration import load_calibration
+
+        arm = load_calibration(opts.calibration, arm)
+    t_lo = int(first.ft_t_ns[0])
+    probe = slice_recording(first, t_lo, t_lo + round(s.window_s * 1e9))
+    say("probe")
+    fixed = globals_of(run(probe, arm, s), s)
+    del probe
+
+    def read(lo: int, hi: int) -> Recording:
+        win = (lo - d - LOG_TIME_SLACK_NS, hi - d + LOG_TIME_SLACK_NS)
+        return slice_recording(read_log(path, opts, win), lo, hi)
+
+    parts = list(
+        windows(read, t_lo, span[1] + d, arm, s, window_s=s.window_s, fixed=fixed,
+                progress=progress, track_samples=full, full=full)
+    )  # fmt: skip
+    res = assemble(parts, arm, fixed)
+    return replace(first, notes=tuple(n for n in res.notes if n in first.notes)), res
 
 
 #: Name of the annotated MCAP's Metadata record with the stream time offsets.
@@ -179,7 +254,7 @@ def _write_all(
             write_annotated(
                 path,
                 out,
-                ext_t_ns=res.aligned.t_ns,
+                ext_t_ns=res.ft_t_ns,
                 ext_wrench=res.external,
                 frame=res.arm.sensor_link,
                 events=res.events,

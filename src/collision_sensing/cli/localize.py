@@ -177,7 +177,7 @@ def localize(
                          auto_calibrate=auto_calibrate)  # fmt: skip
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
-        rec, res = analyse(log, opts, say)
+        rec, res = analyse(log, opts, say, full=plots is not None)
         say("write")
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap, opts=opts)
         if plots is not None:
@@ -192,7 +192,7 @@ def localize(
     for note in notes_for_user(rec, res, verbose):
         console.print(f"note: {note}", markup=False)
     n = len(res.events)
-    t = res.aligned.t_ns
+    t = res.ft_t_ns
     console.print(events_table(res, f"{log.name}: {n} collision{'s' if n != 1 else ''} "
                                f"({t.size} F/T samples, {(t[-1] - t[0]) * 1e-9:.1f} s from "
                                f"t = {t[0] * 1e-9:.3f} s)", rows))  # fmt: skip

@@ -65,6 +65,9 @@ class Settings:
     min_force_n: float = 2.0
     # annotated MCAP: /tf at the joint rate, at most this often, Hz
     tf_rate_hz: float = 100.0
+    # a log longer than this (s) is read and processed in windows of it, memory bounded by the
+    # window (core/windows.py); 0: the whole log at once
+    window_s: float = 120.0
 
     def with_values(self, values: dict[str, Any], *, origin: str = "settings") -> Settings:
         """A copy with `values` applied; ConfigError naming an unknown key or a bad value."""

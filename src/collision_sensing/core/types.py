@@ -241,3 +241,11 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     offsets: tuple[StreamOffset, ...] = ()
+    #: the F/T stamps of `external` when they are not aligned.t_ns: a log processed in windows
+    #: keeps only the rows the annotated MCAP's /tf needs in `aligned` (core/windows.py)
+    external_t_ns: np.ndarray | None = None
+
+    @property
+    def ft_t_ns(self) -> np.ndarray:
+        """The F/T stamps of every analysed sample (the rows of `external`)."""
+        return self.aligned.t_ns if self.external_t_ns is None else self.external_t_ns

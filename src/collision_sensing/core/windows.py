@@ -45,12 +45,18 @@ def margin_s(s: Settings) -> float:
 
 @dataclass(frozen=True, eq=False)
 class Part:
-    """One window's core: the result rows of the F/T samples it owns, its contacts' spans as
-    indices into them, and its events (numbered for the whole log)."""
+    """One window's core: the result rows of the F/T samples it owns (t_ns, external), its
+    contacts' spans as indices into them, and its events (numbered for the whole log).
 
+    With `full`, aligned, model, detection and track hold every row; else aligned holds only
+    the rows the annotated MCAP's /tf and markers use (`tftree.tf_samples` on the whole log's
+    slots, and the events' onsets, peaks and ends), model and track are empty and detection
+    holds the events only."""
+
+    t_ns: np.ndarray
+    external: Array
     aligned: Aligned
     model: Array
-    external: Array
     detection: Detection
     events: list[Event]
     track: SampleTrack
@@ -104,10 +110,12 @@ def windows(
     fixed: Globals | None = None,
     progress: Progress | None = None,
     track_samples: bool = False,
+    full: bool = True,
 ) -> Iterator[Part]:
     """The log's F/T samples stamped in [t_lo, t_hi] in windows of window_s (see the module
     docstring), one `Part` each, in time order; fixed: the first pass's measurements (else
-    `probe_globals` over probe_s, default window_s)."""
+    `probe_globals` over probe_s, default window_s); full: every row of every result (else what
+    the annotated MCAP and the events CSV need, see `Part`)."""
     if fixed is None:
         fixed = probe_globals(read, t_lo, t_hi, arm, s, probe_s or window_s)
     m_ns = round(margin_s(s) * 1e9)
@@ -116,6 +124,7 @@ def windows(
     c0 = t_lo
     lo = t_lo
     n_events = 0
+    tf_origin: int | None = None
     while c0 < end:
         c1 = end if c0 + w_ns >= end - m_ns else c0 + round(w_ns)
         hi = min(end, c1 + m_ns)
@@ -140,7 +149,10 @@ def windows(
             if c1 + m_ns <= hi or hi == end:
                 break
             hi = min(end, c1 + m_ns + round(w_ns))
-        yield _core(res, c0, c1, n_events)
+        if tf_origin is None:
+            ok = np.flatnonzero(res.aligned.valid & np.isfinite(res.aligned.q).all(axis=1))
+            tf_origin = int(res.aligned.t_ns[ok[0]]) if ok.size else t_lo
+        yield _core(res, c0, c1, n_events, None if full else (tf_origin, s.tf_rate_hz))
         n_events += len(_core_events(res, c0, c1))
         c0 = c1
         lo = _quiet_start(res, max(t_lo, c0 - m_ns), s)
@@ -169,20 +181,44 @@ def _core_events(res: Result, c0: int, c1: int) -> list[Event]:
     return [e for e in res.events if c0 <= e.t_onset_ns < c1]
 
 
-def _core(res: Result, c0: int, c1: int, n_before: int) -> Part:
+def _tf_rows(al: Aligned, r0: int, r1: int, evs: list[Event], origin: int, rate: float) -> Array:
+    """Rows r0..r1 of al that `tftree.annotation_tree` on the whole log could pick: the first
+    usable sample of each 1/rate slot from `origin`, and the events' stamps."""
+    from .tftree import tf_samples
+
+    if np.isfinite(al.joint_rate_hz) and (rate <= 0 or al.joint_rate_hz <= rate):
+        rate = al.joint_rate_hz
+    t = al.t_ns[r0:r1]
+    ok = al.valid[r0:r1] & np.isfinite(al.q[r0:r1]).all(axis=1)
+    # a sample at the origin first, so that the slots are counted from it
+    t2 = np.concatenate([[origin], t])
+    ok2 = np.concatenate([[True], ok])
+    keep = np.array([x for e in evs for x in (e.t_onset_ns, e.t_peak_ns, e.t_end_ns)], np.int64)
+    idx = tf_samples(t2, ok2, rate, keep) - 1
+    out: Array = idx[idx >= 0] + r0
+    return out
+
+
+def _core(
+    res: Result, c0: int, c1: int, n_before: int, compact: tuple[int, float] | None = None
+) -> Part:
     al, det = res.aligned, res.detection
     r0, r1 = int(np.searchsorted(al.t_ns, c0)), int(np.searchsorted(al.t_ns, c1))
-    rows = slice(r0, r1)
     keep = (det.events[:, 0] >= r0) & (det.events[:, 0] < r1)
     evs = [replace(e, event=n_before + k + 1) for k, e in enumerate(_core_events(res, c0, c1))]
+    t_ns, external = al.t_ns[r0:r1], res.external[r0:r1]
+    rows: slice | Array = slice(r0, r1)
+    if compact is not None:
+        rows = _tf_rows(al, r0, r1, evs, *compact)
+        keep &= False
     core_al = Aligned(
-        al.t_ns[rows],
-        al.wrench[rows],
-        al.q[rows],
-        al.qd[rows],
-        al.qdd[rows],
-        al.valid[rows],
-        None if al.current is None else al.current[rows],
+        np.array(al.t_ns[rows]),
+        np.array(al.wrench[rows]),
+        np.array(al.q[rows]),
+        np.array(al.qd[rows]),
+        np.array(al.qdd[rows]),
+        np.array(al.valid[rows]),
+        None if al.current is None else np.array(al.current[rows]),
         al.notes,
         al.joint_rate_hz,
     )
@@ -191,30 +227,34 @@ def _core(res: Result, c0: int, c1: int, n_before: int) -> Part:
         events=det.events[keep] - r0,
         trigger=det.trigger[keep] - r0,
         baseline=det.baseline[keep],
-        offset=det.offset[rows],
-        statistic=det.statistic[rows],
-        contact=det.contact[rows],
+        offset=np.array(det.offset[rows]),
+        statistic=np.array(det.statistic[rows]),
+        contact=np.array(det.contact[rows]),
     )
     tr = res.track
+    if compact is not None:
+        rows = slice(0, 0)
     return Part(
+        t_ns.copy(),
+        external.copy(),
         core_al,
-        res.model_wrench[rows],
-        res.external[rows],
+        np.array(res.model_wrench[rows]),
         core_det,
         evs,
-        SampleTrack(tr.link[rows], tr.point[rows], tr.force[rows]),
+        SampleTrack(np.array(tr.link[rows]), np.array(tr.point[rows]), np.array(tr.force[rows])),
         res.notes,
         res.timings,
     )
 
 
 def assemble(parts: list[Part], arm: Arm, fixed: Globals) -> Result:
-    """The parts as one Result for the whole log (as `run` on it would give)."""
+    """The parts as one Result for the whole log (as `run` on it would give; of `Part`s not
+    `full`, what they hold, with Result.external_t_ns)."""
 
     def cat(get: Callable[[Part], Array]) -> Array:
         return np.concatenate([get(p) for p in parts])
 
-    starts = np.cumsum([0] + [p.aligned.t_ns.size for p in parts[:-1]])
+    starts = np.cumsum([0] + [p.t_ns.size for p in parts[:-1]])
     cur = None if parts[0].aligned.current is None else cat(lambda p: p.aligned.current)  # type: ignore[arg-type,return-value]
     al = Aligned(
         cat(lambda p: p.aligned.t_ns),
@@ -262,4 +302,5 @@ def assemble(parts: list[Part], arm: Arm, fixed: Globals) -> Result:
         timings,
         tuple(notes),
         fixed.offsets,
+        cat(lambda p: p.t_ns),
     )

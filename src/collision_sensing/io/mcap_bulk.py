@@ -41,6 +41,14 @@ class McapSummary:
     schemas: dict[int, raw.SchemaRec]
     channels: dict[int, raw.ChannelRec]
     counts: dict[int, int]
+    #: the chunk indexes (K, 3) int64: message start and end log time (ns), chunk offset
+    chunks: np.ndarray | None = None
+
+    def log_span(self) -> tuple[int, int] | None:
+        """The first and last message log time (ns) from the chunk indexes, if any."""
+        if self.chunks is None or not self.chunks.shape[0]:
+            return None
+        return int(self.chunks[:, 0].min()), int(self.chunks[:, 1].max())
 
 
 def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
@@ -59,6 +67,7 @@ def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
     data = f.read(size - tail - summary_start)
     out = McapSummary({}, {}, {})
     pos = 0
+    chunks: list[tuple[int, int, int]] = []
     try:
         while pos + 9 <= len(data):
             op, ln = struct.unpack_from("<BQ", data, pos)
@@ -77,9 +86,13 @@ def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
                 while cur.pos < end:
                     cid = cur.u16()
                     out.counts[cid] = cur.u64()
+            elif op == raw.OP_CHUNK_INDEX:
+                chunks.append(struct.unpack_from("<QQQ", body))
             pos += 9 + ln
     except (ValueError, struct.error, UnicodeDecodeError):
         return None
+    if chunks:
+        out.chunks = np.array(sorted(chunks, key=lambda c: c[2]), dtype=np.int64).reshape(-1, 3)
     return out
 
 
@@ -338,14 +351,21 @@ def scan_mcap(
     *,
     decode: bool = True,
     preload: McapSummary | None = None,
+    log_time: tuple[int, int] | None = None,
 ) -> Scan:
     """Stream an MCAP file once.
 
     make_decoder(info) gives the decoder for a channel (None: count only). decode=False skips
     decompressing chunks whose message indexes say everything needed (listing channels). preload:
-    a summary read beforehand, so that channels are known before the first chunk.
+    a summary read beforehand, so that channels are known before the first chunk. log_time
+    (lo, hi) ns, with a preload that has chunk indexes: only the chunks with messages logged in
+    [lo, hi] are read (windowed processing).
     Raises LogReadError when the file is not MCAP at all or cannot be opened.
     """
+    wanted: np.ndarray | None = None
+    if log_time is not None and preload is not None and preload.chunks is not None:
+        ck = preload.chunks
+        wanted = ck[(ck[:, 1] >= log_time[0]) & (ck[:, 0] <= log_time[1]), 2]
     p = os.fspath(path)
     sc = _Scanner(p, make_decoder, decode)
     try:
@@ -361,7 +381,7 @@ def scan_mcap(
             for c in preload.channels.values():
                 if c.id not in sc.out.channels:
                     dec = sc.add_channel(c.id, channel_info(c, sc.schemas.get(c.schema_id)))
-                    if dec is not None:
+                    if dec is not None and wanted is None:
                         dec.expected = max(dec.expected, int(preload.counts.get(c.id, 0)))
         f.seek(0)
         if f.read(8) != raw.MAGIC:
@@ -408,7 +428,22 @@ def scan_mcap(
                     return False
             return not failed
 
+        n_wanted = 0
         while True:
+            if wanted is not None and pending is None:
+                # only the wanted chunks (and their message indexes, which follow them)
+                later = wanted[wanted >= pos]
+                if not later.size or n_wanted == wanted.size:
+                    if not flush_chunk():
+                        damaged = True
+                    sc.out.complete = True
+                    break
+                if later[0] > pos:
+                    if not flush_chunk():
+                        damaged = True
+                        break
+                    pos = int(later[0])
+                    f.seek(pos)
             head = f.read(9)
             if len(head) < 9:
                 if len(head):
@@ -443,13 +478,16 @@ def scan_mcap(
             if ln > size - pos - 9:
                 cut_at = pos
                 break
-            if op in (raw.OP_CHUNK, raw.OP_SCHEMA, raw.OP_CHANNEL, raw.OP_MESSAGE):
+            if op == raw.OP_CHUNK and wanted is not None and not (wanted == pos).any():
+                f.seek(ln, os.SEEK_CUR)
+            elif op in (raw.OP_CHUNK, raw.OP_SCHEMA, raw.OP_CHANNEL, raw.OP_MESSAGE):
                 body = f.read(ln)
                 if len(body) != ln:
                     cut_at = pos
                     break
                 if op == raw.OP_CHUNK:
                     pending = (body, pos)
+                    n_wanted += 1
                 elif op == raw.OP_MESSAGE:
                     if ln < 22:
                         damaged = True

@@ -80,14 +80,17 @@ def scan(
     preload: mcap_bulk.McapSummary | None = None,
     compression: str = "",
     channels: list[ChannelInfo] | None = None,
+    log_time: tuple[int, int] | None = None,
 ) -> Scan:
     """One storage file read by its format's scanner (make_decoder None: list the channels only).
 
-    decode=False and preload (a summary read before): MCAP only; compression (per message) and
-    channels (listed before): sqlite3 only.
+    decode=False, preload (a summary read before) and log_time (only the chunks logged then):
+    MCAP only; compression (per message) and channels (listed before): sqlite3 only.
     """
     if storage is Storage.MCAP:
-        return mcap_bulk.scan_mcap(path, make_decoder, decode=decode, preload=preload)
+        return mcap_bulk.scan_mcap(
+            path, make_decoder, decode=decode, preload=preload, log_time=log_time
+        )
     if storage is Storage.ROS1:
         return ros1_bulk.scan_ros1(path, make_decoder)
     return bags.scan_sqlite(path, make_decoder, compression=compression, channels=channels)
@@ -173,8 +176,12 @@ def open_log(
     joint_topic: str | None = None,
     current_topic: str | None = None,
     wrench_sign: float = 1.0,
+    log_time: tuple[int, int] | None = None,
 ) -> Recording:
     """Read a log (MCAP, ROS 1 bag, ROS 2 bag directory, bare .db3) into a `Recording`.
+
+    log_time (lo, hi) ns: of an indexed MCAP, only the chunks with messages logged then (a window
+    of the log; see `log_reader`); other formats are read whole.
 
     Roles follow CONTRACT.md: the flag, else the default topic, else the only channel of the type.
     F/T and joints are required (MissingChannelError); currents and the URDF are optional. A log
@@ -208,6 +215,7 @@ def open_log(
                 preload=listed.summaries.get(f),
                 compression=comp,
                 channels=listed.sqlite.get(f),
+                log_time=log_time,
             )
         except CollisionSensingError:
             raise
@@ -233,6 +241,17 @@ def open_log(
     for note in notes[n_early:]:
         warnings.warn(note, LogWarning, stacklevel=2)
     return rec
+
+
+def log_span(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+    """The log time span (ns) of an MCAP log from its chunk indexes, without reading the data;
+    None when the log is not a single indexed MCAP (then it cannot be read by window)."""
+    _fmt, sources, comp = detect(path)
+    if comp or len(sources) != 1 or sources[0][0] is not Storage.MCAP:
+        return None
+    with open(sources[0][1], "rb") as fh:
+        summ = mcap_bulk.read_summary(fh, os.fstat(fh.fileno()).st_size)
+    return None if summ is None or not summ.channels else summ.log_span()
 
 
 @dataclass
