@@ -386,6 +386,44 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: A worker's peak memory, MiB: a fixed part (interpreter, imports, the model) and a part per
+#: second of log held at once (a 1 kHz F/T log; measured with benchmarks/bench_long.py).
+JOB_MIB_FIXED = 250.0
+JOB_MIB_PER_S = 1.0
+#: The log length assumed when the whole log is held at once (window_s = 0), s.
+WHOLE_LOG_S = 3600.0
+
+
+def job_memory_mib(opts: Options) -> float:
+    """The expected peak memory of one worker: the window setting bounds the log held at once."""
+    from ..core.windows import margin_s
+
+    s = opts.settings()
+    held = s.window_s + 2 * margin_s(s) if s.window_s > 0 else WHOLE_LOG_S
+    return JOB_MIB_FIXED + JOB_MIB_PER_S * held
+
+
+def _available_mib() -> float | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        pass
+    return None
+
+
+def batch_jobs(opts: Options) -> int:
+    """`cs batch`'s default --jobs: the CPUs, but no more workers than the available memory holds
+    at `job_memory_mib` each."""
+    cpus = default_jobs()
+    avail = _available_mib()
+    if avail is None:
+        return cpus
+    return max(1, min(cpus, int(avail // job_memory_mib(opts))))
+
+
 def run_batch(
     logs: Sequence[Path],
     out_dir: Path,
@@ -399,7 +437,8 @@ def run_batch(
 ) -> BatchReport:
     """Process every log; write DIR/<name>.* per log, then DIR/events.csv and DIR/summary.csv.
 
-    Local worker processes (`jobs`, default the CPU count) unless `scheduler` gives the address of
+    Local worker processes (`jobs`, default the CPU count, fewer when the available memory
+    holds fewer at the window setting's peak, `batch_jobs`) unless `scheduler` gives the address of
     a Dask distributed scheduler (the workers must see the same file paths). With skip_existing,
     logs whose outputs are all present are not redone. On KeyboardInterrupt the workers are
     stopped, temporary files and this run's outputs of unfinished logs removed, summary.csv lists
@@ -423,7 +462,7 @@ def run_batch(
             results[it.name] = _skipped(it, outs, previous.get(it.name))
         else:
             todo.append(it)
-    workers = 0 if not todo else (1 if scheduler else min(jobs or default_jobs(), len(todo)))
+    workers = 0 if not todo else (1 if scheduler else min(jobs or batch_jobs(opts), len(todo)))
     obs.start(len(items), len(results), workers)
     t_start = time.time()
     interrupted = False

@@ -70,9 +70,9 @@ def analyse(
     say = progress or (lambda _p: None)
     say("read")
     s = opts.settings()
-    win = _windowed(path, opts, s)
-    if win is not None:
-        return _analyse_windowed(path, opts, s, win, progress, track_samples or full)
+    span = _windowed(path, opts, s)
+    if span is not None:
+        return analyse_windowed(path, opts, progress, full=track_samples or full, span=span)
     rec = read_log(path, opts)
     arm = arm_of(path, rec, opts)
     notes: list[str] = []
@@ -105,17 +105,28 @@ def _windowed(path: str | os.PathLike[str], opts: Options, s: Settings) -> tuple
     return span
 
 
-def _analyse_windowed(
+def analyse_windowed(
     path: str | os.PathLike[str],
     opts: Options,
-    s: Settings,
-    span: tuple[int, int],
-    progress: Progress | None,
-    full: bool,
+    progress: Progress | None = None,
+    *,
+    full: bool = False,
+    window_s: float | None = None,
+    span: tuple[int, int] | None = None,
 ) -> tuple[Recording, Result]:
+    """`analyse` in windows (see there) of an indexed MCAP, whatever its length: the first pass
+    over the first window_s setting's seconds, then windows of window_s (default the setting;
+    inf: one window with the same first pass, the reference the windows must equal)."""
     from ..core.pipeline import globals_of
     from ..core.windows import assemble, slice_recording, windows
+    from ..io.open import log_span
 
+    s = opts.settings()
+    if s.breakpoints:
+        raise DataError("windowed processing does not support [alignment] breakpoints.")
+    span = span or log_span(path)
+    if span is None:
+        raise DataError(f"{path}: not an indexed MCAP; it cannot be read by window.")
     say = progress or (lambda _p: None)
     probe_hi = span[0] + round(s.window_s * 1e9)
     first = read_log(path, opts, (span[0], probe_hi + LOG_TIME_SLACK_NS))
@@ -139,7 +150,7 @@ def _analyse_windowed(
         return slice_recording(read_log(path, opts, win), lo, hi)
 
     parts = list(
-        windows(read, t_lo, span[1] + d, arm, s, window_s=s.window_s, fixed=fixed,
+        windows(read, t_lo, span[1] + d, arm, s, window_s=window_s or s.window_s, fixed=fixed,
                 progress=progress, track_samples=full, full=full)
     )  # fmt: skip
     res = assemble(parts, arm, fixed)

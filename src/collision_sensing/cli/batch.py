@@ -176,7 +176,13 @@ def batch(
     ],
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+        typer.Option(
+            "--jobs",
+            "-j",
+            min=1,
+            help="Worker processes (default: the CPU count, fewer if the free memory holds "
+            "fewer at the window_s setting).",
+        ),
     ] = None,
     glob: Annotated[
         list[str] | None,
