@@ -118,7 +118,7 @@ def analyse_windowed(
     over the first window_s setting's seconds, then windows of window_s (default the setting;
     inf: one window with the same first pass, the reference the windows must equal)."""
     from ..core.pipeline import globals_of
-    from ..core.windows import assemble, slice_recording, windows
+    from ..core.windows import RowSpill, assemble, slice_recording, windows
     from ..io.open import log_span
 
     s = opts.settings()
@@ -149,11 +149,14 @@ def analyse_windowed(
         win = (lo - d - LOG_TIME_SLACK_NS, hi - d + LOG_TIME_SLACK_NS)
         return slice_recording(read_log(path, opts, win), lo, hi)
 
+    spill = None if full else RowSpill()
     parts = list(
         windows(read, t_lo, span[1] + d, arm, s, window_s=window_s or s.window_s, fixed=fixed,
-                progress=progress, track_samples=full, full=full)
+                progress=progress, track_samples=full, full=full, spill=spill)
     )  # fmt: skip
     res = assemble(parts, arm, fixed)
+    if spill is not None:
+        res = replace(res, external_rows=spill.rows)
     return replace(first, notes=tuple(n for n in res.notes if n in first.notes)), res
 
 
@@ -266,7 +269,8 @@ def _write_all(
                 path,
                 out,
                 ext_t_ns=res.ft_t_ns,
-                ext_wrench=res.external,
+                ext_wrench=None if res.external_rows is not None else res.external,
+                ext_rows=res.external_rows,
                 frame=res.arm.sensor_link,
                 events=res.events,
                 tf=tf,

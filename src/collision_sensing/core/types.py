@@ -7,6 +7,7 @@ tx, ty, tz [N m].
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -244,6 +245,8 @@ class Result:
     #: the F/T stamps of `external` when they are not aligned.t_ns: a log processed in windows
     #: keeps only the rows the annotated MCAP's /tf needs in `aligned` (core/windows.py)
     external_t_ns: np.ndarray | None = None
+    #: rows [a, b) of the external wrench when they are kept on disk (`external` then empty)
+    external_rows: Callable[[int, int], Array] | None = None
 
     @property
     def ft_t_ns(self) -> np.ndarray:

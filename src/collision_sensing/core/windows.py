@@ -15,6 +15,7 @@ out (tests/test_windows.py).
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
@@ -64,6 +65,26 @@ class Part:
     timings: dict[str, float]
 
 
+class RowSpill:
+    """Rows (n, 6) float64 appended to an unnamed temporary file as they are produced and read
+    back by range: the external wrench of a log processed in windows, kept off the heap until
+    the annotated MCAP is written (the file goes when this object does)."""
+
+    def __init__(self) -> None:
+        self._f = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the spill
+        self.n = 0
+
+    def append(self, x: Array) -> None:
+        self._f.seek(0, 2)
+        np.ascontiguousarray(x, dtype=np.float64).tofile(self._f)
+        self.n += x.shape[0]
+
+    def rows(self, a: int, b: int) -> Array:
+        self._f.seek(a * 48)
+        out: Array = np.fromfile(self._f, np.float64, (b - a) * 6).reshape(-1, 6)
+        return out
+
+
 def slice_recording(rec: Recording, lo_ns: int, hi_ns: int) -> Recording:
     """The F/T samples of rec stamped in [lo_ns, hi_ns) and the joint and current samples within
     STREAM_SLACK_NS of that (an in-memory Reader)."""
@@ -111,11 +132,13 @@ def windows(
     progress: Progress | None = None,
     track_samples: bool = False,
     full: bool = True,
+    spill: RowSpill | None = None,
 ) -> Iterator[Part]:
     """The log's F/T samples stamped in [t_lo, t_hi] in windows of window_s (see the module
     docstring), one `Part` each, in time order; fixed: the first pass's measurements (else
     `probe_globals` over probe_s, default window_s); full: every row of every result (else what
-    the annotated MCAP and the events CSV need, see `Part`)."""
+    the annotated MCAP and the events CSV need, see `Part`); spill: the external wrench goes
+    there instead of into the parts (Part.external empty)."""
     if fixed is None:
         fixed = probe_globals(read, t_lo, t_hi, arm, s, probe_s or window_s)
     m_ns = round(margin_s(s) * 1e9)
@@ -152,10 +175,15 @@ def windows(
         if tf_origin is None:
             ok = np.flatnonzero(res.aligned.valid & np.isfinite(res.aligned.q).all(axis=1))
             tf_origin = int(res.aligned.t_ns[ok[0]]) if ok.size else t_lo
-        yield _core(res, c0, c1, n_events, None if full else (tf_origin, s.tf_rate_hz))
-        n_events += len(_core_events(res, c0, c1))
+        part = _core(res, c0, c1, n_events, None if full else (tf_origin, s.tf_rate_hz))
+        n_events += len(part.events)
         c0 = c1
         lo = _quiet_start(res, max(t_lo, c0 - m_ns), s)
+        del res  # before the next window is read
+        if spill is not None:
+            spill.append(part.external)
+            part = replace(part, external=part.external[:0])
+        yield part
 
 
 def _quiet_start(res: Result, lo: int, s: Settings) -> int:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import struct
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
@@ -199,8 +199,8 @@ class _NewMessages:
     `_add_new_channels` sets it) and the per-event bytes."""
 
     t_ns: np.ndarray
-    records: np.ndarray
-    wrench: np.ndarray
+    records: np.ndarray | None
+    wrench: np.ndarray | None
     t_ev: np.ndarray
     events: list[bytes]
     t_mk: np.ndarray
@@ -234,7 +234,7 @@ def _event_markers(
 def _prepare(
     encoding: str,
     t: np.ndarray,
-    wr: np.ndarray,
+    wr: np.ndarray | None,
     frame: str,
     events: Sequence[Event],
     tf: RobotTf | TfSource | None = None,
@@ -242,11 +242,15 @@ def _prepare(
     only: set[str] | None = None,
     tf_part: Future[_TfPart] | None = None,
 ) -> _NewMessages:
-    """The new messages; the tree's from `tf_part` when another thread prepares it."""
+    """The new messages; the tree's from `tf_part` when another thread prepares it; wr None:
+    the wrench is serialised later, a slice at a time (`_write_wrench_rows`)."""
     if isinstance(tf, TfSource):
         geometry = tf.geometry()
-    recs, body = _records(t, rosmsg.wrench_layout(frame, encoding).size)
-    rosmsg.serialize_wrench(t, wr, frame, encoding, out=body)
+    recs: np.ndarray | None = None
+    body: np.ndarray | None = None
+    if wr is not None:
+        recs, body = _records(t, rosmsg.wrench_layout(frame, encoding).size)
+        rosmsg.serialize_wrench(t, wr, frame, encoding, out=body)
     t_mk, mk = _event_markers(events, frame, encoding, geometry)
     part = tf_part.result() if tf_part is not None else _prepare_tf(encoding, tf, only)
     return _NewMessages(
@@ -278,7 +282,36 @@ def _prepare_tf(encoding: str, tf: RobotTf | TfSource | None, only: set[str] | N
     return tf, recs, body
 
 
-def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
+#: Rows of the external wrench serialised and written at a time when they come in slices.
+WRENCH_SLICE = 1 << 16
+
+
+def _write_wrench_rows(
+    w: McapWriter,
+    cid: int,
+    encoding: str,
+    frame: str,
+    t: np.ndarray,
+    rows: Callable[[int, int], np.ndarray],
+) -> None:
+    """The external wrench, rows(a, b) (b - a, 6) at a time, so that no more than a slice of
+    it is serialised at once (a log processed in windows keeps it on disk)."""
+    size = rosmsg.wrench_layout(frame, encoding).size
+    for a in range(0, t.size, WRENCH_SLICE):
+        b = min(t.size, a + WRENCH_SLICE)
+        recs = raw.message_records(cid, t[a:b], size)
+        body = recs[:, raw.MESSAGE_HEADER.itemsize :]
+        rosmsg.serialize_wrench(t[a:b], rows(a, b), frame, encoding, out=body)
+        w.write_messages([Messages(cid, t[a:b], body, records=recs)])
+
+
+def _add_new_channels(
+    w: McapWriter,
+    encoding: str,
+    new: _NewMessages,
+    frame: str = "",
+    rows: Callable[[int, int], np.ndarray] | None = None,
+) -> None:
     schema_enc = "ros1msg" if encoding == "ros1" else "ros2msg"
     sid0 = max(w.schemas, default=0) + 1
     cid0 = max(w.channels, default=0) + 1
@@ -311,8 +344,12 @@ def _add_new_channels(w: McapWriter, encoding: str, new: _NewMessages) -> None:
             meta = {"offered_qos_profiles": tfmsg.TF_QOS, "callerid": "/cs"}
         ids[topic] = w.add_channel(topic, encoding, sids[typename], meta, cid0 + k)
     ch = raw.MESSAGE_HEADER.fields["ch"][1]  # type: ignore[index]  # a structured dtype
-    new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
-    groups = [Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records)]
+    groups = []
+    if new.records is not None and new.wrench is not None:
+        new.records[:, ch : ch + 2] = np.array([ids[TOPIC_WRENCH]], "<u2").view(np.uint8)
+        groups.append(Messages(ids[TOPIC_WRENCH], new.t_ns, new.wrench, records=new.records))
+    elif rows is not None:
+        _write_wrench_rows(w, ids[TOPIC_WRENCH], encoding, frame, new.t_ns, rows)
     if new.events:
         groups.append(Messages(ids[TOPIC_EVENTS], new.t_ev, new.events))
         groups.append(Messages(ids[TOPIC_MARKERS], new.t_mk, new.markers))
@@ -729,7 +766,7 @@ def write_annotated(
     output_path: str | os.PathLike[str],
     *,
     ext_t_ns: np.ndarray,
-    ext_wrench: np.ndarray,
+    ext_wrench: np.ndarray | None,
     frame: str,
     events: Iterable[Event],
     chunk_size: int = 1 << 20,
@@ -737,9 +774,13 @@ def write_annotated(
     tf: RobotTf | TfSource | None = None,
     marker_geometry: Sequence[Any] | None = None,
     metadata: dict[str, dict[str, str]] | None = None,
+    ext_rows: Callable[[int, int], np.ndarray] | None = None,
 ) -> Path:
     """Write the annotated MCAP: every record of `input_path` plus the collision channels, and a
     Metadata record per entry of `metadata` (name -> string map), e.g. the stream time offsets.
+
+    ext_rows (with ext_wrench None): the external wrench's rows [a, b) on demand (a log
+    processed in windows keeps them on disk), written a slice at a time.
 
     ext_t_ns (T,) int64 ns and ext_wrench (T, 6) N, N m in `frame` (the compensated external
     wrench, one message per F/T sample on /collision/external_wrench); events: one
@@ -764,11 +805,13 @@ def write_annotated(
         raise OutputError(f"Refusing to overwrite the input {target}; choose another output path.")
     evs = list(events)
     t = np.asarray(ext_t_ns, np.int64).reshape(-1)
-    wr = np.asarray(ext_wrench, np.float64)
-    if wr.size != 6 * t.shape[0]:  # checked before any file is made; rows of 6 values each
-        rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
-        raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
-    wr = wr.reshape(-1, 6)
+    wr: np.ndarray | None = None
+    if ext_wrench is not None or ext_rows is None:
+        wr = np.asarray(ext_wrench, np.float64)
+        if wr.size != 6 * t.shape[0]:  # checked before any file is made; rows of 6 values each
+            rows = wr.size // 6 if wr.size % 6 == 0 else round(wr.size / 6, 2)
+            raise OutputError(f"ext_wrench has {rows} rows but ext_t_ns has {t.shape[0]}.")
+        wr = wr.reshape(-1, 6)
     notes: list[str] = []
     only: set[str] | None = None
     if tf is not None:
@@ -832,7 +875,7 @@ def write_annotated(
                 )
                 if new.tf is not None:
                     notes.extend(new.tf.notes)
-                _add_new_channels(w, encoding, new)
+                _add_new_channels(w, encoding, new, frame, None if wr is not None else ext_rows)
                 for name, data in (metadata or {}).items():
                     w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
                 w.finish()
