@@ -122,6 +122,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, nargs="+", default=[600.0, 3600.0])
     ap.add_argument("--whole", action="store_true", help="also the whole log at once")
     ap.add_argument("--check", action="store_true", help="identity check on the first log")
+    ap.add_argument("--no-warmup", action="store_true", help="the kernels are compiled already")
     args = ap.parse_args()
     args.dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
@@ -135,7 +136,9 @@ def main() -> None:
         whole_cfg.write_text(cfg.read_text() + "\n[processing]\nwindow_s = 0\n")
         cmd = [sys.executable, "-m", "collision_sensing", "localize", str(log), "-q",
                "-o", str(args.dir / "out.mcap"), "--csv", str(args.dir / "out.csv")]  # fmt: skip
-        if k == 0:  # warm-up: compiled kernels (the floor puts each log in the page cache)
+        if (
+            k == 0 and not args.no_warmup
+        ):  # warm-up: compiled kernels (the floor puts each log in the page cache)
             run_child([*cmd, "--config", str(cfg)], env)
         t_floor = min(_timed(lambda log=log: floor(log)) for _ in range(2))
         wall, rss = run_child([*cmd, "--config", str(cfg)], env)
