@@ -237,8 +237,40 @@ def _core(
     t_ns, external = al.t_ns[r0:r1], res.external[r0:r1]
     rows: slice | Array = slice(r0, r1)
     if compact is not None:
+        # what the /tf and markers use: stamps, q and valid (the rest empty columns)
         rows = _tf_rows(al, r0, r1, evs, *compact)
-        keep &= False
+        tf_al = Aligned(
+            np.array(al.t_ns[rows]),
+            np.zeros((rows.size, 0)),
+            np.array(al.q[rows]),
+            np.zeros((rows.size, 0)),
+            np.zeros((rows.size, 0)),
+            np.array(al.valid[rows]),
+            None,
+            al.notes,
+            al.joint_rate_hz,
+        )
+        empty = np.zeros(0, dtype=np.int64)
+        tf_det = replace(
+            det,
+            events=np.zeros((0, 2), dtype=np.int64),
+            trigger=empty,
+            baseline=np.zeros((0, det.baseline.shape[1])),
+            offset=np.zeros((0, det.offset.shape[1])),
+            statistic=np.zeros(0),
+            contact=np.zeros(0, dtype=bool),
+        )
+        return Part(
+            t_ns.copy(),
+            external.copy(),
+            tf_al,
+            np.zeros((0, 6)),
+            tf_det,
+            evs,
+            SampleTrack(empty, np.zeros((0, 3)), np.zeros((0, 3))),
+            res.notes,
+            res.timings,
+        )
     core_al = Aligned(
         np.array(al.t_ns[rows]),
         np.array(al.wrench[rows]),
@@ -260,8 +292,6 @@ def _core(
         contact=np.array(det.contact[rows]),
     )
     tr = res.track
-    if compact is not None:
-        rows = slice(0, 0)
     return Part(
         t_ns.copy(),
         external.copy(),
@@ -280,7 +310,8 @@ def assemble(parts: list[Part], arm: Arm, fixed: Globals) -> Result:
     `full`, what they hold, with Result.external_t_ns)."""
 
     def cat(get: Callable[[Part], Array]) -> Array:
-        return np.concatenate([get(p) for p in parts])
+        out: Array = np.concatenate([get(p) for p in parts])
+        return out
 
     starts = np.cumsum([0] + [p.t_ns.size for p in parts[:-1]])
     cur = None if parts[0].aligned.current is None else cat(lambda p: p.aligned.current)  # type: ignore[arg-type,return-value]
