@@ -123,10 +123,10 @@ def analyse_windowed(
 
     s = opts.settings()
     if s.breakpoints:
-        raise DataError("windowed processing does not support [alignment] breakpoints.")
+        raise ValueError("windowed processing does not support [alignment] breakpoints")
     span = span or log_span(path)
     if span is None:
-        raise DataError(f"{path}: not an indexed MCAP; it cannot be read by window.")
+        raise ValueError(f"{path}: not an indexed MCAP; it cannot be read by window")
     say = progress or (lambda _p: None)
     probe_hi = span[0] + round(s.window_s * 1e9)
     first = read_log(path, opts, (span[0], probe_hi + LOG_TIME_SLACK_NS))
