@@ -4,6 +4,7 @@ write the annotated MCAP and the CSVs. The CLI commands and the batch runner cal
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from ..core.pipeline import Progress, run
 from ..core.settings import Settings
 from ..core.tftree import TfSource
 from ..core.types import Recording, Result
-from ..errors import DataError, OutputError
+from ..errors import ConfigError, DataError, MissingJointError, OutputError
 from ..io.open import open_log
 from ..io.tables import write_events_csv, write_samples_csv
 from ..io.writer import write_annotated
@@ -52,6 +53,34 @@ def arm_of(path: str | os.PathLike[str], rec: Recording, opts: Options) -> Arm:
     )
 
 
+def check_model_fits(rec: Recording, arm: Arm, opts: Options) -> None:
+    """The robot model and the settings against the log (the one place for these checks):
+    MissingJointError when none of the model's joints has data in the log (another robot's
+    model); ConfigError naming a [torque_constants] or [joints.fixed] joint the model lacks.
+    (A moving model joint the log lacks is core.columns' error.)"""
+    s = opts.settings()
+    own = [n for k, n in enumerate(arm.joint_names) if arm.mimic_leader[k] < 0]
+    have = set(rec.joint_names)
+    if own and not (set(own) & have) and not all(n in s.joints_fixed for n in own):
+        topic = rec.topics.get("joints", "joint channel")
+        raise MissingJointError(
+            f"{rec.source}: none of the robot model's joints ({', '.join(own)}) is in {topic} "
+            f"(it has: {', '.join(rec.joint_names) or 'no joints'}); the model is of another "
+            "robot: check --urdf / --robot."
+        )
+    where = opts.config or "settings"
+    for table, names in (
+        ("torque_constants", s.torque_constants),
+        ("joints.fixed", s.joints_fixed),
+    ):
+        unknown = [n for n in names if n not in arm.joint_names]
+        if unknown:
+            raise ConfigError(
+                f"{where}: [{table}] names joint(s) {', '.join(unknown)} that the robot model "
+                f"'{arm.model.name}' lacks; its joints: {', '.join(arm.joint_names)}."
+            )
+
+
 def analyse(
     path: str | os.PathLike[str],
     opts: Options,
@@ -75,6 +104,7 @@ def analyse(
         return analyse_windowed(path, opts, progress, full=track_samples or full, span=span)
     rec = read_log(path, opts)
     arm = arm_of(path, rec, opts)
+    check_model_fits(rec, arm, opts)
     notes: list[str] = []
     if opts.calibration is not None:
         from ..io.calibration import load_calibration
@@ -135,6 +165,7 @@ def analyse_windowed(
     # F/T stamps against log time (receipt delays, another clock): the windows are in stamps
     d = int(first.ft_t_ns[0]) - span[0]
     arm = arm_of(path, first, opts)
+    check_model_fits(first, arm, opts)
     if opts.calibration is not None:
         from ..io.calibration import load_calibration
 
@@ -189,6 +220,7 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
         arm = arm_of(path, rec, opts)
     except errors.ModelError as err:
         return (), str(err)
+    check_model_fits(rec, arm, opts)
     q, qd, _ = joint_positions(rec, arm, s)
     if qd is not None and not np.isfinite(qd).all():
         qd = None
@@ -199,14 +231,49 @@ def stream_offsets_of(path: str | os.PathLike[str], opts: Options):  # type: ign
 
 
 def default_output(path: str | os.PathLike[str]) -> Path:
-    """LOG_STEM.annotated.mcap beside the input (for a bag directory, beside the directory)."""
-    p = Path(path)
-    stem = p.name if p.is_dir() else p.stem
-    return p.resolve().parent / f"{stem}.annotated.mcap"
+    """LOG_STEM.annotated.mcap beside the input: for a bag directory, or a file inside one (its
+    .db3 or .mcap beside a metadata.yaml), beside the directory, never inside the bag."""
+    p = Path(path).resolve()
+    if p.is_dir():
+        return p.parent / f"{p.name}.annotated.mcap"
+    if (p.parent / "metadata.yaml").is_file():
+        return p.parent.parent / f"{p.parent.name}.annotated.mcap"
+    return p.parent / f"{p.stem}.annotated.mcap"
+
+
+def ensure_folder(folder: str | os.PathLike[str]) -> str | None:
+    """Create an output folder (and its parents) that does not exist yet: the one rule of every
+    command. A note saying it was created, or None when it was there; OutputError if it cannot
+    be made."""
+    d = Path(folder)
+    if d.is_dir():
+        return None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(
+            f"Could not create the output folder {d}: {err.strerror or err}."
+        ) from err
+    return f"created the folder {d} (it did not exist)"
+
+
+def ensure_folders(
+    files: Sequence[Path | None] = (), dirs: Sequence[Path | None] = ()
+) -> list[str]:
+    """ensure_folder for the folders of output files and for output folders ('-', standard
+    output, has none); the notes."""
+    want = [Path(f).parent for f in files if f is not None and str(f) != "-"]
+    want += [Path(d) for d in dirs if d is not None]
+    notes: list[str] = []
+    for d in dict.fromkeys(want):
+        note = ensure_folder(d)
+        if note:
+            notes.append(note)
+    return notes
 
 
 def check_output(out: Path, inputs: list[Path]) -> None:
-    """Refuse to write over an input, or into a folder that does not exist."""
+    """Refuse to write over an input, or inside an input bag folder."""
     o = out.resolve()
     for i in inputs:
         r = i.resolve()
@@ -215,8 +282,6 @@ def check_output(out: Path, inputs: list[Path]) -> None:
                 f"refusing to write {out}: it is (inside) the input {i}; "
                 "choose another output path."
             )
-    if not o.parent.is_dir():
-        raise OutputError(f"cannot write {out}: the folder {o.parent} does not exist.")
 
 
 def write_outputs(
@@ -237,7 +302,10 @@ def write_outputs(
     """
     extra = () if opts is None else (opts.urdf, opts.config)
     inputs = [Path(path)] + [Path(p) for p in extra if p]
+    if (Path(path).parent / "metadata.yaml").is_file():  # a file of a ROS 2 bag: the bag too
+        inputs.append(Path(path).parent)
     targets = [t for t in (out if annotate else None, events_csv, samples_csv) if t is not None]
+    targets = [t for t in targets if str(t) != "-"]  # standard output
     for k, t in enumerate(targets):
         check_output(t, inputs)
         if any(t.resolve() == u.resolve() for u in targets[:k]):
@@ -248,7 +316,8 @@ def write_outputs(
         _write_all(path, res, written, out if annotate else None, events_csv, samples_csv, tf_rate)
     except BaseException:
         for p in written:
-            p.unlink(missing_ok=True)
+            if str(p) != "-":
+                p.unlink(missing_ok=True)
         raise
     return written
 

@@ -47,8 +47,28 @@ MAX_CONDITION = 1e4
 #: fit needs q̈ noise well below the F/T noise (inertia times q̈ noise shows in the torques) and
 #: calibration motion is slow; at 0.5 s a cubic's bias stays negligible for periods above ~2 s.
 DERIVATIVE_WINDOW_S = 0.5
-#: ... and the cubic fit that window was chosen for (the pipeline's quintic would add q̈ noise here).
+#: ... and the order of the fit that window was chosen for when the logged q̇ are differentiated
+#: alone: a cubic (the pipeline's quintic would add q̈ noise here). See `polyorder` for q.
 DERIVATIVE_POLYORDER = 3
+#: The order of the polynomial through q when q and the logged q̇ are fitted together (its q̇ a
+#: quintic). A cubic in q, as before issue 14, made q̈ at a window's centre the slope of a line
+#: through q̇: over 0.5 s it attenuated q̈ by 1-3.5 % on calibration motion and biased identified
+#: parameters by up to 120 sigma. Measured against the simulator's true q̈ on 60 s of calibration
+#: motion (2e-5 rad, 2e-3 rad/s noise, 0.5 s): order 4 gives error RMS 0.00045 rad/s² and a gain
+#: 3e-4 low, order 6 0.00095 rad/s² and 4e-6 (q̇ alone, cubic: 0.0023 and 5e-4). Noise averages
+#: out over a calibration log, a bias does not: order 6.
+FUSED_POLYORDER = 6
+
+
+def polyorder(fuse_velocity: bool, has_velocity: bool) -> int:
+    """The order of calibration's joint fit for `align`: DERIVATIVE_POLYORDER through logged q̇
+    differentiated alone, FUSED_POLYORDER through q and q̇ together, and through q alone one more
+    than through q̇ (a cubic in q has q̈ attenuated as above)."""
+    if not has_velocity:
+        return DERIVATIVE_POLYORDER + 1
+    return FUSED_POLYORDER if fuse_velocity else DERIVATIVE_POLYORDER
+
+
 #: Detect-and-fit rounds at most.
 ROUNDS = 4
 
@@ -101,7 +121,7 @@ def prepare(
     al = align(
         rec.ft_t_ns, rec.wrench, rec.joint_t_ns, qj, qd=qdj, wrench_sign=s.wrench_sign,
         derivative_window_s=max(derivative_window_s, s.derivative_window_s),
-        derivative_polyorder=DERIVATIVE_POLYORDER,
+        derivative_polyorder=polyorder(s.fuse_joint_velocity, qdj is not None),
         max_joint_gap_s=s.max_joint_gap_s,
         fuse_velocity=s.fuse_joint_velocity,
     )  # fmt: skip

@@ -252,3 +252,9 @@ class Result:
     def ft_t_ns(self) -> np.ndarray:
         """The F/T stamps of every analysed sample (the rows of `external`)."""
         return self.aligned.t_ns if self.external_t_ns is None else self.external_t_ns
+
+    @property
+    def time_origin_ns(self) -> int:
+        """The time origin of the events table and of the plots: the first F/T sample's stamp."""
+        t = self.ft_t_ns
+        return int(t[0]) if t.size else 0
