@@ -179,7 +179,14 @@ def batch(
     ],
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", min=1, help="Worker processes.", show_default="the CPU count"),
+        typer.Option(
+            "--jobs",
+            "-j",
+            min=1,
+            help="Worker processes (fewer if the free memory holds fewer at the window_s "
+            "setting's peak).",
+            show_default="the CPU count",
+        ),
     ] = None,
     glob: Annotated[
         list[str] | None,

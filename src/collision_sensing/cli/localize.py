@@ -199,7 +199,7 @@ def localize(
                          auto_calibrate=auto_calibrate)  # fmt: skip
     out = output or default_output(log)
     with phase_progress(f"{log.name}", quiet) as say:
-        rec, res = analyse(log, opts, say)
+        rec, res = analyse(log, opts, say, full=plots is not None)
         say("write")
         created = ensure_folders([None if no_mcap else out, csv], [plots])
         written = write_outputs(log, res, out=out, events_csv=csv, annotate=not no_mcap, opts=opts)
@@ -215,7 +215,7 @@ def localize(
     for note in [*created, *notes_for_user(rec, res, verbose)]:
         console.print(f"note: {note}", markup=False)
     n = len(res.events)
-    t = res.aligned.t_ns
+    t = res.ft_t_ns
     from ..app.options import counted
 
     console.print(events_table(res, f"{log.name}: {counted(n, 'collision')} "

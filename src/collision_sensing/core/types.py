@@ -7,6 +7,7 @@ tx, ty, tz [N m].
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -241,8 +242,19 @@ class Result:
     timings: dict[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     offsets: tuple[StreamOffset, ...] = ()
+    #: the F/T stamps of `external` when they are not aligned.t_ns: a log processed in windows
+    #: keeps only the rows the annotated MCAP's /tf needs in `aligned` (core/windows.py)
+    external_t_ns: np.ndarray | None = None
+    #: rows [a, b) of the external wrench when they are kept on disk (`external` then empty)
+    external_rows: Callable[[int, int], Array] | None = None
+
+    @property
+    def ft_t_ns(self) -> np.ndarray:
+        """The F/T stamps of every analysed sample (the rows of `external`)."""
+        return self.aligned.t_ns if self.external_t_ns is None else self.external_t_ns
 
     @property
     def time_origin_ns(self) -> int:
         """The time origin of the events table and of the plots: the first F/T sample's stamp."""
-        return int(self.aligned.t_ns[0]) if self.aligned.t_ns.size else 0
+        t = self.ft_t_ns
+        return int(t[0]) if t.size else 0
