@@ -4,6 +4,8 @@ write the annotated MCAP and the CSVs. The CLI commands and the batch runner cal
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +17,7 @@ from ..core.tftree import TfSource
 from ..core.types import Recording, Result
 from ..errors import OutputError
 from ..io.open import open_log
-from ..io.tables import write_events_csv, write_samples_csv
+from ..io.tables import write_events_csv, write_samples
 from ..io.writer import write_annotated
 from .config import load_arm
 from .options import Options
@@ -50,25 +52,66 @@ def analyse(
     """Read a log and run the pipeline on it (track_samples: localise every contact sample, for
     the per-sample CSV)."""
     say = progress or (lambda _p: None)
-    say("read")
-    s = opts.settings()
-    rec = read_log(path, opts)
-    arm = arm_of(path, rec, opts)
-    notes: list[str] = []
-    if opts.calibration is not None:
-        from ..io.calibration import load_calibration
+    with compile_notices(say) as compiled:
+        say("read")
+        s = opts.settings()
+        rec = read_log(path, opts)
+        arm = arm_of(path, rec, opts)
+        notes: list[str] = []
+        if opts.calibration is not None:
+            from ..io.calibration import load_calibration
 
-        arm = load_calibration(opts.calibration, arm)
-    elif opts.auto_calibrate:
-        from ..core.calibration import auto_calibrate, auto_calibrate_message
+            arm = load_calibration(opts.calibration, arm)
+        elif opts.auto_calibrate:
+            from ..core.calibration import auto_calibrate, auto_calibrate_message
 
-        say("calibrate")
-        arm, cal = auto_calibrate(rec, arm, s)
-        notes.append(auto_calibrate_message(cal))
-    res = run(rec, arm, s, progress, track_samples=track_samples)
+            say("calibrate")
+            arm, cal = auto_calibrate(rec, arm, s)
+            notes.append(auto_calibrate_message(cal))
+        res = run(rec, arm, s, say, track_samples=track_samples)
+    if compiled:
+        notes.append(compile_note(compiled))
     if notes:
         res = replace(res, notes=(*res.notes, *notes))
     return rec, res
+
+
+#: The phase-name prefix of the compile progress lines (the CLI shows these even off a terminal).
+COMPILING = "compiling"
+
+
+def compile_note(compiled: dict[str, float]) -> str:
+    """The note after a run that had to compile kernels (the first after an install)."""
+    return (
+        f"compiled {len(compiled)} numeric kernel(s) in {sum(compiled.values()):.1f} s: the "
+        "first run after an install (or after the package changed) compiles them; later runs "
+        "load them from numba's cache"
+    )
+
+
+@contextmanager
+def compile_notices(say: Progress) -> Iterator[dict[str, float]]:
+    """While inside, every numba kernel that has to be compiled (not found in numba's cache)
+    says so through `say` before it starts, and its compile time goes into the yielded dict."""
+    from ..core import _jit
+
+    compiled: dict[str, float] = {}
+    before = (_jit.on_compile_start, _jit.on_compile)
+    first = [True]
+
+    def start(name: str) -> None:
+        extra = " (the first run after an install compiles them all, once)" if first[0] else ""
+        first[0] = False
+        say(f"{COMPILING} numeric kernel {name}{extra}")
+
+    def done(name: str, seconds: float) -> None:
+        compiled[name] = compiled.get(name, 0.0) + seconds
+
+    _jit.on_compile_start, _jit.on_compile = start, done
+    try:
+        yield compiled
+    finally:
+        _jit.on_compile_start, _jit.on_compile = before
 
 
 #: Name of the annotated MCAP's Metadata record with the stream time offsets.
@@ -139,6 +182,7 @@ def write_outputs(
     samples_csv: Path | None = None,
     annotate: bool = True,
     opts: Options | None = None,
+    samples_format: str | None = None,
 ) -> list[Path]:
     """Write the annotated MCAP (unless annotate is False) and the requested CSVs, atomically.
 
@@ -156,7 +200,8 @@ def write_outputs(
     written: list[Path] = []
     tf_rate = (opts or Options()).settings().tf_rate_hz
     try:
-        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv, tf_rate)
+        _write_all(path, res, written, out if annotate else None, events_csv, samples_csv, tf_rate,
+                   samples_format)  # fmt: skip
     except BaseException:
         for p in written:
             p.unlink(missing_ok=True)
@@ -172,6 +217,7 @@ def _write_all(
     events_csv: Path | None,
     samples_csv: Path | None,
     tf_rate_hz: float = 100.0,
+    samples_format: str | None = None,
 ) -> None:
     if out is not None:
         tf = TfSource(res.arm, res.aligned, tuple(res.events), tf_rate_hz)
@@ -192,8 +238,9 @@ def _write_all(
     if samples_csv is not None:
         names = [res.arm.link_names[i] if i >= 0 else "" for i in res.track.link]
         written.append(
-            write_samples_csv(
+            write_samples(
                 samples_csv,
+                samples_format,
                 t_ns=res.aligned.t_ns,
                 wrench=res.aligned.wrench,
                 ext_wrench=res.external,

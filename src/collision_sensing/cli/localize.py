@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -36,11 +37,23 @@ from .options import (
 )
 
 
+class _TableFormat(str, Enum):
+    csv = "csv"
+    parquet = "parquet"
+
+
 @contextmanager
 def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore[type-arg]
-    """A spinner naming the current phase, on a terminal only."""
+    """A spinner naming the current phase, on a terminal only; off a terminal, only the lines
+    saying that numeric kernels are being compiled (the first run after an install), on stderr."""
     if quiet or not sys.stderr.isatty():
-        yield lambda _phase: None
+        from ..app.process import COMPILING
+
+        def plain(phase: str) -> None:
+            if not quiet and phase.startswith(COMPILING):
+                print(f"{label}: {phase}", file=sys.stderr, flush=True)
+
+        yield plain
         return
     with Progress(
         SpinnerColumn(),
@@ -217,8 +230,22 @@ def localize(
 def export(
     log: LogArg,
     csv: Annotated[
-        Path, typer.Option("--csv", callback=value_not_option, help="Per-sample CSV to write.")
+        Path,
+        typer.Option(
+            "--csv",
+            callback=value_not_option,
+            help="Per-sample table to write (CSV, or Parquet with --format parquet or a "
+            ".parquet name).",
+        ),
     ],
+    fmt: Annotated[
+        _TableFormat | None,
+        typer.Option(
+            "--format",
+            help="csv or parquet (typed columns; needs pyarrow, extra 'parquet'); "
+            "default: parquet for a .parquet or .pq name, else csv.",
+        ),
+    ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -232,8 +259,13 @@ def export(
     gravity: GravityOpt = None,
 ) -> None:
     """Write the per-sample time series of LOG (raw and compensated wrench, contact flag,
-    localisation) as CSV."""
+    localisation) as CSV or Parquet."""
     from ..app.process import analyse, write_outputs
+    from ..io.tables import require_pyarrow, samples_format
+
+    kind = samples_format(csv, None if fmt is None else fmt.value)
+    if kind == "parquet":
+        require_pyarrow()  # before the pipeline runs, not after
 
     opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
                          xacro_arg=xacro_arg, ft_topic=ft_topic,
@@ -242,6 +274,7 @@ def export(
     with phase_progress(f"{log.name}") as say:
         _, res = analyse(log, opts, say, track_samples=True)
         say("write")
-        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts)
+        written = write_outputs(log, res, out=None, samples_csv=csv, annotate=False, opts=opts,
+                                samples_format=kind)  # fmt: skip
     for p in written:
         typer.echo(f"wrote {p} ({res.aligned.t_ns.size} rows)")

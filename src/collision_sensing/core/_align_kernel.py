@@ -11,12 +11,7 @@ from typing import Any
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None  # type: ignore[assignment]
-
-AVAILABLE = numba is not None
+from ._jit import AVAILABLE, jit
 
 
 def _onto_grid(t_ns: Any, values: Any, grid: Any, out: Any) -> None:  # pragma: no cover - compiled
@@ -89,7 +84,7 @@ def _interp(tc: Any, v: Any, t: Any, out: Any) -> None:  # pragma: no cover - co
 
 
 def _jit(fn: Any) -> Any:
-    return numba.njit(cache=True, fastmath=False, nogil=True)(fn) if AVAILABLE else None
+    return jit(fn, fastmath=False) if AVAILABLE else None
 
 
 onto_grid: Any = _jit(_onto_grid)

@@ -13,12 +13,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised only without numba
-    numba = None  # type: ignore[assignment]
+from ._jit import AVAILABLE, jit
 
-AVAILABLE = numba is not None
+#: numba itself, put here when `kernel` is compiled (its loop is a numba.prange): not at import.
+numba: Any = None
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 #: The kernels' code of every URDF joint type: the one table the packers use.
@@ -336,13 +334,13 @@ def _fk_kernel(c: ArmConsts, q: Any, R: Any, p: Any) -> None:  # pragma: no cove
 
 
 if AVAILABLE:
-    _sample_c = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")(_sample)
-    _scratch_c = numba.njit(cache=True, nogil=True, inline="always")(_scratch)
-    kernel: Any = numba.njit(parallel=True, cache=True, fastmath=False, nogil=True)(_kernel)
+    _sample_c = jit(_sample, fastmath=False, inline="always")
+    _scratch_c = jit(_scratch, inline="always")
+    kernel: Any = jit(_kernel, parallel=True, fastmath=False)
     # Joint torques and poses run on the contact samples only (tens of thousands): one thread is
     # as fast there, and parallel loops take seconds longer to compile on the first run.
-    torque_kernel: Any = numba.njit(cache=True, fastmath=False, nogil=True)(_torque_kernel)
-    fk_kernel: Any = numba.njit(cache=True, fastmath=False, nogil=True)(_fk_kernel)
+    torque_kernel: Any = jit(_torque_kernel, fastmath=False)
+    fk_kernel: Any = jit(_fk_kernel, fastmath=False)
 else:  # pragma: no cover - exercised only without numba
     kernel = None
     torque_kernel = None

@@ -12,11 +12,12 @@ import math
 import os
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..core.types import EVENT_COLUMNS, SAMPLE_COLUMNS, Event
-from ..errors import DataError
+from ..errors import DataError, OutputError
 from .atomic import atomic_write
 
 #: Rows of the per-sample CSV formatted at a time (memory stays flat however long the log).
@@ -204,6 +205,101 @@ def write_samples_csv(
             yield "\n".join(lines) + "\n"
 
     return _atomic_write(Path(path), pieces())
+
+
+#: The formats `cs export` writes the per-sample table in.
+SAMPLE_FORMATS = ("csv", "parquet")
+
+
+def samples_format(path: str | os.PathLike[str], fmt: str | None = None) -> str:
+    """The per-sample table's format: `fmt`, else from the suffix (.parquet, .pq), else csv."""
+    if fmt is not None:
+        if fmt not in SAMPLE_FORMATS:
+            raise DataError(f"unknown format {fmt!r} for the per-sample table; use csv or parquet.")
+        return fmt
+    return "parquet" if Path(path).suffix.lower() in (".parquet", ".pq") else "csv"
+
+
+def require_pyarrow() -> None:
+    """An error saying how to install pyarrow when it is missing (Parquet output)."""
+    try:
+        import pyarrow
+        import pyarrow.parquet  # noqa: F401
+    except ImportError as err:
+        raise OutputError(
+            "Parquet output needs pyarrow: pip install 'collision-sensing[parquet]' (or write "
+            "the CSV: --format csv)."
+        ) from err
+
+
+def write_samples(path: str | os.PathLike[str], fmt: str | None = None, **columns: Any) -> Path:
+    """The per-sample table in the format `samples_format(path, fmt)` gives (the arguments of
+    `write_samples_csv`)."""
+    if samples_format(path, fmt) == "parquet":
+        return write_samples_parquet(path, **columns)
+    return write_samples_csv(path, **columns)
+
+
+def write_samples_parquet(
+    path: str | os.PathLike[str],
+    *,
+    t_ns: np.ndarray,
+    wrench: np.ndarray,
+    ext_wrench: np.ndarray,
+    contact: np.ndarray,
+    link: Sequence[str] | np.ndarray,
+    point: np.ndarray,
+    force: np.ndarray,
+) -> Path:
+    """The per-sample table as Parquet (needs pyarrow), atomically: the CSV's columns
+    (SAMPLE_COLUMNS), typed: t timestamp[ns] (the log's stamps, exact), the wrench columns
+    float64, contact bool, link a dictionary-encoded string, point and force float64; what the
+    CSV leaves empty (no contact: link, point, force; NaN) is null. Row groups of
+    SAMPLE_ROWS_PER_PIECE rows, zstd-compressed."""
+    require_pyarrow()
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    t = np.asarray(t_ns, np.int64).reshape(-1)
+    n = len(t)
+    wr = np.asarray(wrench, float).reshape(n, 6)
+    ex = np.asarray(ext_wrench, float).reshape(n, 6)
+    on = np.asarray(contact, bool).reshape(n)
+    pt = np.asarray(point, float).reshape(n, 3)
+    fo = np.asarray(force, float).reshape(n, 3)
+    links = np.asarray([str(x) for x in link], dtype=object)
+    if len(links) != n:
+        raise DataError(f"link has {len(links)} entries for {n} samples.")
+    floats = [*wr.T, *ex.T]
+    where = [*pt.T, *fo.T]
+    names = SAMPLE_COLUMNS
+    schema = pa.schema(
+        [pa.field(names[0], pa.timestamp("ns"), nullable=False)]
+        + [pa.field(c, pa.float64()) for c in names[1:13]]
+        + [pa.field("contact", pa.bool_(), nullable=False)]
+        + [pa.field("link", pa.dictionary(pa.int32(), pa.string()))]
+        + [pa.field(c, pa.float64()) for c in names[15:]],
+        metadata={"t": "log time, ns (the CSV writes it as seconds with nine decimals)"},
+    )
+
+    def column(x: np.ndarray, lo: int, hi: int) -> Any:
+        x = x[lo:hi]
+        nan = np.isnan(x)
+        return pa.array(x, pa.float64(), mask=nan if nan.any() else None)
+
+    with atomic_write(Path(path), "wb") as f, pq.ParquetWriter(f, schema, compression="zstd") as w:
+        for a in range(0, max(n, 1), SAMPLE_ROWS_PER_PIECE):
+            b = min(n, a + SAMPLE_ROWS_PER_PIECE)
+            lk = links[a:b]
+            arrays = [pa.array(t[a:b], pa.timestamp("ns"))]
+            arrays += [column(c, a, b) for c in floats]
+            arrays.append(pa.array(on[a:b], pa.bool_()))
+            arrays.append(
+                pa.array(lk, pa.string(), mask=(lk == "")).dictionary_encode().cast(schema[14].type)
+            )
+            arrays += [column(c, a, b) for c in where]
+            w.write_table(pa.Table.from_arrays(arrays, schema=schema))
+    return Path(path)
 
 
 def read_samples_csv(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
