@@ -132,3 +132,31 @@ def test_sample_logs_index_equals_stream(log: str) -> None:
     full = inspect_log(p, index=False, description=True)
     assert fast.from_index
     assert _listing(fast) == _listing(full) and fast.urdf == full.urdf
+
+
+def test_ros1_bag_listed_from_its_index(tmp_path: Path) -> None:
+    """A ROS 1 bag: counts from the chunk infos, spans from the index data after the end chunks,
+    the description from its chunk; a bag cut off before its index is streamed instead."""
+    rng = np.random.default_rng(4)
+    n = 20_000
+    t = 5_000_000_000 + np.arange(n, dtype=np.int64) * 1_000_000
+    tj = t[::4] + rng.integers(0, 900_000, size=t[::4].size)
+    p = tmp_path / "a.bag"
+    write_log(p, "ros1", ft_t_ns=t, wrench=rng.normal(size=(n, 6)), ft_frame="ft_sensor",
+              joint_t_ns=tj, joint_names=["a"], joint_position=rng.normal(size=(tj.size, 1)),
+              urdf=URDF, chunk_size=32 << 10)  # fmt: skip
+    from collision_sensing.io.ros1_bulk import scan_ros1_indexed
+
+    sc = scan_ros1_indexed(p)
+    assert sc is not None and sc.n_chunks > 10
+    fast = inspect_log(p, description=True)
+    full = inspect_log(p, index=False, description=True)
+    assert fast.from_index and not full.from_index
+    assert _listing(fast) == _listing(full)
+    js = {c.topic: c for c in fast.channels}["/joint_states"]
+    assert (js.count, js.t_first_ns, js.t_last_ns) == (tj.size, int(tj.min()), int(tj.max()))
+    assert fast.urdf == URDF
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    assert scan_ros1_indexed(cut) is None
+    assert not inspect_log(cut).from_index

@@ -110,8 +110,10 @@ def inspect_log(
 ) -> LogInfo:
     """Format, channels (topic, type, encoding, count, rate, span) and roles of a log.
 
-    index: an MCAP file with a summary and chunk indexes is listed from them without reading its
-    data (`mcap_index`); False streams every file (what finds damage no index shows).
+    index: an MCAP file with a summary and chunk indexes, a ROS 1 bag with its index section, is
+    listed from them without reading its data (`mcap_index`, `ros1_bulk.scan_ros1_indexed`); a
+    ROS 2 sqlite3 file is listed by SQL; False streams every file (what finds damage no index
+    shows).
     description: also decode the robot description (LogInfo.urdf), from the chunks that hold it.
     """
     fmt, sources, _comp = detect(path)
@@ -122,7 +124,11 @@ def inspect_log(
     from_index = True
     for storage, f in sources:
         try:
-            sc = mcap_index.scan_indexed(f, make) if index and storage is Storage.MCAP else None
+            sc = None
+            if index and storage is Storage.MCAP:
+                sc = mcap_index.scan_indexed(f, make)
+            elif index and storage is Storage.ROS1:
+                sc = ros1_bulk.scan_ros1_indexed(f, make)
             if sc is None:
                 from_index = False
                 sc = scan(storage, f, make, decode=make is not None)

@@ -344,3 +344,134 @@ def scan_ros1(
         if not sc.out.complete and index_pos == 0:
             sc.out.complete = not (damaged or cut)
     return sc.out
+
+
+def _record_at(f: Any, pos: int, size: int, body: bool) -> tuple[dict[str, bytes], bytes, int]:
+    """(header fields, data or b'' when not body, position after) of the record at pos."""
+    f.seek(pos)
+    (hl,) = struct.unpack("<I", f.read(4))
+    if pos + 8 + hl > size:
+        raise ValueError("record runs past the end")
+    header = parse_fields(f.read(hl))
+    (dl,) = struct.unpack("<I", f.read(4))
+    end = pos + 8 + hl + dl
+    if end > size:
+        raise ValueError("record runs past the end")
+    return header, (f.read(dl) if body else b""), end
+
+
+def scan_ros1_indexed(
+    path: str | os.PathLike[str], make_decoder: DecoderFactory | None = None
+) -> Scan | None:
+    """List a ROS 1 bag from its index section without reading the messages: connections, counts
+    from the chunk infos, each connection's first and last stamp from the index-data records
+    after the chunks at either end of its time range. The connections make_decoder gives a
+    decoder for (the robot description) are decoded from the chunks holding them, only. None when
+    the bag has no usable index (cut off, or damaged): the caller streams it instead."""
+    p = os.fspath(path)
+    with open(p, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        if f.read(len(MAGIC)) != MAGIC:
+            return None
+        try:
+            header, _, _ = _record_at(f, len(MAGIC), size, body=False)
+            if header["op"][0] != OP_BAG_HEADER:
+                return None
+            index_pos = int(struct.unpack("<Q", header["index_pos"][:8])[0])
+            if not 0 < index_pos < size:
+                return None
+            sc = _Scanner(p, make_decoder, None)
+            sc.out.size = size
+            chunks: list[tuple[int, int, int, dict[int, int]]] = []  # pos, t0, t1, counts
+            pos = index_pos
+            while pos < size:
+                h, body, pos = _record_at(f, pos, size, body=True)
+                op = h["op"][0]
+                if op == OP_CONNECTION:
+                    sc.connection(h, body)
+                elif op == OP_CHUNK_INFO:
+                    per = {}
+                    for k in range(_u32(h["count"])):
+                        cid, c = struct.unpack_from("<II", body, 8 * k)
+                        per[cid] = c
+                    s0, n0, s1, n1 = struct.unpack("<IIII", h["start_time"][:4] + h["start_time"][4:8]
+                                                   + h["end_time"][:4] + h["end_time"][4:8])  # fmt: skip
+                    t0, t1 = s0 * 1_000_000_000 + n0, s1 * 1_000_000_000 + n1
+                    chunks.append((int(struct.unpack("<Q", h["chunk_pos"][:8])[0]), t0, t1, per))
+            if not chunks:
+                return None
+            counts: dict[int, int] = {}
+            for *_, per in chunks:
+                for cid, c in per.items():
+                    counts[cid] = counts.get(cid, 0) + c
+            if any(cid not in sc.out.channels for cid in counts):
+                return None
+            index_cache: dict[int, dict[int, np.ndarray]] = {}
+
+            def stamps(chunk_pos: int) -> dict[int, np.ndarray]:
+                """Each connection's stamps (int ns) in the chunk at chunk_pos, from its index."""
+                if chunk_pos not in index_cache:
+                    h, _, at = _record_at(f, chunk_pos, size, body=False)
+                    if h["op"][0] != OP_CHUNK:
+                        raise ValueError("no chunk at a chunk info's position")
+                    out = {
+                        k: rows[:, 0].astype(np.int64) * 1_000_000_000 + rows[:, 1]
+                        for k, rows in _index_rows(f, at, size)
+                    }
+                    index_cache[chunk_pos] = out
+                return index_cache[chunk_pos]
+
+            for cid, n in sorted(counts.items()):
+                if not n:
+                    continue
+                mine = [c for c in chunks if c[3].get(cid)]
+                first = last = None
+                for c in sorted(mine, key=lambda c: c[1]):
+                    if first is not None and c[1] >= first:
+                        break
+                    t = stamps(c[0])[cid]
+                    first = int(t.min()) if first is None else min(first, int(t.min()))
+                for c in sorted(mine, key=lambda c: c[2], reverse=True):
+                    if last is not None and c[2] <= last:
+                        break
+                    t = stamps(c[0])[cid]
+                    last = int(t.max()) if last is None else max(last, int(t.max()))
+                if first is None or last is None:
+                    return None
+                sc.out.channels[cid].note_times(n, first, last)
+                sc.out.n_messages += n
+            if (
+                sc.out.decoders
+            ):  # decode those connections from their chunks, in a scanner of its own
+                side = _Scanner(p, make_decoder, None)
+                for cid in list(sc.out.channels):
+                    side.out.channels[cid] = ChannelInfo(sc.out.channels[cid].topic, "", "ros1")
+                    if cid in sc.out.decoders:
+                        side.out.decoders[cid] = sc.out.decoders[cid]
+                wanted = set(sc.out.decoders)
+                for c in sorted(chunks):
+                    if not wanted & set(c[3]):
+                        continue
+                    h, data, at = _record_at(f, c[0], size, body=True)
+                    if not side.chunk(h, data, _index_rows(f, at, size), c[0]):
+                        return None
+        except (ValueError, KeyError, struct.error, IndexError, UnicodeDecodeError, OSError):
+            return None
+        sc.out.n_chunks = len(chunks)
+        sc.out.complete = True
+        sc.out.bytes_used = size
+    return sc.out
+
+
+def _index_rows(f: Any, at: int, size: int) -> list[tuple[int, np.ndarray]]:
+    """The index-data records from `at` (right after a chunk): [(conn, (n, 3) u4 rows)]."""
+    out = []
+    while at < size:
+        h, body, nxt = _record_at(f, at, size, body=True)
+        if h["op"][0] != OP_INDEX_DATA:
+            break
+        out.append(
+            (_u32(h["conn"]), np.frombuffer(body, "<u4", count=3 * _u32(h["count"])).reshape(-1, 3))
+        )
+        at = nxt
+    return out
