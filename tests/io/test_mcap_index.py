@@ -160,3 +160,16 @@ def test_ros1_bag_listed_from_its_index(tmp_path: Path) -> None:
     cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
     assert scan_ros1_indexed(cut) is None
     assert not inspect_log(cut).from_index
+
+
+def test_has_channel_tells_plain_logs_from_annotated_ones(tmp_path: Path) -> None:
+    from collision_sensing.io.mcap_index import has_channel
+    from collision_sensing.io.writer import TOPIC_EVENTS
+
+    assert TOPIC_EVENTS == "/collision/events"  # the literal cs info checks without io.writer
+    p = _log(tmp_path / "d.mcap", n=3000)
+    assert has_channel(p, "/ft_sensor") is True
+    assert has_channel(p, TOPIC_EVENTS) is False
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[:-30])
+    assert has_channel(cut, TOPIC_EVENTS) is None  # no summary: cannot tell

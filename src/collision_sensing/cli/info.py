@@ -239,6 +239,11 @@ def _print_geometry(
 
 def _annotation(log: Path) -> tuple[Any, str]:
     """The annotation of an MCAP written by cs (None if it is not one), and a read error."""
+    from ..io.mcap_index import has_channel
+
+    # io.writer.TOPIC_EVENTS (not imported: io.writer loads numba and the kinematics)
+    if has_channel(log, "/collision/events") is False:  # the summary says: not written by cs
+        return None, ""
     from ..io.annotated import read_annotation
 
     try:

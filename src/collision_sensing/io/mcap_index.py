@@ -229,3 +229,18 @@ def _decode_chunk(f: BinaryIO, sc: _Scanner, c: ChunkIndex, cid: int, size: int)
     dec = sc.out.decoders[cid]
     dec.add(buf, offs + 9 + 22, ln - 22)
     return True
+
+
+def has_channel(path: str | os.PathLike[str], topic: str) -> bool | None:
+    """Whether an MCAP file's summary lists a channel on `topic`; None when that cannot be told
+    from a summary (not an MCAP file, no summary, no channels in it)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(8) != raw.MAGIC:
+                return None
+            summ = read_summary(f, os.fstat(f.fileno()).st_size)
+    except OSError:
+        return None
+    if summ is None or not summ.channels:
+        return None
+    return any(c.topic == topic for c in summ.channels.values())
