@@ -18,15 +18,20 @@ from .. import __version__
 from ..errors import CollisionSensingError
 from . import batch, calibrate, evaluate, info, localize, paper, simulate
 
-app = typer.Typer(
-    name="cs",
-    help="Collision sensing for robot arms from a base force/torque sensor: find, isolate and "
-    "localise collisions in MCAP files and ROS 1 / ROS 2 bags.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-)
+
+def _typer() -> typer.Typer:
+    return typer.Typer(
+        name="cs",
+        help="Collision sensing for robot arms from a base force/torque sensor: find, isolate "
+        "and localise collisions in MCAP files and ROS 1 / ROS 2 bags.",
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        context_settings={"help_option_names": ["-h", "--help"]},
+    )
+
+
+app = _typer()
 
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 STATE: dict[str, bool] = {"debug": False}
@@ -38,7 +43,6 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
-@app.callback()
 def _root(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
@@ -59,19 +63,44 @@ def _show_warning(
     err_console.print(f"[yellow]warning:[/yellow] {message}", markup=True)
 
 
-for _command in (
-    info.info,
-    localize.localize,
-    localize.export,
-    simulate.simulate,
-    evaluate.evaluate,
-    paper.paper,
-    calibrate.calibrate,
-    batch.batch,
-):
-    app.command()(_command)
-# The spelling the prose uses, accepted too (not listed twice in --help).
-app.command("localise", hidden=True)(localize.localize)
+#: The commands by name, in --help order.
+COMMANDS = {
+    f.__name__: f
+    for f in (
+        info.info,
+        localize.localize,
+        localize.export,
+        simulate.simulate,
+        evaluate.evaluate,
+        paper.paper,
+        calibrate.calibrate,
+        batch.batch,
+    )
+}
+
+
+def _register(target: typer.Typer, names: list[str]) -> typer.Typer:
+    target.callback()(_root)
+    for name in names:
+        target.command()(COMMANDS[name])
+    if "localize" in names:  # the spelling the prose uses, accepted too (not listed in --help)
+        target.command("localise", hidden=True)(COMMANDS["localize"])
+    return target
+
+
+_register(app, list(COMMANDS))
+
+
+def _app_for(args: list[str]) -> typer.Typer:
+    """The app to run: for `cs [ROOT FLAGS] COMMAND ...`, one with that command alone (Typer
+    builds every registered command's parameters before dispatching, ~0.1 s each: start-up);
+    else (help, an unknown name) the whole app."""
+    name = next((a for a in args if not a.startswith("-")), None)
+    if name == "localise":
+        name = "localize"
+    if name not in COMMANDS:
+        return app
+    return _register(_typer(), [name])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -79,7 +108,8 @@ def main(argv: list[str] | None = None) -> None:
     warnings.showwarning = _show_warning
     debug = "--debug" in (sys.argv[1:] if argv is None else argv)
     try:
-        app(args=argv, prog_name="cs", standalone_mode=True)
+        args = sys.argv[1:] if argv is None else argv
+        _app_for(args)(args=args, prog_name="cs", standalone_mode=True)
     except CollisionSensingError as err:
         if debug:
             raise
