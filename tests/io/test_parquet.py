@@ -1,4 +1,4 @@
-"""`cs export --format parquet`: the CSV's columns, typed, and the same values as the CSV when read
+"""`cs export --table-format parquet`: the CSV's columns, typed, and the same values as the CSV when read
 back through pyarrow (the CSV read back by our own reader is the reference)."""
 
 from __future__ import annotations
@@ -94,9 +94,9 @@ def test_parquet_round_trips_to_the_csv_values(tmp_path: Path, monkeypatch) -> N
 
 def test_cs_export_parquet_equals_cs_export_csv(tmp_path: Path) -> None:
     log = SAMPLES / "paper_static.mcap"
-    code, out, err = cs("export", str(log), "--csv", str(tmp_path / "a.csv"))
+    code, out, err = cs("export", str(log), "-o", str(tmp_path / "a.csv"))
     assert code == 0, err
-    code, out, err = cs("export", str(log), "--csv", str(tmp_path / "a.pq"), "--format", "parquet")
+    code, out, err = cs("export", str(log), "-o", str(tmp_path / "a.pq"), "--table-format", "parquet")
     assert code == 0, err
     assert "6000 rows" in out
     ref = read_samples_csv(tmp_path / "a.csv")
@@ -105,7 +105,7 @@ def test_cs_export_parquet_equals_cs_export_csv(tmp_path: Path) -> None:
         np.testing.assert_array_equal(got[k], ref[k], err_msg=k)
     assert 0.1 < got["contact"].mean() < 0.3  # four contacts of 200-330 ms in 6 s
     # the format from the name
-    code, out, err = cs("export", str(log), "--csv", str(tmp_path / "b.parquet"))
+    code, out, err = cs("export", str(log), "-o", str(tmp_path / "b.parquet"))
     assert code == 0, err
     assert pq.read_table(tmp_path / "b.parquet").num_rows == 6000
 
@@ -122,7 +122,7 @@ def test_missing_pyarrow_is_one_clear_line(tmp_path: Path, monkeypatch) -> None:
     with pytest.raises(OutputError, match=r"collision-sensing\[parquet\]"):
         tables.require_pyarrow()
     out = tmp_path / "x.parquet"
-    code, _, err = cs("export", str(SAMPLES / "paper_static.mcap"), "--csv", str(out))
+    code, _, err = cs("export", str(SAMPLES / "paper_static.mcap"), "-o", str(out))
     assert code == 1
     assert "pip install 'collision-sensing[parquet]'" in err
     assert len(err.strip().splitlines()) == 1 and not out.exists()

@@ -24,6 +24,7 @@ from rich.progress import (
 from rich.text import Text
 
 from ..app.batch import BatchError, LogResult, Observer
+from ..app.options import counted
 from .options import (
     AutoCalOpt,
     CalibrationOpt,
@@ -40,6 +41,7 @@ from .options import (
     UrdfOpt,
     XacroArgOpt,
     build_options,
+    text_console,
     value_not_option,
 )
 
@@ -98,7 +100,7 @@ class _Live(Observer):
 
     def start(self, total: int, skipped: int, workers: int) -> None:
         self.live.start()
-        where = f"{workers} worker{'s' if workers != 1 else ''}" if workers else "nothing to do"
+        where = counted(workers, "worker") if workers else "nothing to do"
         if workers and self.scheduler:
             where = f"Dask at {self.scheduler}"
         self.bar = self.bars.add_task(
@@ -142,7 +144,7 @@ def _print_result(console: Console, r: LogResult, verbose: bool, show_failed: bo
             console.print(f"[red]failed[/red] {escape(r.log)}: {escape(r.reason)}", highlight=False)
     elif verbose:
         console.print(
-            f"[green]ok[/green]     {escape(r.log)}: {r.events} events, {r.samples} samples, "
+            f"[green]ok[/green]     {escape(r.log)}: {counted(r.events, 'event')}, {r.samples} samples, "
             f"{r.seconds:.1f} s",
             highlight=False,
         )
@@ -168,7 +170,8 @@ def batch(
             "--out-dir",
             "-d",
             callback=value_not_option,
-            help="Folder for the outputs: per log NAME.annotated.mcap and "
+            help="Folder for the outputs (a missing folder is created): per log "
+            "NAME.annotated.mcap and "
             "NAME.events.csv (NAME: the log's stem, made unique), then events.csv (all events, with "
             "the log column) and summary.csv (one row per log).",
             show_default=False,
@@ -176,15 +179,15 @@ def batch(
     ],
     jobs: Annotated[
         int | None,
-        typer.Option("--jobs", "-j", min=1, help="Worker processes (default: the CPU count)."),
+        typer.Option("--jobs", "-j", min=1, help="Worker processes.", show_default="the CPU count"),
     ] = None,
     glob: Annotated[
         list[str] | None,
         typer.Option(
             "--glob",
             help="In folders, take the files and bag directories whose name matches this "
-            "pattern (repeatable; a pattern with '/' matches the path below the folder). Default: "
-            "*.mcap, *.bag, *.db3 and every ROS 2 bag directory, not *.annotated.mcap.",
+            "pattern (repeatable; a pattern with '/' matches the path below the folder).",
+            show_default="*.mcap, *.bag, *.db3 and every ROS 2 bag directory, not *.annotated.mcap",
         ),
     ] = None,
     skip_existing: Annotated[
@@ -200,15 +203,19 @@ def batch(
             "--scheduler",
             help="Run on a Dask distributed cluster at this address "
             "(tcp://HOST:PORT; extra 'cluster'); its workers must see the same paths.",
+            show_default="none: local worker processes",
         ),
     ] = None,
     plots: Annotated[
-        bool,
+        Path | None,
         typer.Option(
             "--plots",
-            help="Also write NAME.timeline.png and NAME.event<k>.png per log (extra 'plot').",
+            callback=value_not_option,
+            help="Also write NAME.timeline.png and NAME.event<k>.png per log into this folder "
+            "(--out-dir itself is fine; extra 'plot').",
+            show_default="none",
         ),
-    ] = False,
+    ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -239,7 +246,7 @@ def batch(
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
                          wrench_sign=wrench_sign, gravity=gravity, calibration=calibration,
                          auto_calibrate=auto_calibrate)  # fmt: skip
-    if plots:
+    if plots is not None:
         from ..app.plots import require_matplotlib
 
         require_matplotlib()
@@ -249,7 +256,12 @@ def batch(
             f"no logs found in {', '.join(map(str, logs))} (looked for "
             f"{', '.join(glob) if glob else '*.mcap, *.bag, *.db3, ROS 2 bag folders'})."
         )
+    from ..app.process import ensure_folders
+
+    created = ensure_folders(dirs=[out_dir, plots])
     err = Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
+    for note in created if not quiet else ():
+        err.print(f"note: {note}", markup=False)
     live = sys.stderr.isatty() and not quiet
     obs: _Live | _Plain = _Live(err, verbose, scheduler) if live else _Plain(err, verbose, quiet)
     t0 = time.perf_counter()
@@ -261,12 +273,12 @@ def batch(
             jobs=jobs,
             scheduler=scheduler,
             skip_existing=skip_existing,
-            plots=plots,
+            plots=False if plots is None else str(plots),
             observer=obs,
         )
     finally:
         obs.stop()
-    out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    out = text_console(width=160)
     n_ok = len(report.results) - len(report.failed) - len(report.skipped)
     if report.interrupted:
         err.print(
@@ -277,14 +289,26 @@ def batch(
         )
     elif not quiet:
         out.print(
-            f"batch: {report.total} logs: {n_ok} ok, {len(report.failed)} failed, "
-            f"{len(report.skipped)} skipped; {report.events} events; "
+            f"batch: {counted(report.total, 'log')}: {n_ok} ok, {len(report.failed)} failed, "
+            f"{len(report.skipped)} skipped; {counted(report.events, 'event')}; "
             f"{time.perf_counter() - t0:.1f} s",
+            markup=False,
+        )
+    if report.redone and not quiet:
+        out.print(
+            f"note: {len(report.redone)} log(s) redone: their outputs were made with other "
+            f"settings ({', '.join(report.redone)})",
+            markup=False,
+        )
+    if report.earlier and not quiet:
+        out.print(
+            f"note: {report.out_dir}'s events.csv and summary.csv also keep {len(report.earlier)} "
+            f"log(s) of earlier runs there ({', '.join(r.name for r in report.earlier)})",
             markup=False,
         )
     if report.failed and not report.interrupted:
         err.print(
-            f"{len(report.failed)} log{'s' if len(report.failed) != 1 else ''} failed:",
+            f"{counted(len(report.failed), 'log')} failed:",
             markup=False,
         )
         for r in report.failed:
