@@ -3,8 +3,9 @@ reference tree (default /work/main/src), all in one run.
 
 The log is `cs simulate LOG.mcap --scenario moving --duration 10` (the paper arm in smooth motion,
 F/T at 1 kHz, joints and currents at 500 Hz, a collision every ~1.2 s). Each batch is one `cs batch`
-process, timed from start to exit (worker start-up included; wall and the CPU of the process and
-its workers), writing the annotated MCAP and the events CSV of every copy; all batches must give
+process, timed from start to exit (worker start-up included; wall, and the CPU of the `cs batch`
+process itself: its pool workers' CPU is not reaped into it, so that column is the parent's
+start-up and bookkeeping only), writing the annotated MCAP and the events CSV of every copy; all batches must give
 the same combined events CSV. An untimed warm-up batch over one copy runs first per tree (kernel
 cache, page cache), so every timed run starts warm. The runs of the two trees alternate.
 
@@ -105,7 +106,7 @@ def main() -> None:
         f"({recorded:g} s of recording, {n_events} events), {os.cpu_count()} CPUs; "
         f"reference: {trees[-1][0]} --jobs 1"
     )
-    print(f"{'tree':<11}{'jobs':>5}{'wall [s]':>9}{'s / log':>8}{'CPU [s]':>9}{'CPU / log':>10}"
+    print(f"{'tree':<11}{'jobs':>5}{'wall [s]':>9}{'s / log':>8}{'parent CPU':>11}{'/ log':>8}"
           f"{'speed-up':>9}{'CPU ratio':>10}")  # fmt: skip
     for name, jobs, t, cpu, _ in rows:
         print(f"{name:<11}{jobs:>5}{t:9.1f}{t / args.copies:8.2f}{cpu:9.1f}"
