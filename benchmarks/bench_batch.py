@@ -109,8 +109,8 @@ def main() -> None:
     print(f"{'tree':<11}{'jobs':>5}{'wall [s]':>9}{'s / log':>8}{'parent CPU':>11}{'/ log':>8}"
           f"{'speed-up':>9}{'CPU ratio':>10}")  # fmt: skip
     for name, jobs, t, cpu, _ in rows:
-        print(f"{name:<11}{jobs:>5}{t:9.1f}{t / args.copies:8.2f}{cpu:9.1f}"
-              f"{cpu / args.copies:10.2f}{ref[2] / t:9.2f}{cpu / ref[3]:10.2f}")  # fmt: skip
+        print(f"{name:<11}{jobs:>5}{t:9.1f}{t / args.copies:8.2f}{cpu:11.1f}"
+              f"{cpu / args.copies:8.2f}{ref[2] / t:9.2f}{cpu / ref[3]:10.2f}")  # fmt: skip
     print(f"combined events.csv identical between the runs: {same}")
     if not args.keep:
         shutil.rmtree(tmp, ignore_errors=True)
