@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -40,11 +41,23 @@ from .options import (
 )
 
 
+class _TableFormat(str, Enum):
+    csv = "csv"
+    parquet = "parquet"
+
+
 @contextmanager
 def phase_progress(label: str, quiet: bool = False) -> Iterator:  # type: ignore[type-arg]
-    """A spinner naming the current phase, on a terminal only."""
+    """A spinner naming the current phase, on a terminal only; off a terminal, only the lines
+    saying that numeric kernels are being compiled (the first run after an install), on stderr."""
     if quiet or not sys.stderr.isatty():
-        yield lambda _phase: None
+        from ..app.process import COMPILING
+
+        def plain(phase: str) -> None:
+            if not quiet and phase.startswith(COMPILING):
+                print(f"{label}: {phase}", file=sys.stderr, flush=True)
+
+        yield plain
         return
     with Progress(
         SpinnerColumn(),
@@ -245,13 +258,23 @@ def export(
             "-o",
             "--output",
             callback=value_or_stdout,
-            help="Per-sample CSV to write ('-': standard output); required.",
+            help="Per-sample table to write: CSV ('-': standard output), or Parquet "
+            "(--table-format parquet, or a .parquet name); required.",
             show_default=False,
         ),
     ] = None,
     csv: Annotated[
         Path | None, typer.Option("--csv", callback=value_or_stdout, hidden=True)
     ] = None,  # CONTRACT.md's spelling, still accepted
+    fmt: Annotated[
+        _TableFormat | None,
+        typer.Option(
+            "--table-format",
+            help="csv or parquet (typed columns; needs pyarrow, extra 'parquet'). Not "
+            "--format: that one is cs simulate's log format.",
+            show_default="from the name: parquet for .parquet or .pq, else csv",
+        ),
+    ] = None,
     urdf: UrdfOpt = None,
     robot: RobotOpt = None,
     config: ConfigOpt = None,
@@ -265,14 +288,20 @@ def export(
     gravity: GravityOpt = None,
 ) -> None:
     """Write the per-sample time series of LOG (raw and compensated wrench, contact flag,
-    localisation) as CSV."""
+    localisation) as CSV or Parquet."""
     from ..app.process import analyse, ensure_folders, write_outputs
+    from ..io.tables import require_pyarrow, samples_format
 
     if output is not None and csv is not None:
         raise typer.BadParameter("give -o/--output once (--csv is its old spelling).")
     target = output or csv
     if target is None:
         raise typer.BadParameter("missing the per-sample CSV to write: -o/--output SAMPLES.csv.")
+    kind = samples_format(target, None if fmt is None else fmt.value)
+    if kind == "parquet":
+        if is_stdout(target):
+            raise typer.BadParameter("Parquet cannot go to standard output; give a file name.")
+        require_pyarrow()  # before the pipeline runs, not after
     opts = build_options(urdf=urdf, robot=robot, config=config, package_path=package_path,
                          xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, current_topic=current_topic, solver=solver,
@@ -281,7 +310,8 @@ def export(
         _, res = analyse(log, opts, say, track_samples=True)
         say("write")
         created = ensure_folders([target])
-        written = write_outputs(log, res, out=None, samples_csv=target, annotate=False, opts=opts)
+        written = write_outputs(log, res, out=None, samples_csv=target, annotate=False, opts=opts,
+                                samples_format=kind)  # fmt: skip
     for note in created:
         typer.echo(f"note: {note}", err=True)
     rows = res.aligned.t_ns.size
