@@ -430,18 +430,19 @@ def _local_excess(
 
     The contact's wrench is its residual against a level interpolated between these windows, so
     a fluctuation of the residual about its local level on a time scale of N samples adds to its
-    error as a whole, without averaging out over the contact's N samples."""
+    error as a whole, without averaging out over the contact's N samples. (Tried and left out:
+    the step of the residual over the joint fit's half-window next to the contact, for the
+    reaction's smeared acceleration; on closed-loop simulations it stayed within the noise while
+    the contacts' errors were 10-100 sigma, and it inflated clean logs' sigmas by half.)"""
     n = ext.shape[0]
     L_inv = np.linalg.inv(np.linalg.cholesky(det.cov))
-    wins = [(p.base_lo, p.base_hi), (min(p.b + gap, n), min(p.b + gap + W, n))]
     busy = ~valid | det.contact
-    zs = []
-    for lo, hi in wins:
-        if hi - lo < max(5, W // 2) or busy[lo:hi].any():
-            continue
-        z = ext[lo:hi] @ L_inv.T
-        zs.append(z - z.mean(axis=0))
     C = ext.shape[1]
+    zs = []
+    for lo, hi in ((p.base_lo, p.base_hi), (min(p.b + gap, n), min(p.b + gap + W, n))):
+        if hi - lo >= max(5, W // 2) and not busy[lo:hi].any():
+            z = ext[lo:hi] @ L_inv.T
+            zs.append(z - z.mean(axis=0))
 
     def excess(N: int) -> float:
         out = 0.0
