@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from .options import (
@@ -22,6 +21,7 @@ from .options import (
     UrdfOpt,
     XacroArgOpt,
     build_options,
+    text_console,
     value_not_option,
 )
 
@@ -43,7 +43,7 @@ def calibrate(
             "-o",
             "--output",
             callback=value_not_option,
-            help="Calibration file to write (TOML); required.",
+            help="Calibration file to write (TOML; a missing folder is created); required.",
             show_default=False,
         ),
     ] = None,
@@ -95,7 +95,10 @@ def calibrate(
                          xacro_arg=xacro_arg, ft_topic=ft_topic,
                          joint_topic=joint_topic, wrench_sign=wrench_sign,
                          gravity=gravity)  # fmt: skip
-    con = Console(highlight=False)
+    from ..app.process import ensure_folders
+
+    con = text_console()
+    created = ensure_folders([out])
     with con.status("reading logs") as spinner:
         cal = calibrate_logs(
             logs, opts, out, derivative_window_s=derivative_window, progress=spinner.update
@@ -127,7 +130,7 @@ def calibrate(
         con.print("combinations the data determine:")
         for c in cal.combinations:
             con.print(f"  {c}")
-    for note in cal.notes:
+    for note in [*created, *cal.notes]:
         con.print(f"note: {note}")
     if not all(cal.consistent):
         con.print("[yellow]warning:[/yellow] some bodies are not physically consistent (see notes)")

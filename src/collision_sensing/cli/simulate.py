@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from ..errors import ModelError
+from .options import PackagePathOpt
 
 
 class _Scenario(str, Enum):
@@ -67,7 +68,12 @@ def simulate(
     ] = "paper-arm",
     urdf: Annotated[
         Path | None,
-        typer.Option(help="URDF file of the robot to simulate.", exists=True, dir_okay=False),
+        typer.Option(
+            help="URDF file of the robot to simulate.",
+            exists=True,
+            dir_okay=False,
+            show_default="none: the built-in --robot",
+        ),
     ] = None,
     sensor_link: Annotated[
         str | None,
@@ -82,13 +88,17 @@ def simulate(
     fmt: Annotated[
         _Format | None,
         typer.Option(
-            "--format", help="Log format (default: from OUT's suffix; no suffix: ROS 2 bag)."
+            "--format",
+            help="Log format.",
+            show_default="from OUT's suffix; no suffix: ROS 2 bag",
         ),
     ] = None,
     duration: Annotated[
         float | None,
         typer.Option(
-            help="Length of the log, s (default per scenario: 6-8 s, no-collision 30 s).", min=1.0
+            help="Length of the log, s.",
+            min=1.0,
+            show_default="the scenario's: 6-8 s, no-collision 30 s",
         ),
     ] = None,
     control: Annotated[
@@ -97,14 +107,16 @@ def simulate(
             help="How the arm is driven: servo (a stiff computed-torque position servo, the "
             "default), impedance (joint impedance with gravity and Coriolis compensation), or "
             "kinematic (the arm follows its trajectory whatever the contacts do). Closed loop, a "
-            "contact moves the arm and the controller pushes back. Default: the scenario's."
+            "contact moves the arm and the controller pushes back.",
+            show_default="the scenario's",
         ),
     ] = None,
     joint_latency_ms: Annotated[
         float | None,
         typer.Option(
             help="Joint states stamped this late against the F/T stamps, ms (receipt "
-            "stamping; negative: early). Default: the scenario's (0)."
+            "stamping; negative: early).",
+            show_default="the scenario's (0)",
         ),
     ] = None,
     joint_jitter_ms: Annotated[
@@ -112,13 +124,19 @@ def simulate(
     ] = 0.0,
     current_latency_ms: Annotated[
         float | None,
-        typer.Option(help="Motor currents stamped this late against the F/T stamps, ms."),
+        typer.Option(
+            help="Motor currents stamped this late against the F/T stamps, ms.",
+            show_default="the scenario's (0)",
+        ),
     ] = None,
     current_jitter_ms: Annotated[
         float, typer.Option(help="1-sigma jitter of the current stamps' latency, ms.", min=0.0)
     ] = 0.0,
     drift_ramp: Annotated[
-        float | None, typer.Option(help="F/T offset ramp, N/s (along (1,-1,1)/sqrt 3).")
+        float | None,
+        typer.Option(
+            help="F/T offset ramp, N/s (along (1,-1,1)/sqrt 3).", show_default="the scenario's (0)"
+        ),
     ] = None,
     drift_sine: Annotated[
         float, typer.Option(help="F/T offset sinusoid amplitude, N (with --drift-period).")
@@ -132,10 +150,13 @@ def simulate(
     drift_step_at: Annotated[
         float, typer.Option(help="When the F/T offset step happens, s after the start.")
     ] = 0.0,
+    package_path: PackagePathOpt = None,
 ) -> None:
     """Simulate a log with known collisions: writes OUT, <stem>.truth.csv and <stem>.toml.
 
     Truth: the events CSV columns, as simulated. TOML: torque constants and noise (`--config`).
+    A URDF with mesh collision geometry (package:// URIs) has its meshes resolved as `cs localize`
+    does; the collisions are then drawn on the mesh surfaces.
     """
     from ..robots import BUILTIN, builtin_sensor_link, builtin_urdf
     from ..sim import simulate as run
@@ -150,10 +171,12 @@ def simulate(
         except (OSError, UnicodeDecodeError) as err:
             raise ModelError(f"{urdf}: cannot read URDF: {err}.") from None
         link = sensor_link
+        urdf_path: str | None = str(urdf)
     else:
         if robot not in BUILTIN:
             raise typer.BadParameter(f"unknown robot '{robot}'; built-in: {', '.join(BUILTIN)}.")
         text, link = builtin_urdf(robot), sensor_link or builtin_sensor_link(robot)
+        urdf_path = None
     sim = run(
         scenario.value,
         urdf=text,
@@ -172,11 +195,19 @@ def simulate(
             drift_step,
             drift_step_at,
         ),
+        package_paths=tuple(str(p) for p in package_path or ()),
+        urdf_path=urdf_path,
     )
+    from ..app.options import counted
+    from ..app.process import ensure_folders
+
+    for note in ensure_folders([out]):
+        typer.echo(f"note: {note}")
     log, truth, toml = write_simulation(sim, out, None if fmt is None else fmt.value)
+    n = len(sim.truth)
     typer.echo(
         f"wrote {log} ({sim.scenario.name}, {sim.scenario.duration_s:g} s, "
-        f"{len(sim.truth)} collisions, seed {seed})"
+        f"{counted(n, 'collision')}, seed {seed})"
     )
     typer.echo(f"wrote {truth}")
     typer.echo(f"wrote {toml}")
