@@ -96,7 +96,9 @@ def test_cs_export_parquet_equals_cs_export_csv(tmp_path: Path) -> None:
     log = SAMPLES / "paper_static.mcap"
     code, out, err = cs("export", str(log), "-o", str(tmp_path / "a.csv"))
     assert code == 0, err
-    code, out, err = cs("export", str(log), "-o", str(tmp_path / "a.pq"), "--table-format", "parquet")
+    code, out, err = cs(
+        "export", str(log), "-o", str(tmp_path / "a.pq"), "--table-format", "parquet"
+    )
     assert code == 0, err
     assert "6000 rows" in out
     ref = read_samples_csv(tmp_path / "a.csv")
