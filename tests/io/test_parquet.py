@@ -110,6 +110,10 @@ def test_cs_export_parquet_equals_cs_export_csv(tmp_path: Path) -> None:
     code, out, err = cs("export", str(log), "-o", str(tmp_path / "b.parquet"))
     assert code == 0, err
     assert pq.read_table(tmp_path / "b.parquet").num_rows == 6000
+    # the spelling, --format, is the same option; the named format wins over the suffix
+    code, out, err = cs("export", str(log), "-o", str(tmp_path / "c.dat"), "--format", "parquet")
+    assert code == 0, err
+    assert pq.read_table(tmp_path / "c.dat").num_rows == 6000
 
 
 def test_missing_pyarrow_is_one_clear_line(tmp_path: Path, monkeypatch) -> None:

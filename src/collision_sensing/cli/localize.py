@@ -270,8 +270,9 @@ def export(
         _TableFormat | None,
         typer.Option(
             "--table-format",
-            help="csv or parquet (typed columns; needs pyarrow, extra 'parquet'). Not "
-            "--format: that one is cs simulate's log format.",
+            "--format",
+            help="csv or parquet (typed columns; needs pyarrow, extra 'parquet'). --format is "
+            "the same option (the issue's spelling; cs simulate's --format is a log format).",
             show_default="from the name: parquet for .parquet or .pq, else csv",
         ),
     ] = None,
