@@ -153,7 +153,14 @@ def test_truncated_mcap_is_read_to_its_last_complete_chunk(tmp_path: Path, fract
     np.testing.assert_array_equal(rec.wrench, kw["wrench"][:k])
     kj = _stream_count(cut, "/joint_states")
     np.testing.assert_array_equal(rec.joint_position, kw["joint_position"][:kj])
-    assert any("cut off" in n and "% of the file" in n for n in rec.notes)
+    # the note says how much of the log's time was read (issue 19: not a share of the bytes)
+    note = next(n for n in rec.notes if "cut off" in n)
+    m = re.search(r"the first (\d+\.\d) s of messages \(t = ([\d.]+) to ([\d.]+) s\)", note)
+    assert m, note
+    t0 = min(rec.ft_t_ns[0], rec.joint_t_ns[0]) * 1e-9
+    t1 = max(rec.ft_t_ns[-1], rec.joint_t_ns[-1]) * 1e-9
+    assert abs(float(m.group(2)) - t0) < 1e-3 and abs(float(m.group(3)) - t1) < 1e-3, note
+    assert abs(float(m.group(1)) - (t1 - t0)) <= 0.051, note
     # The listing reports the same damage and the counts that were usable.
     info = inspect_log(cut)
     assert {c.topic: c.count for c in info.channels}["/ft_sensor"] == k

@@ -14,7 +14,8 @@ from tests.cli_run import cs
 
 from collision_sensing.io import inspect_log, open_log, write_log
 from collision_sensing.io import mcap_raw as raw
-from collision_sensing.io.mcap_index import read_summary, scan_indexed
+from collision_sensing.io.mcap_bulk import read_summary
+from collision_sensing.io.mcap_index import scan_indexed
 from collision_sensing.io.open import LogWarning
 
 URDF = """<robot name="r"><link name="base"/><link name="ft_sensor"/>
@@ -62,7 +63,7 @@ def test_index_listing_equals_the_streamed_one(tmp_path: Path) -> None:
     assert fast.urdf == full.urdf == rec.urdf == URDF
     assert fast.roles == full.roles
     with open(p, "rb") as f:
-        assert len(read_summary(f, p.stat().st_size).chunks) > 10  # type: ignore[union-attr]
+        assert len(read_summary(f, p.stat().st_size).chunk_indexes) > 10  # type: ignore[union-attr]
 
 
 def test_info_reads_no_data_chunk(tmp_path: Path) -> None:
@@ -75,7 +76,7 @@ def test_info_reads_no_data_chunk(tmp_path: Path) -> None:
     rd = next(c.id for c in summ.channels.values() if c.topic == "/robot_description")
     data = bytearray(p.read_bytes())
     damaged = 0
-    for c in summ.chunks:
+    for c in summ.chunk_indexes:
         if rd in c.index_offsets:
             continue
         assert data[c.offset] == raw.OP_CHUNK

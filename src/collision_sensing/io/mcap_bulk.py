@@ -14,7 +14,7 @@ import struct
 import zlib
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -37,12 +37,45 @@ Unpacked = tuple["bytes | memoryview | None", str, bool]
 
 
 @dataclass
+class ChunkIndex:
+    """One Chunk Index record: the chunk's log-time range, where it is, and where the message
+    index of each channel it holds is."""
+
+    t_start: int
+    t_end: int
+    offset: int
+    length: int
+    index_offsets: dict[int, int]
+
+
+def _chunk_index(body: memoryview) -> ChunkIndex:
+    t0, t1, offset, length = struct.unpack_from("<QQQQ", body)
+    (n,) = struct.unpack_from("<I", body, 32)
+    pairs = body[36 : 36 + n]
+    if len(pairs) != n or n % 10:
+        raise ValueError("malformed chunk index")
+    offsets = {int(cid): int(off) for cid, off in struct.iter_unpack("<HQ", pairs.tobytes())}
+    return ChunkIndex(t0, t1, offset, length, offsets)
+
+
+@dataclass
 class McapSummary:
+    """The summary section: schemas, channels, the Statistics record's message counts (total
+    and per channel) and the Chunk Index records (the one parser of it: the bulk reader and the
+    index listing, io/mcap_index.py, both read it)."""
+
     schemas: dict[int, raw.SchemaRec]
     channels: dict[int, raw.ChannelRec]
     counts: dict[int, int]
     #: the chunk indexes (K, 3) int64: message start and end log time (ns), chunk offset
     chunks: np.ndarray | None = None
+    #: whether a Statistics record was there, and its total message count
+    statistics: bool = False
+    message_count: int = 0
+    #: every Chunk Index record in full (with each channel's message index offset); complete
+    #: only when indexes_ok (a malformed record still gives its times and offset to `chunks`)
+    chunk_indexes: list[ChunkIndex] = field(default_factory=list)
+    indexes_ok: bool = True
 
     def log_span(self) -> tuple[int, int] | None:
         """The first and last message log time (ns) from the chunk indexes, if any."""
@@ -81,6 +114,8 @@ def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
                 c = raw.parse_channel(body)
                 out.channels.setdefault(c.id, c)
             elif op == raw.OP_STATISTICS:
+                (out.message_count,) = struct.unpack_from("<Q", body)
+                out.statistics = True
                 cur = raw.Cursor(body, 8 + 2 + 4 * 4 + 8 + 8)
                 end = cur.u32() + cur.pos
                 while cur.pos < end:
@@ -88,6 +123,10 @@ def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
                     out.counts[cid] = cur.u64()
             elif op == raw.OP_CHUNK_INDEX:
                 chunks.append(struct.unpack_from("<QQQ", body))
+                try:
+                    out.chunk_indexes.append(_chunk_index(body))
+                except (ValueError, struct.error):
+                    out.indexes_ok = False
             pos += 9 + ln
     except (ValueError, struct.error, UnicodeDecodeError):
         return None

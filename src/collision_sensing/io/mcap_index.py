@@ -15,94 +15,13 @@ from __future__ import annotations
 
 import os
 import struct
-from dataclasses import dataclass, field
 from typing import BinaryIO
 
 import numpy as np
 
 from . import mcap_raw as raw
-from .mcap_bulk import _Scanner, _u64, channel_info
+from .mcap_bulk import ChunkIndex, _Scanner, _u64, channel_info, read_summary
 from .scan import DecoderFactory, Scan
-
-_FOOTER = 8 + 29  # footer record (opcode, length, summary start, summary offset start, crc) + magic
-
-
-@dataclass
-class ChunkIndex:
-    """One Chunk Index record: the chunk's log-time range, where it is, and where the message
-    index of each channel it holds is."""
-
-    t_start: int
-    t_end: int
-    offset: int
-    length: int
-    index_offsets: dict[int, int]
-
-
-@dataclass
-class Summary:
-    """What the summary section holds that a listing needs."""
-
-    schemas: dict[int, raw.SchemaRec] = field(default_factory=dict)
-    channels: dict[int, raw.ChannelRec] = field(default_factory=dict)
-    counts: dict[int, int] | None = None
-    message_count: int = 0
-    chunks: list[ChunkIndex] = field(default_factory=list)
-
-
-def _chunk_index(body: memoryview) -> ChunkIndex:
-    t0, t1, offset, length = struct.unpack_from("<QQQQ", body)
-    (n,) = struct.unpack_from("<I", body, 32)
-    pairs = body[36 : 36 + n]
-    if len(pairs) != n or n % 10:
-        raise ValueError("malformed chunk index")
-    offsets = {int(cid): int(off) for cid, off in struct.iter_unpack("<HQ", pairs.tobytes())}
-    return ChunkIndex(t0, t1, offset, length, offsets)
-
-
-def read_summary(f: BinaryIO, size: int) -> Summary | None:
-    """The summary section's schemas, channels, statistics and chunk indexes (None: no summary,
-    or a malformed one)."""
-    if size < 8 + _FOOTER:
-        return None
-    f.seek(size - _FOOTER)
-    foot = f.read(_FOOTER)
-    if foot[-8:] != raw.MAGIC or foot[0] != raw.OP_FOOTER:
-        return None
-    _op, _ln, start, _ofs, _crc = struct.unpack_from("<BQQQI", foot)
-    if start == 0 or start >= size - _FOOTER:
-        return None
-    f.seek(start)
-    data = f.read(size - _FOOTER - start)
-    out = Summary()
-    pos = 0
-    try:
-        while pos + 9 <= len(data):
-            op, ln = struct.unpack_from("<BQ", data, pos)
-            body = memoryview(data)[pos + 9 : pos + 9 + ln]
-            if len(body) != ln:
-                return None
-            if op == raw.OP_SCHEMA:
-                s = raw.parse_schema(body)
-                out.schemas.setdefault(s.id, s)
-            elif op == raw.OP_CHANNEL:
-                c = raw.parse_channel(body)
-                out.channels.setdefault(c.id, c)
-            elif op == raw.OP_STATISTICS:
-                (out.message_count,) = struct.unpack_from("<Q", body)
-                cur = raw.Cursor(body, 8 + 2 + 4 * 4 + 8 + 8)
-                end = cur.u32() + cur.pos
-                counts: dict[int, int] = {}
-                while cur.pos < end:
-                    cid = cur.u16()
-                    counts[cid] = cur.u64()
-                out.counts = counts
-            elif op == raw.OP_CHUNK_INDEX:
-                out.chunks.append(_chunk_index(body))
-            pos += 9 + ln
-    except (ValueError, struct.error, UnicodeDecodeError):
-        return None
-    return out
 
 
 def _index_times(f: BinaryIO, offset: int, cid: int, size: int) -> np.ndarray | None:
@@ -162,13 +81,13 @@ def scan_indexed(
         if f.read(8) != raw.MAGIC:
             return None
         summ = read_summary(f, size)
-        if summ is None or summ.counts is None or not summ.chunks:
+        if summ is None or not summ.statistics or not summ.indexes_ok or not summ.chunk_indexes:
             return None
         sc = _Scanner(p, make_decoder, decode=True)
         sc.out.size = size
         sc.schemas.update(summ.schemas)
         by_channel: dict[int, list[ChunkIndex]] = {}
-        for c in summ.chunks:
+        for c in summ.chunk_indexes:
             for cid in c.index_offsets:
                 by_channel.setdefault(cid, []).append(c)
         if sum(summ.counts.values()) != summ.message_count:
@@ -193,7 +112,7 @@ def scan_indexed(
             for c in sorted(by_channel.get(cid, []), key=lambda c: c.offset):
                 if not _decode_chunk(f, sc, c, cid, size):
                     return None
-        sc.out.n_chunks = len(summ.chunks)
+        sc.out.n_chunks = len(summ.chunk_indexes)
         sc.out.complete = True
         sc.out.bytes_used = size
     return sc.out
