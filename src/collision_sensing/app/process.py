@@ -134,7 +134,7 @@ def _windowed(path: str | os.PathLike[str], opts: Options, s: Settings) -> tuple
 
     if not s.window_s > 0 or s.breakpoints or opts.auto_calibrate:
         return None
-    span = log_span(path)
+    span = log_span(path, max_gap_s=margin_s(s))  # a clock jump or pause: read whole
     if span is None or (span[1] - span[0]) * 1e-9 <= s.window_s + 2 * margin_s(s):
         return None
     return span

@@ -83,6 +83,19 @@ class McapSummary:
             return None
         return int(self.chunks[:, 0].min()), int(self.chunks[:, 1].max())
 
+    def coarsest_ns(self) -> int:
+        """The longest stretch of log time the chunk index cannot resolve, ns: the longest
+        chunk (a clock jump inside it, or a low-rate log) or the longest stretch no chunk
+        covers (a jump or a pause between chunks); 0 without chunk indexes."""
+        if self.chunks is None or not self.chunks.shape[0]:
+            return 0
+        c = self.chunks[np.argsort(self.chunks[:, 0], kind="stable")]
+        longest = int((c[:, 1] - c[:, 0]).max())
+        if c.shape[0] < 2:
+            return longest
+        covered = np.maximum.accumulate(c[:, 1])
+        return max(longest, int((c[1:, 0] - covered[:-1]).max()))
+
 
 def read_summary(f: BinaryIO, size: int) -> McapSummary | None:
     """Schemas, channels and message counts from the summary section, or None if there is none."""

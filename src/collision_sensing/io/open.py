@@ -314,15 +314,24 @@ def open_log(
     return rec
 
 
-def log_span(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+def log_span(
+    path: str | os.PathLike[str], max_gap_s: float | None = None
+) -> tuple[int, int] | None:
     """The log time span (ns) of an MCAP log from its chunk indexes, without reading the data;
-    None when the log is not a single indexed MCAP (then it cannot be read by window)."""
+    None when the log is not a single indexed MCAP (then it cannot be read by window), or when
+    max_gap_s is given and the chunk index leaves a longer stretch of log time unresolved (one
+    chunk that long, or a gap between chunks: a clock jump, a pause or a low-rate log; the
+    whole-log reader's rules for jumps and gaps then apply, not windows)."""
     _fmt, sources, comp = detect(path)
     if comp or len(sources) != 1 or sources[0][0] is not Storage.MCAP:
         return None
     with open(sources[0][1], "rb") as fh:
         summ = mcap_bulk.read_summary(fh, os.fstat(fh.fileno()).st_size)
-    return None if summ is None or not summ.channels else summ.log_span()
+    if summ is None or not summ.channels:
+        return None
+    if max_gap_s is not None and summ.coarsest_ns() > max_gap_s * 1e9:
+        return None
+    return summ.log_span()
 
 
 @dataclass
