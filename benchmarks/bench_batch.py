@@ -1,5 +1,5 @@
 """`cs batch --jobs 2` against `--jobs 1` over 20 copies of a short log, this tree against a
-reference tree (default /work/main/src), all in one run.
+reference tree (default the committed HEAD, --ref REV or a source folder), all in one run.
 
 The log is `cs simulate LOG.mcap --scenario moving --duration 10` (the paper arm in smooth motion,
 F/T at 1 kHz, joints and currents at 500 Hz, a collision every ~1.2 s). Each batch is one `cs batch`
@@ -10,7 +10,7 @@ the same combined events CSV. An untimed warm-up batch over one copy runs first 
 cache, page cache), so every timed run starts warm. The runs of the two trees alternate.
 
 Run: PYTHONPATH=src python benchmarks/bench_batch.py [--copies 20] [--seconds 10] [--jobs 2]
-     [--ref /work/main/src | --ref '']
+     [--ref REV | --ref SRC_DIR | --ref '']
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _reftree import reference_src  # benchmarks/ is on sys.path when run as a script
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -46,7 +48,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--copies", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--ref", default="/work/main/src", help="reference source tree ('': none)")
+    ap.add_argument(
+        "--ref", default="HEAD", help="reference: a git revision or a source folder ('': none)"
+    )
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel run")
     ap.add_argument("--keep", type=Path, default=None, help="work here and keep the files")
     args = ap.parse_args()
@@ -78,7 +82,9 @@ def main() -> None:
 
     # Warm-up (not timed): one log through `cs batch` compiles or loads the numeric kernels' cache
     # and reads the logs into the page cache, so the --jobs 1 run is not the one that pays for it.
-    trees = [("this tree", str(SRC))] + ([("reference", args.ref)] if args.ref else [])
+    trees = [("this tree", str(SRC))] + (
+        [("reference", reference_src(args.ref))] if args.ref else []
+    )
     warm = tmp / "warm"
     warm.mkdir(exist_ok=True)
     shutil.copyfile(src, warm / "w.mcap")

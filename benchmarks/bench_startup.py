@@ -2,7 +2,7 @@
 
 Each row is a new process, timed from start to exit (wall) and by its CPU time (user + sys, what
 it costs on an idle machine: on a shared one the wall clock mostly measures the neighbours). The
-reference is the same rows run with another source tree (default: /work/main/src, today's main),
+reference is the same rows run with another source tree (default: git revision HEAD; --ref REV or a source folder),
 in the same run; `--ref ''` skips it. The breakdown comes from one instrumented process per tree:
 imports (the CLI, then what `cs localize` loads), numba's runtime, loading the cached kernels
 (the first pipeline run minus a second one in the same process), reading, pipeline, writing.
@@ -11,7 +11,7 @@ The log is `cs simulate LOG --robot ur5e-like --scenario moving --duration 1` (m
 --work). An untimed first `cs localize` per tree fills numba's cache (and says how long the
 compile took when it had to compile).
 
-Run: PYTHONPATH=src python benchmarks/bench_startup.py [--ref /work/main/src] [--repeat 3]
+Run: PYTHONPATH=src python benchmarks/bench_startup.py [--ref REV] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _reftree import reference_src  # benchmarks/ is on sys.path when run as a script
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -50,6 +52,7 @@ rec = P.read_log(log, opts)
 arm = P.arm_of(log, rec, opts)
 t, c = mark("read the log, build the arm", t, c)
 from collision_sensing.core.pipeline import run
+
 res = run(rec, arm, s)
 t1, c1 = time.perf_counter() - t, time.process_time() - c
 t, c = time.perf_counter(), time.process_time()
@@ -84,7 +87,9 @@ def _timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--ref", default="/work/main/src", help="reference source tree ('' : none)")
+    ap.add_argument(
+        "--ref", default="HEAD", help="reference: a git revision or a source folder ('': none)"
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs per row (the minimum is shown)")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "cs_bench_startup")
     args = ap.parse_args()
@@ -92,7 +97,9 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     log = work / "ur1.mcap"
     py = sys.executable
-    trees = [("this tree", str(SRC))] + ([("reference", args.ref)] if args.ref else [])
+    trees = [("this tree", str(SRC))] + (
+        [("reference", reference_src(args.ref))] if args.ref else []
+    )
     if not log.exists():
         _timed([py, "-m", "collision_sensing", "simulate", str(log), "--robot", "ur5e-like",
                 "--scenario", "moving", "--duration", "1", "--seed", "3"], _env(str(SRC)))  # fmt: skip

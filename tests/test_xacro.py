@@ -80,10 +80,12 @@ def test_find_unknown_package(ws) -> None:
 
 @pytest.mark.parametrize(
     "expr",
-    ["${__import__('os').system('touch /tmp/cs_pwned')}", "${open('/etc/passwd').read()}"],
+    ["${__import__('os').system('touch MARKER')}", "${open('/etc/passwd').read()}"],
 )
-def test_evaluator_refuses_code(ws, expr: str) -> None:
+def test_evaluator_refuses_code(ws, tmp_path: Path, expr: str) -> None:
     pkg, lk = ws
+    marker = tmp_path / "cs_pwned"  # what the payload would create if it ran
+    expr = expr.replace("MARKER", str(marker))
     f = write(pkg, f'<xacro:property name="evil" value="{expr}"/><visual name="${{evil}}"/>')
     with pytest.raises(ModelError) as e:
         expand_xacro(f, (), lk)
@@ -92,7 +94,7 @@ def test_evaluator_refuses_code(ws, expr: str) -> None:
     assert ("__import__" in msg or "open" in msg) and (
         "invalid name" in msg or "not defined" in msg
     )
-    assert not Path("/tmp/cs_pwned").exists()
+    assert not marker.exists()
 
 
 def test_reading_outside_is_refused(ws) -> None:
